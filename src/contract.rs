@@ -1,0 +1,293 @@
+//! The fisheyedet ONNX model contract (schema version 1), as written down in `models/README.md`.
+//!
+//! A graph describes itself through the ONNX metadata property [`METADATA_KEY`], a JSON
+//! document that deserialises into [`ModelSpec`]. [`ModelSpec::validate`] checks that the
+//! document is internally consistent; `model.rs` checks it against the graph's real inputs
+//! and outputs.
+
+use serde::{Deserialize, Serialize};
+
+/// The ONNX metadata property that holds the model's [`ModelSpec`] as JSON.
+pub const METADATA_KEY: &str = "fisheyedet";
+/// The contract version this build understands.
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// How an object is represented (FisheyeDetNet, section III).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Representation {
+    Box,
+    OrientedBox,
+    Ellipse,
+    Polygon,
+}
+
+impl Representation {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Representation::Box => "box",
+            Representation::OrientedBox => "oriented_box",
+            Representation::Ellipse => "ellipse",
+            Representation::Polygon => "polygon",
+        }
+    }
+}
+
+/// How a camera image is mapped onto the model's input grid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ResizeMode {
+    /// Scale each axis independently to the input size (the paper's 1280×966 → 544×288).
+    Stretch,
+    /// Scale uniformly to fit, centre, and pad the rest with `pad_value`.
+    Letterbox,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InputSpec {
+    /// Name of the graph input (float32 [N, 3, height, width], RGB).
+    pub name: String,
+    pub width: u32,
+    pub height: u32,
+    pub resize: ResizeMode,
+    /// Per-channel (R, G, B) mean and std applied to pixel values scaled to 0..1:
+    /// `x = (p / 255 - mean) / std`.
+    pub mean: [f32; 3],
+    pub std: [f32; 3],
+    /// Letterbox padding, in 0..1 pixel units before normalisation.
+    #[serde(default)]
+    pub pad_value: f32,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelSpec {
+    pub schema_version: u32,
+    pub name: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub description: Option<String>,
+    pub representation: Representation,
+    pub classes: Vec<String>,
+    pub input: InputSpec,
+    /// Output strides in input pixels, one per head, e.g. [8, 16, 32].
+    pub strides: Vec<u32>,
+    /// Anchors per head as [width, height] in input pixels; every head has the same count.
+    pub anchors: Vec<Vec<[f32; 2]>>,
+    /// Polygon rays R (polygon only; absent or 0 otherwise).
+    #[serde(default)]
+    pub rays: u32,
+    /// Graph output names, one per head, in the order of `strides`.
+    pub outputs: Vec<String>,
+}
+
+impl ModelSpec {
+    pub fn from_json(text: &str) -> Result<Self, String> {
+        let spec: ModelSpec = serde_json::from_str(text)
+            .map_err(|e| format!("metadata property '{METADATA_KEY}' is not valid: {e}"))?;
+        spec.validate()?;
+        Ok(spec)
+    }
+
+    /// K, the representation's extra channels per anchor after tx, ty, tw, th, obj and classes.
+    pub fn extra_channels(&self) -> usize {
+        match self.representation {
+            Representation::Box => 0,
+            Representation::OrientedBox | Representation::Ellipse => 1,
+            Representation::Polygon => self.rays as usize,
+        }
+    }
+
+    pub fn num_classes(&self) -> usize {
+        self.classes.len()
+    }
+
+    pub fn anchors_per_head(&self) -> usize {
+        self.anchors.first().map_or(0, Vec::len)
+    }
+
+    /// 5 + C + K.
+    pub fn channels_per_anchor(&self) -> usize {
+        5 + self.num_classes() + self.extra_channels()
+    }
+
+    /// A·(5 + C + K), the channel count of every head.
+    pub fn head_channels(&self) -> usize {
+        self.anchors_per_head() * self.channels_per_anchor()
+    }
+
+    /// (height, width) of head `i`: ceil(H / s), ceil(W / s), as stride-2 convolutions with
+    /// padding produce.
+    pub fn head_size(&self, i: usize) -> (usize, usize) {
+        let s = self.strides[i] as usize;
+        (
+            (self.input.height as usize).div_ceil(s),
+            (self.input.width as usize).div_ceil(s),
+        )
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        if self.schema_version != SCHEMA_VERSION {
+            return Err(format!(
+                "schema_version {} is not supported (this build reads version {SCHEMA_VERSION})",
+                self.schema_version
+            ));
+        }
+        if self.classes.is_empty() {
+            return Err("classes is empty".into());
+        }
+        for (i, c) in self.classes.iter().enumerate() {
+            if c.is_empty() || self.classes[..i].contains(c) {
+                return Err(format!("class name {c:?} is empty or repeated"));
+            }
+        }
+        let inp = &self.input;
+        if inp.width == 0 || inp.height == 0 || inp.width > 8192 || inp.height > 8192 {
+            return Err(format!(
+                "input size {}x{} is out of range (1..=8192)",
+                inp.width, inp.height
+            ));
+        }
+        if inp.name.is_empty() {
+            return Err("input.name is empty".into());
+        }
+        if inp.std.iter().any(|s| !s.is_finite() || *s <= 0.0)
+            || inp.mean.iter().any(|m| !m.is_finite())
+        {
+            return Err("input.std must be finite and > 0, input.mean finite".into());
+        }
+        if self.strides.is_empty() {
+            return Err("strides is empty".into());
+        }
+        if let Some(s) = self
+            .strides
+            .iter()
+            .find(|s| **s == 0 || **s > inp.width.max(inp.height))
+        {
+            return Err(format!("stride {s} is out of range"));
+        }
+        if self.anchors.len() != self.strides.len() {
+            return Err(format!(
+                "{} anchor sets for {} strides (need one per stride)",
+                self.anchors.len(),
+                self.strides.len()
+            ));
+        }
+        let a = self.anchors_per_head();
+        if a == 0 {
+            return Err("anchor sets are empty".into());
+        }
+        for (i, set) in self.anchors.iter().enumerate() {
+            if set.len() != a {
+                return Err(format!(
+                    "anchor set {i} has {} anchors, set 0 has {a} (all heads need the same count)",
+                    set.len()
+                ));
+            }
+            if set.iter().flatten().any(|v| !v.is_finite() || *v <= 0.0) {
+                return Err(format!(
+                    "anchor set {i} has a size that is not finite and > 0"
+                ));
+            }
+        }
+        if self.outputs.len() != self.strides.len() {
+            return Err(format!(
+                "{} output names for {} strides (need one per stride)",
+                self.outputs.len(),
+                self.strides.len()
+            ));
+        }
+        for (i, o) in self.outputs.iter().enumerate() {
+            if self.outputs[..i].contains(o) {
+                return Err(format!("output name {o:?} is repeated"));
+            }
+        }
+        match self.representation {
+            Representation::Polygon if self.rays < 3 => {
+                return Err(format!(
+                    "a polygon model needs rays >= 3, not {}",
+                    self.rays
+                ));
+            }
+            Representation::Polygon if self.rays > 720 => {
+                return Err(format!("rays {} is over the limit of 720", self.rays));
+            }
+            Representation::Box | Representation::OrientedBox | Representation::Ellipse
+                if self.rays != 0 =>
+            {
+                return Err(format!(
+                    "rays is {} but only polygon models have rays",
+                    self.rays
+                ));
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec() -> ModelSpec {
+        ModelSpec {
+            schema_version: 1,
+            name: "t".into(),
+            description: None,
+            representation: Representation::Polygon,
+            classes: vec!["vehicle".into(), "pedestrian".into()],
+            input: InputSpec {
+                name: "images".into(),
+                width: 272,
+                height: 144,
+                resize: ResizeMode::Stretch,
+                mean: [0.0; 3],
+                std: [1.0; 3],
+                pad_value: 0.0,
+            },
+            strides: vec![8, 16, 32],
+            anchors: vec![vec![[10.0, 13.0]; 3]; 3],
+            rays: 24,
+            outputs: vec!["a".into(), "b".into(), "c".into()],
+        }
+    }
+
+    #[test]
+    fn valid_spec_round_trips() {
+        let s = spec();
+        let text = serde_json::to_string(&s).unwrap();
+        assert_eq!(ModelSpec::from_json(&text).unwrap(), s);
+        assert_eq!(s.channels_per_anchor(), 5 + 2 + 24);
+        assert_eq!(s.head_channels(), 3 * 31);
+        // 144 / 32 = 4.5: odd maps round up.
+        assert_eq!(s.head_size(2), (5, 9));
+    }
+
+    #[test]
+    fn inconsistent_specs_are_rejected_with_a_reason() {
+        let mut s = spec();
+        s.anchors.pop();
+        assert!(s.validate().unwrap_err().contains("anchor sets"));
+        let mut s = spec();
+        s.rays = 0;
+        assert!(s.validate().unwrap_err().contains("rays"));
+        let mut s = spec();
+        s.representation = Representation::Box;
+        assert!(s.validate().unwrap_err().contains("only polygon"));
+        let mut s = spec();
+        s.classes.push("vehicle".into());
+        assert!(s.validate().unwrap_err().contains("repeated"));
+        let mut s = spec();
+        s.schema_version = 2;
+        assert!(s.validate().unwrap_err().contains("schema_version"));
+        let mut s = spec();
+        s.anchors[1].pop();
+        assert!(s.validate().unwrap_err().contains("same count"));
+        assert!(
+            ModelSpec::from_json("{\"schema_version\":1}")
+                .unwrap_err()
+                .contains("not valid")
+        );
+    }
+}

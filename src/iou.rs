@@ -1,0 +1,293 @@
+//! Exact intersection-over-union for every representation.
+//!
+//! - axis boxes: closed form;
+//! - convex outlines (oriented boxes, ellipse polygonisations, convex polygons): convex
+//!   clipping (Sutherland–Hodgman, exact for a convex clip polygon), written here because it
+//!   is ten lines and several times faster than a general clipper on 4–128 vertices;
+//! - anything non-convex (polar polygons are star-shaped, not convex): general polygon
+//!   clipping with the maintained `i_overlay` crate (the engine behind `geo`'s boolean ops).
+//!
+//! Every path starts with an envelope check, so disjoint shapes cost four comparisons and
+//! have IoU exactly 0.
+
+use i_overlay::core::fill_rule::FillRule;
+use i_overlay::core::overlay_rule::OverlayRule;
+use i_overlay::float::single::SingleFloatOverlay;
+
+use crate::shape::{Envelope, Point, Shape, signed_area};
+
+/// A shape with what IoU needs computed once (NMS compares each candidate many times).
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    pub envelope: Envelope,
+    pub area: f64,
+    outline: Vec<Point>,
+    kind: Kind,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Kind {
+    Box,
+    Convex,
+    General,
+}
+
+impl Prepared {
+    pub fn new(shape: &Shape) -> Self {
+        let outline = shape.outline();
+        let kind = match shape {
+            Shape::Box { .. } => Kind::Box,
+            s if s.is_convex() => Kind::Convex,
+            _ => Kind::General,
+        };
+        let (envelope, area) = match shape {
+            Shape::Box { x1, y1, x2, y2 } => (
+                [*x1, *y1, *x2, *y2],
+                (x2 - x1).max(0.0) * (y2 - y1).max(0.0),
+            ),
+            // The envelope of the outline (not of the true ellipse) keeps the pre-check exact
+            // for what is actually clipped.
+            _ => (
+                crate::shape::envelope_of(&outline),
+                polygon_area(&outline, kind),
+            ),
+        };
+        Prepared {
+            envelope,
+            area,
+            outline,
+            kind,
+        }
+    }
+
+    pub fn outline(&self) -> &[Point] {
+        &self.outline
+    }
+}
+
+fn polygon_area(outline: &[Point], kind: Kind) -> f64 {
+    match kind {
+        Kind::General => union_area(outline),
+        _ => signed_area(outline).abs(),
+    }
+}
+
+/// The area a (possibly self-intersecting) outline covers under the non-zero rule, as the
+/// clipper sees it; equals |shoelace| for simple polygons.
+fn union_area(outline: &[Point]) -> f64 {
+    let shapes = outline.to_vec().overlay(
+        &Vec::<Point>::new(),
+        OverlayRule::Subject,
+        FillRule::NonZero,
+    );
+    shapes_area(&shapes)
+}
+
+fn shapes_area(shapes: &[Vec<Vec<Point>>]) -> f64 {
+    shapes
+        .iter()
+        .flatten()
+        .map(|c| signed_area(c))
+        .sum::<f64>()
+        .abs()
+}
+
+fn envelopes_overlap(a: &Envelope, b: &Envelope) -> bool {
+    a[0] < b[2] && b[0] < a[2] && a[1] < b[3] && b[1] < a[3]
+}
+
+/// The area of the intersection of two prepared shapes.
+pub fn intersection_area(a: &Prepared, b: &Prepared) -> f64 {
+    if !envelopes_overlap(&a.envelope, &b.envelope) {
+        return 0.0;
+    }
+    match (a.kind, b.kind) {
+        (Kind::Box, Kind::Box) => {
+            let w = a.envelope[2].min(b.envelope[2]) - a.envelope[0].max(b.envelope[0]);
+            let h = a.envelope[3].min(b.envelope[3]) - a.envelope[1].max(b.envelope[1]);
+            w.max(0.0) * h.max(0.0)
+        }
+        (Kind::General, _) | (_, Kind::General) => {
+            let shapes = a
+                .outline
+                .overlay(&b.outline, OverlayRule::Intersect, FillRule::NonZero);
+            shapes_area(&shapes)
+        }
+        _ => convex_clip_area(&a.outline, &b.outline),
+    }
+}
+
+/// IoU in [0, 1]; 0 for disjoint or empty shapes.
+pub fn iou(a: &Prepared, b: &Prepared) -> f64 {
+    let inter = intersection_area(a, b);
+    if inter <= 0.0 {
+        return 0.0;
+    }
+    let union = a.area + b.area - inter;
+    if union <= 0.0 {
+        0.0
+    } else {
+        (inter / union).clamp(0.0, 1.0)
+    }
+}
+
+/// IoU of two shapes (prepares both; use [`Prepared`] when comparing one shape many times).
+pub fn shape_iou(a: &Shape, b: &Shape) -> f64 {
+    iou(&Prepared::new(a), &Prepared::new(b))
+}
+
+/// Area of the intersection of two convex polygons of positive orientation:
+/// Sutherland–Hodgman clipping of `subject` by each edge of `clip`.
+fn convex_clip_area(subject: &[Point], clip: &[Point]) -> f64 {
+    let mut poly: Vec<Point> = subject.to_vec();
+    let mut next: Vec<Point> = Vec::with_capacity(subject.len() + clip.len());
+    let n = clip.len();
+    for i in 0..n {
+        if poly.is_empty() {
+            return 0.0;
+        }
+        let a = clip[i];
+        let b = clip[(i + 1) % n];
+        let (ex, ey) = (b[0] - a[0], b[1] - a[1]);
+        // Inside = left of the edge for positive orientation in this frame (cross >= 0).
+        let side = |p: &Point| ex * (p[1] - a[1]) - ey * (p[0] - a[0]);
+        next.clear();
+        let m = poly.len();
+        for j in 0..m {
+            let p = poly[j];
+            let q = poly[(j + 1) % m];
+            let sp = side(&p);
+            let sq = side(&q);
+            if sp >= 0.0 {
+                next.push(p);
+            }
+            if (sp >= 0.0) != (sq >= 0.0) {
+                let t = sp / (sp - sq);
+                next.push([p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])]);
+            }
+        }
+        std::mem::swap(&mut poly, &mut next);
+    }
+    if poly.len() < 3 {
+        0.0
+    } else {
+        signed_area(&poly).abs()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::shape::{polar_polygon, rotated_rect_corners};
+
+    fn bx(x1: f64, y1: f64, x2: f64, y2: f64) -> Shape {
+        Shape::Box { x1, y1, x2, y2 }
+    }
+
+    #[test]
+    fn boxes() {
+        assert_eq!(
+            shape_iou(&bx(0.0, 0.0, 2.0, 2.0), &bx(1.0, 0.0, 3.0, 2.0)),
+            2.0 / 6.0
+        );
+        // Disjoint and touching boxes: exactly 0 (the clamp a peer forgot).
+        assert_eq!(
+            shape_iou(&bx(0.0, 0.0, 1.0, 1.0), &bx(5.0, 5.0, 6.0, 6.0)),
+            0.0
+        );
+        assert_eq!(
+            shape_iou(&bx(0.0, 0.0, 1.0, 1.0), &bx(1.0, 0.0, 2.0, 1.0)),
+            0.0
+        );
+        assert_eq!(
+            shape_iou(&bx(0.0, 0.0, 1.0, 1.0), &bx(0.0, 0.0, 1.0, 1.0)),
+            1.0
+        );
+    }
+
+    #[test]
+    fn all_paths_agree_on_the_same_geometry() {
+        // The same two rectangles as boxes, quads (convex path) and polygons (general path).
+        let a = bx(0.0, 0.0, 4.0, 2.0);
+        let b = bx(1.0, 1.0, 5.0, 3.0);
+        let qa = Shape::Quad(rotated_rect_corners(2.0, 1.0, 4.0, 2.0, 0.0));
+        let qb = Shape::Quad(rotated_rect_corners(3.0, 2.0, 4.0, 2.0, 0.0));
+        let pa = Shape::Polygon(qa.outline());
+        let pb = Shape::Polygon(qb.outline());
+        let want = 3.0 / 13.0;
+        for (x, y) in [(&a, &b), (&qa, &qb), (&pa, &pb), (&qa, &pb)] {
+            assert!((shape_iou(x, y) - want).abs() < 1e-9, "{x:?} {y:?}");
+        }
+        // Force the general clipper on convex input too.
+        let ga = Prepared {
+            kind: Kind::General,
+            ..Prepared::new(&pa)
+        };
+        let gb = Prepared {
+            kind: Kind::General,
+            ..Prepared::new(&pb)
+        };
+        assert!((iou(&ga, &gb) - want).abs() < 1e-9);
+    }
+
+    #[test]
+    fn rotated_box_by_45_degrees() {
+        // A square and the same square turned 45°: intersection is a regular octagon.
+        let a = Shape::Quad(rotated_rect_corners(0.0, 0.0, 2.0, 2.0, 0.0));
+        let b = Shape::Quad(rotated_rect_corners(
+            0.0,
+            0.0,
+            2.0,
+            2.0,
+            std::f64::consts::FRAC_PI_4,
+        ));
+        let octagon = 8.0 * (2.0_f64.sqrt() - 1.0);
+        let want = octagon / (8.0 - octagon);
+        assert!((shape_iou(&a, &b) - want).abs() < 1e-12);
+    }
+
+    #[test]
+    fn non_convex_star_polygons() {
+        // A star and its copy rotated by half a ray step: the convex path would be wrong here.
+        let r: Vec<f64> = (0..24)
+            .map(|k| if k % 2 == 0 { 10.0 } else { 4.0 })
+            .collect();
+        let a = Shape::Polygon(polar_polygon(0.0, 0.0, r.iter().copied()));
+        assert!(!a.is_convex());
+        assert!((shape_iou(&a, &a) - 1.0).abs() < 1e-9);
+        let b = Shape::Polygon(polar_polygon(30.0, 0.0, r.iter().copied()));
+        assert_eq!(shape_iou(&a, &b), 0.0);
+        let c = Shape::Polygon(polar_polygon(3.0, 1.0, r.iter().copied()));
+        let v = shape_iou(&a, &c);
+        assert!(v > 0.0 && v < 1.0);
+    }
+
+    #[test]
+    fn ellipse_iou_is_within_the_stated_bound() {
+        // Concentric circles r=1 and r=2: true IoU 1/4.
+        let a = Shape::Ellipse {
+            cx: 0.0,
+            cy: 0.0,
+            a: 1.0,
+            b: 1.0,
+            angle: 0.0,
+        };
+        let b = Shape::Ellipse {
+            cx: 0.0,
+            cy: 0.0,
+            a: 2.0,
+            b: 2.0,
+            angle: 0.3,
+        };
+        assert!((shape_iou(&a, &b) - 0.25).abs() < 8.0e-4);
+        let pa = Prepared::new(&Shape::Ellipse {
+            cx: 0.0,
+            cy: 0.0,
+            a: 3.0,
+            b: 2.0,
+            angle: 0.0,
+        });
+        let exact = std::f64::consts::PI * 6.0;
+        assert!((pa.area - exact).abs() / exact < 4.1e-4);
+    }
+}

@@ -1,0 +1,23 @@
+//! fisheyedet: serves FisheyeDetNet ONNX graphs (box, oriented box, ellipse, polar polygon)
+//! for surround-view fisheye cameras.
+//!
+//! The modules follow the data: [`preprocess`] (decode, resize, normalise) → [`model`]
+//! (ONNX Runtime) → [`decode`] (raw heads to candidates) → [`nms`] (with [`iou`]) →
+//! [`detection`] (original-image coordinates, [`mask`]s) → JSON. [`detector`] strings them
+//! together; [`contract`] is the model contract; [`runtime`] finds ONNX Runtime.
+
+pub mod contract;
+pub mod decode;
+pub mod detection;
+pub mod detector;
+pub mod draw;
+pub mod error;
+pub mod iou;
+pub mod mask;
+pub mod model;
+pub mod nms;
+pub mod preprocess;
+pub mod runtime;
+pub mod shape;
+
+pub use error::{Error, Result};

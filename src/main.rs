@@ -1,0 +1,185 @@
+//! The `fisheyedet` command line.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use serde_json::json;
+
+use fisheyedet::detection::MaskFormat;
+use fisheyedet::detector::{DetectOptions, Detector};
+use fisheyedet::model::{Model, SessionOptions};
+use fisheyedet::nms::NmsOptions;
+use fisheyedet::preprocess::{DEFAULT_MAX_PIXELS, decode_image};
+
+#[derive(Parser)]
+#[command(
+    name = "fisheyedet",
+    version,
+    about = "Object detection for surround-view fisheye cameras (FisheyeDetNet over ONNX Runtime)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Print a model's fisheyedet metadata and its graph inputs and outputs (JSON).
+    Inspect {
+        /// The .onnx file.
+        model: PathBuf,
+    },
+    /// Detect objects in images and print one JSON document.
+    Detect(DetectArgs),
+}
+
+#[derive(clap::Args)]
+struct DetectArgs {
+    /// The .onnx model.
+    #[arg(long, env = "FISHEYEDET_MODEL")]
+    model: PathBuf,
+    /// JPEG or PNG images; all go through the model as one batch.
+    #[arg(required = true)]
+    images: Vec<PathBuf>,
+    /// Minimum objectness x class probability.
+    #[arg(long, default_value_t = 0.25)]
+    score_threshold: f32,
+    /// NMS IoU threshold (same class, exact IoU of the representation).
+    #[arg(long, default_value_t = 0.7)]
+    iou_threshold: f64,
+    /// At most this many detections per image.
+    #[arg(long, default_value_t = 300)]
+    max_detections: usize,
+    /// At most this many candidates (best scores) into NMS.
+    #[arg(long, default_value_t = 30_000)]
+    max_candidates: usize,
+    /// Instance masks in the output.
+    #[arg(long, value_enum, default_value_t = MaskFormat::None)]
+    masks: MaskFormat,
+    /// Write the image with the detections drawn (PNG or JPEG by extension). With several
+    /// images, the image's index is appended to the file stem.
+    #[arg(long)]
+    draw: Option<PathBuf>,
+    /// ONNX Runtime intra-op threads (0 = one per core).
+    #[arg(long, env = "FISHEYEDET_INTRA_THREADS", default_value_t = 0)]
+    intra_threads: usize,
+    /// Refuse images with more pixels than this (checked from the header, before decoding).
+    #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
+    max_pixels: u64,
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,ort=warn")),
+        )
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Inspect { model } => inspect(&model),
+        Command::Detect(args) => detect(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn inspect(path: &Path) -> Result<()> {
+    let model = Model::load(path, &SessionOptions::default())?;
+    let doc = json!({
+        "path": model.path,
+        "metadata": model.spec,
+        "channels_per_anchor": model.spec.channels_per_anchor(),
+        "inputs": model.inputs,
+        "outputs": model.outputs,
+    });
+    println!("{}", serde_json::to_string_pretty(&doc)?);
+    Ok(())
+}
+
+fn draw_path(base: &Path, index: usize, count: usize) -> PathBuf {
+    if count == 1 {
+        return base.to_path_buf();
+    }
+    let stem = base
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ext = base
+        .extension()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "png".into());
+    base.with_file_name(format!("{stem}-{index}.{ext}"))
+}
+
+fn detect(args: &DetectArgs) -> Result<()> {
+    let opts = DetectOptions {
+        score_threshold: args.score_threshold,
+        nms: NmsOptions {
+            iou_threshold: args.iou_threshold,
+            max_candidates: args.max_candidates,
+            max_detections: args.max_detections,
+        },
+        masks: args.masks,
+    };
+    opts.validate()?;
+    if let Some(d) = &args.draw {
+        let ext = d
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase);
+        if !matches!(ext.as_deref(), Some("png" | "jpg" | "jpeg")) {
+            bail!(
+                "--draw {}: the file name must end in .png, .jpg or .jpeg",
+                d.display()
+            );
+        }
+    }
+    let mut images = Vec::with_capacity(args.images.len());
+    for path in &args.images {
+        let bytes =
+            std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+        let img =
+            decode_image(&bytes, args.max_pixels).with_context(|| format!("{}", path.display()))?;
+        images.push(img);
+    }
+    let model = Model::load(
+        &args.model,
+        &SessionOptions {
+            intra_threads: args.intra_threads,
+        },
+    )?;
+    let mut detector = Detector::new(model);
+    let (results, timings) = detector.detect(&images, &opts)?;
+    if let Some(base) = &args.draw {
+        for (i, (img, res)) in images.iter_mut().zip(&results).enumerate() {
+            fisheyedet::draw::draw_detections(img, &res.detections);
+            let out = draw_path(base, i, args.images.len());
+            img.save(&out)
+                .with_context(|| format!("cannot write {}", out.display()))?;
+        }
+    }
+    let spec = &detector.model.spec;
+    let doc = json!({
+        "model": spec.name,
+        "representation": spec.representation,
+        "classes": spec.classes,
+        "images": args.images.iter().zip(&results).map(|(p, r)| json!({
+            "file": p,
+            "width": r.width,
+            "height": r.height,
+            "detections": r.detections,
+        })).collect::<Vec<_>>(),
+        "timings": timings,
+    });
+    println!("{}", serde_json::to_string_pretty(&doc)?);
+    Ok(())
+}

@@ -1,0 +1,248 @@
+//! Instance masks: a shape rasterised at the original image's resolution, as COCO RLE.
+//!
+//! A pixel (x, y) belongs to the mask when its centre (x + 0.5, y + 0.5) lies inside the
+//! outline (even-odd rule; a centre exactly on a left/top edge is inside, on a right/bottom
+//! edge outside). COCO RLE runs go down each column, then the next column (column-major),
+//! starting with a run of zeros, so the rasteriser walks columns and emits runs directly:
+//! no h×w bitmap is ever allocated. The string form is pycocotools' `rleToString`.
+//! Written here because no maintained Rust crate produces pycocotools-compatible RLE.
+
+use serde::{Deserialize, Serialize};
+
+use crate::shape::Point;
+
+/// COCO RLE with the counts in pycocotools' compressed string form.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CocoRle {
+    /// [height, width]
+    pub size: [u32; 2],
+    pub counts: String,
+}
+
+/// Uncompressed run lengths (column-major, zeros first).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Rle {
+    pub height: u32,
+    pub width: u32,
+    pub counts: Vec<u32>,
+}
+
+impl Rle {
+    /// Number of pixels set.
+    pub fn area(&self) -> u64 {
+        self.counts
+            .iter()
+            .skip(1)
+            .step_by(2)
+            .map(|c| *c as u64)
+            .sum()
+    }
+
+    pub fn to_coco(&self) -> CocoRle {
+        CocoRle {
+            size: [self.height, self.width],
+            counts: encode_counts(&self.counts),
+        }
+    }
+
+    pub fn from_coco(rle: &CocoRle) -> Result<Self, String> {
+        let counts = decode_counts(&rle.counts)?;
+        let total: u64 = counts.iter().map(|c| *c as u64).sum();
+        let want = rle.size[0] as u64 * rle.size[1] as u64;
+        if total != want {
+            return Err(format!("RLE counts cover {total} pixels, size says {want}"));
+        }
+        Ok(Rle {
+            height: rle.size[0],
+            width: rle.size[1],
+            counts,
+        })
+    }
+
+    /// The mask as a row-major bitmap (for tests and drawing; the hot path never needs it).
+    pub fn to_bitmap(&self) -> Vec<bool> {
+        let (h, w) = (self.height as usize, self.width as usize);
+        let mut out = vec![false; h * w];
+        let mut pos = 0usize;
+        for (i, c) in self.counts.iter().enumerate() {
+            for k in pos..pos + *c as usize {
+                if i % 2 == 1 {
+                    let (x, y) = (k / h, k % h);
+                    out[y * w + x] = true;
+                }
+            }
+            pos += *c as usize;
+        }
+        out
+    }
+}
+
+/// Rasterises a closed outline into an RLE of a `width`×`height` image.
+pub fn rasterize(outline: &[Point], width: u32, height: u32) -> Rle {
+    let (w, h) = (width as i64, height as i64);
+    let mut counts: Vec<u32> = Vec::new();
+    // Current run: its value and length. Runs are u64 while building (a 0-length first run of
+    // zeros is allowed by the format).
+    let mut value = false;
+    let mut run: u64 = 0;
+    let mut push = |v: bool, len: u64, counts: &mut Vec<u32>| {
+        if len == 0 {
+            return;
+        }
+        if v != value {
+            counts.push(run as u32);
+            value = v;
+            run = 0;
+        }
+        run += len;
+    };
+    if outline.len() < 3 || w == 0 || h == 0 {
+        return Rle {
+            height,
+            width,
+            counts: vec![(w * h) as u32],
+        };
+    }
+    let env = crate::shape::envelope_of(outline);
+    // Columns whose centre can fall inside: ceil(x1 − 0.5) ..= ceil(x2 − 0.5) − 1.
+    let x_first = ((env[0] - 0.5).ceil() as i64).clamp(0, w);
+    let x_end = ((env[2] - 0.5).ceil() as i64).clamp(0, w);
+    push(false, (x_first * h) as u64, &mut counts);
+    let mut ys: Vec<f64> = Vec::with_capacity(8);
+    let n = outline.len();
+    for x in x_first..x_end {
+        let xc = x as f64 + 0.5;
+        ys.clear();
+        for i in 0..n {
+            let p = outline[i];
+            let q = outline[(i + 1) % n];
+            // Half-open in x so a vertex on the scan line is counted once.
+            if (p[0] <= xc) != (q[0] <= xc) {
+                let t = (xc - p[0]) / (q[0] - p[0]);
+                ys.push(p[1] + t * (q[1] - p[1]));
+            }
+        }
+        ys.sort_unstable_by(f64::total_cmp);
+        let mut y_pos: i64 = 0;
+        for pair in ys.chunks_exact(2) {
+            // Rows whose centre y + 0.5 is in [y0, y1).
+            let r0 = ((pair[0] - 0.5).ceil() as i64).clamp(y_pos, h);
+            let r1 = ((pair[1] - 0.5).ceil() as i64).clamp(r0, h);
+            push(false, (r0 - y_pos) as u64, &mut counts);
+            push(true, (r1 - r0) as u64, &mut counts);
+            y_pos = r1;
+        }
+        push(false, (h - y_pos) as u64, &mut counts);
+    }
+    push(false, ((w - x_end) * h) as u64, &mut counts);
+    counts.push(run as u32);
+    Rle {
+        height,
+        width,
+        counts,
+    }
+}
+
+/// pycocotools `rleToString`: deltas against the count two back (from the third on), each in
+/// 5-bit groups, 0x20 = more groups follow, 0x10 in the last group = negative, + 48.
+pub fn encode_counts(counts: &[u32]) -> String {
+    let mut s = String::with_capacity(counts.len() * 2);
+    for (i, c) in counts.iter().enumerate() {
+        let mut x = *c as i64;
+        if i > 2 {
+            x -= counts[i - 2] as i64;
+        }
+        loop {
+            let mut ch = x & 0x1f;
+            x >>= 5;
+            let more = if ch & 0x10 != 0 { x != -1 } else { x != 0 };
+            if more {
+                ch |= 0x20;
+            }
+            s.push((ch as u8 + 48) as char);
+            if !more {
+                break;
+            }
+        }
+    }
+    s
+}
+
+/// pycocotools `rleFrString`.
+pub fn decode_counts(s: &str) -> Result<Vec<u32>, String> {
+    let bytes = s.as_bytes();
+    let mut counts: Vec<u32> = Vec::new();
+    let mut p = 0usize;
+    while p < bytes.len() {
+        let mut x: i64 = 0;
+        let mut k = 0u32;
+        loop {
+            let Some(b) = bytes.get(p) else {
+                return Err("RLE string ends inside a value".into());
+            };
+            if !(48..48 + 64).contains(b) {
+                return Err(format!(
+                    "RLE string has an invalid character {:?}",
+                    *b as char
+                ));
+            }
+            if k > 55 {
+                return Err("RLE value too long".into());
+            }
+            let c = (*b - 48) as i64;
+            x |= (c & 0x1f) << (5 * k);
+            p += 1;
+            k += 1;
+            if c & 0x20 == 0 {
+                if c & 0x10 != 0 {
+                    x |= -1i64 << (5 * k);
+                }
+                break;
+            }
+        }
+        let i = counts.len();
+        if i > 2 {
+            x += counts[i - 2] as i64;
+        }
+        let v = u32::try_from(x).map_err(|_| format!("RLE count {x} out of range"))?;
+        counts.push(v);
+    }
+    Ok(counts)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn known_pycocotools_string() {
+        // pycocotools: encode(asfortranarray(m)) for a 4x4 mask with m[1:3, 1:3] = 1 gives
+        // counts [5, 2, 2, 2, 5] -> "52203".
+        let outline = [[1.0, 1.0], [3.0, 1.0], [3.0, 3.0], [1.0, 3.0]];
+        let rle = rasterize(&outline, 4, 4);
+        assert_eq!(rle.counts, vec![5, 2, 2, 2, 5]);
+        assert_eq!(rle.to_coco().counts, "52203");
+        assert_eq!(rle.area(), 4);
+    }
+
+    #[test]
+    fn counts_round_trip_including_negative_deltas() {
+        let counts = vec![0, 1000, 3, 70000, 2, 5, 123456, 1, 0];
+        let s = encode_counts(&counts);
+        assert_eq!(decode_counts(&s).unwrap(), counts);
+        assert!(decode_counts("\u{7f}").is_err());
+    }
+
+    #[test]
+    fn clipped_and_empty_shapes() {
+        // Entirely outside: one run of zeros.
+        let r = rasterize(&[[-10.0, -10.0], [-5.0, -10.0], [-5.0, -5.0]], 8, 6);
+        assert_eq!(r.counts, vec![48]);
+        // Covering everything: 0 zeros, then all ones.
+        let r = rasterize(&[[-1.0, -1.0], [9.0, -1.0], [9.0, 7.0], [-1.0, 7.0]], 8, 6);
+        assert_eq!(r.counts, vec![0, 48]);
+        let back = Rle::from_coco(&r.to_coco()).unwrap();
+        assert_eq!(back, r);
+        assert!(back.to_bitmap().iter().all(|b| *b));
+    }
+}

@@ -1,0 +1,268 @@
+//! Camera image → model input: decode (JPEG/PNG), resize (stretch or letterbox, as the model
+//! declares), normalise into one image's slot of the [N, 3, H, W] float tensor.
+//!
+//! Resizing is `fast_image_resize`'s convolution with a bilinear filter, which matches
+//! Pillow's `Image.resize(..., BILINEAR)` (antialiased when shrinking); training code must
+//! resize the same way.
+
+use std::io::Cursor;
+
+use fast_image_resize::images::{Image, ImageRef};
+use fast_image_resize::{FilterType, PixelType, ResizeAlg, ResizeOptions, Resizer};
+use image::{ImageFormat, ImageReader, RgbImage};
+
+use crate::contract::{InputSpec, ResizeMode};
+use crate::error::{Error, Result};
+use crate::shape::Transform;
+
+/// Default pixel limit: 64 MP, far above any automotive camera, far below a decompression bomb.
+pub const DEFAULT_MAX_PIXELS: u64 = 64 * 1024 * 1024;
+
+/// Decodes a JPEG or PNG image to RGB. The header is read first: an image that declares more
+/// than `max_pixels` pixels is refused before its pixels are decoded.
+pub fn decode_image(bytes: &[u8], max_pixels: u64) -> Result<RgbImage> {
+    let reader = || -> Result<ImageReader<Cursor<&[u8]>>> {
+        let r = ImageReader::new(Cursor::new(bytes))
+            .with_guessed_format()
+            .map_err(|e| Error::InvalidImage(format!("could not read the image: {e}")))?;
+        match r.format() {
+            Some(ImageFormat::Jpeg) | Some(ImageFormat::Png) => Ok(r),
+            Some(f) => Err(Error::InvalidImage(format!(
+                "{f:?} images are not supported (send JPEG or PNG)"
+            ))),
+            None => Err(Error::InvalidImage(
+                "the data is not a JPEG or PNG image".into(),
+            )),
+        }
+    };
+    let (width, height) = reader()?
+        .into_dimensions()
+        .map_err(|e| Error::InvalidImage(format!("could not read the image header: {e}")))?;
+    if width == 0 || height == 0 {
+        return Err(Error::InvalidImage(format!("image is {width}x{height}")));
+    }
+    if width as u64 * height as u64 > max_pixels {
+        return Err(Error::ImageTooLarge {
+            width,
+            height,
+            max_pixels,
+        });
+    }
+    let mut r = reader()?;
+    let mut limits = image::Limits::default();
+    // Room for the decoded image in its widest pixel format (16-bit RGBA) plus decoder state.
+    limits.max_alloc = Some(width as u64 * height as u64 * 8 + (64 << 20));
+    r.limits(limits);
+    let img = r
+        .decode()
+        .map_err(|e| Error::InvalidImage(format!("the image is corrupt or truncated: {e}")))?;
+    Ok(img.into_rgb8())
+}
+
+/// The resize a model input implies for an image of `width`×`height`: the size the image is
+/// scaled to, where it is placed, and the transform from model pixels back to image pixels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Placement {
+    pub scaled_width: u32,
+    pub scaled_height: u32,
+    pub left: u32,
+    pub top: u32,
+    /// Model-input pixels → original-image pixels.
+    pub to_original: Transform,
+}
+
+pub fn placement(input: &InputSpec, width: u32, height: u32) -> Placement {
+    let (mw, mh) = (input.width, input.height);
+    let (sw, sh) = match input.resize {
+        ResizeMode::Stretch => (mw, mh),
+        ResizeMode::Letterbox => {
+            let k = (mw as f64 / width as f64).min(mh as f64 / height as f64);
+            (
+                ((width as f64 * k).round() as u32).clamp(1, mw),
+                ((height as f64 * k).round() as u32).clamp(1, mh),
+            )
+        }
+    };
+    let (left, top) = ((mw - sw) / 2, (mh - sh) / 2);
+    let sx = width as f64 / sw as f64;
+    let sy = height as f64 / sh as f64;
+    Placement {
+        scaled_width: sw,
+        scaled_height: sh,
+        left,
+        top,
+        to_original: Transform {
+            sx,
+            sy,
+            ox: -(left as f64) * sx,
+            oy: -(top as f64) * sy,
+        },
+    }
+}
+
+/// Reusable preprocessing state (the resizer keeps its buffers between calls).
+pub struct Preprocessor {
+    input: InputSpec,
+    resizer: Resizer,
+    /// lut[c][v] = (v / 255 − mean[c]) / std[c]
+    lut: [[f32; 256]; 3],
+    pad: [f32; 3],
+}
+
+impl Preprocessor {
+    pub fn new(input: &InputSpec) -> Self {
+        let mut lut = [[0.0f32; 256]; 3];
+        for (c, table) in lut.iter_mut().enumerate() {
+            for (v, out) in table.iter_mut().enumerate() {
+                *out = (v as f32 / 255.0 - input.mean[c]) / input.std[c];
+            }
+        }
+        let pad = std::array::from_fn(|c| (input.pad_value - input.mean[c]) / input.std[c]);
+        Preprocessor {
+            input: input.clone(),
+            resizer: Resizer::new(),
+            lut,
+            pad,
+        }
+    }
+
+    /// Number of floats one image takes in the batch tensor (3·H·W).
+    pub fn slot_len(&self) -> usize {
+        3 * self.input.width as usize * self.input.height as usize
+    }
+
+    /// Resizes and normalises `img` into `out` (one image's slot, CHW) and returns the
+    /// placement whose transform maps detections back to `img`'s pixels.
+    pub fn run(&mut self, img: &RgbImage, out: &mut [f32]) -> Result<Placement> {
+        let (mw, mh) = (self.input.width as usize, self.input.height as usize);
+        if out.len() != 3 * mw * mh {
+            return Err(Error::Inference(format!(
+                "tensor slot has {} floats, need {}",
+                out.len(),
+                3 * mw * mh
+            )));
+        }
+        let p = placement(&self.input, img.width(), img.height());
+        let src = ImageRef::new(img.width(), img.height(), img.as_raw(), PixelType::U8x3)
+            .map_err(|e| Error::InvalidImage(format!("image buffer: {e}")))?;
+        let mut dst = Image::new(p.scaled_width, p.scaled_height, PixelType::U8x3);
+        let opts = ResizeOptions::new().resize_alg(ResizeAlg::Convolution(FilterType::Bilinear));
+        self.resizer
+            .resize(&src, &mut dst, &opts)
+            .map_err(|e| Error::InvalidImage(format!("resize failed: {e}")))?;
+        let plane = mw * mh;
+        let (r, rest) = out.split_at_mut(plane);
+        let (g, b) = rest.split_at_mut(plane);
+        if p.scaled_width as usize != mw || p.scaled_height as usize != mh {
+            r.fill(self.pad[0]);
+            g.fill(self.pad[1]);
+            b.fill(self.pad[2]);
+        }
+        let sw = p.scaled_width as usize;
+        for (row, px_row) in dst.buffer().chunks_exact(sw * 3).enumerate() {
+            let start = (row + p.top as usize) * mw + p.left as usize;
+            let (rr, gg, bb) = (
+                &mut r[start..start + sw],
+                &mut g[start..start + sw],
+                &mut b[start..start + sw],
+            );
+            for (i, px) in px_row.chunks_exact(3).enumerate() {
+                rr[i] = self.lut[0][px[0] as usize];
+                gg[i] = self.lut[1][px[1] as usize];
+                bb[i] = self.lut[2][px[2] as usize];
+            }
+        }
+        Ok(p)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn input(resize: ResizeMode) -> InputSpec {
+        InputSpec {
+            name: "images".into(),
+            width: 96,
+            height: 64,
+            resize,
+            mean: [0.5, 0.5, 0.5],
+            std: [0.25, 0.5, 1.0],
+            pad_value: 0.5,
+        }
+    }
+
+    #[test]
+    fn stretch_maps_each_axis() {
+        let p = placement(&input(ResizeMode::Stretch), 192, 96);
+        assert_eq!(
+            p.to_original,
+            Transform {
+                sx: 2.0,
+                sy: 1.5,
+                ox: 0.0,
+                oy: 0.0
+            }
+        );
+    }
+
+    #[test]
+    fn letterbox_centres_and_pads() {
+        // 300x100 into 96x64: scale 0.32 -> 96x32, 16 rows of padding above.
+        let p = placement(&input(ResizeMode::Letterbox), 300, 100);
+        assert_eq!(
+            (p.scaled_width, p.scaled_height, p.left, p.top),
+            (96, 32, 0, 16)
+        );
+        let corner = p.to_original.apply([0.0, 16.0]);
+        assert_eq!(corner, [0.0, 0.0]);
+        let far = p.to_original.apply([96.0, 48.0]);
+        assert!((far[0] - 300.0).abs() < 1e-9 && (far[1] - 100.0).abs() < 1e-9);
+        let mut pre = Preprocessor::new(&input(ResizeMode::Letterbox));
+        let img = RgbImage::from_pixel(300, 100, image::Rgb([255, 0, 128]));
+        let mut out = vec![f32::NAN; pre.slot_len()];
+        pre.run(&img, &mut out).unwrap();
+        let plane = 96 * 64;
+        // Padding row: (0.5 - 0.5) / std = 0; image row: (1 - 0.5) / 0.25 = 2 in red.
+        assert_eq!(out[0], 0.0);
+        assert_eq!(out[20 * 96 + 5], 2.0);
+        assert_eq!(out[plane + 20 * 96 + 5], -1.0);
+        assert!(out.iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn bad_bytes_are_refused_with_a_reason() {
+        let e = decode_image(b"hello world, not an image", DEFAULT_MAX_PIXELS).unwrap_err();
+        assert_eq!(e.code(), "invalid_image");
+        // A PNG header declaring 100000 x 100000 pixels and no data: refused as too large
+        // before any decoding.
+        let mut ihdr = b"IHDR".to_vec();
+        ihdr.extend_from_slice(&100_000u32.to_be_bytes());
+        ihdr.extend_from_slice(&100_000u32.to_be_bytes());
+        ihdr.extend_from_slice(&[8, 2, 0, 0, 0]);
+        let mut png = b"\x89PNG\r\n\x1a\n\x00\x00\x00\x0d".to_vec();
+        png.extend_from_slice(&ihdr);
+        png.extend_from_slice(&crc32(&ihdr).to_be_bytes());
+        // An empty IDAT: the decoder reads the header up to the first image data.
+        png.extend_from_slice(&[0, 0, 0, 0]);
+        png.extend_from_slice(b"IDAT");
+        png.extend_from_slice(&crc32(b"IDAT").to_be_bytes());
+        let e = decode_image(&png, DEFAULT_MAX_PIXELS).unwrap_err();
+        assert!(matches!(e, Error::ImageTooLarge { .. }), "{e}");
+    }
+
+    fn crc32(data: &[u8]) -> u32 {
+        let mut c = 0xffff_ffffu32;
+        for b in data {
+            c ^= *b as u32;
+            for _ in 0..8 {
+                c = if c & 1 != 0 {
+                    0xedb8_8320 ^ (c >> 1)
+                } else {
+                    c >> 1
+                };
+            }
+        }
+        !c
+    }
+}
