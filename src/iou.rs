@@ -279,7 +279,7 @@ mod tests {
             b: 2.0,
             angle: 0.3,
         };
-        assert!((shape_iou(&a, &b) - 0.25).abs() < 8.0e-4);
+        assert!((shape_iou(&a, &b) - 0.25).abs() < 8.1e-4);
         let pa = Prepared::new(&Shape::Ellipse {
             cx: 0.0,
             cy: 0.0,

@@ -49,6 +49,13 @@ pub fn decode_image(bytes: &[u8], max_pixels: u64) -> Result<RgbImage> {
         });
     }
     let mut r = reader()?;
+    if r.format() == Some(ImageFormat::Jpeg) && !jpeg_has_end(bytes) {
+        // The JPEG decoder fills a truncated scan with grey and succeeds; a camera frame cut
+        // off in transit must be refused instead.
+        return Err(Error::InvalidImage(
+            "the JPEG is truncated (no end-of-image marker after its last scan)".into(),
+        ));
+    }
     let mut limits = image::Limits::default();
     // Room for the decoded image in its widest pixel format (16-bit RGBA) plus decoder state.
     limits.max_alloc = Some(width as u64 * height as u64 * 8 + (64 << 20));
@@ -57,6 +64,17 @@ pub fn decode_image(bytes: &[u8], max_pixels: u64) -> Result<RgbImage> {
         .decode()
         .map_err(|e| Error::InvalidImage(format!("the image is corrupt or truncated: {e}")))?;
     Ok(img.into_rgb8())
+}
+
+/// Whether a JPEG's last scan is followed by its end-of-image marker (FF D9). Inside
+/// entropy-coded data every 0xFF is followed by 0x00 or a restart marker, so the first FF D9
+/// after the last start-of-scan (FF DA) is the real end; trailing bytes after it are allowed.
+/// Written here because the decoder does not report truncation.
+fn jpeg_has_end(bytes: &[u8]) -> bool {
+    let Some(last_sos) = bytes.windows(2).rposition(|w| w == [0xFF, 0xDA]) else {
+        return false;
+    };
+    bytes[last_sos + 2..].windows(2).any(|w| w == [0xFF, 0xD9])
 }
 
 /// The resize a model input implies for an image of `width`×`height`: the size the image is
@@ -249,6 +267,37 @@ mod tests {
         png.extend_from_slice(&crc32(b"IDAT").to_be_bytes());
         let e = decode_image(&png, DEFAULT_MAX_PIXELS).unwrap_err();
         assert!(matches!(e, Error::ImageTooLarge { .. }), "{e}");
+    }
+
+    #[test]
+    fn truncated_images_are_refused_trailing_bytes_are_not() {
+        let img = RgbImage::from_fn(64, 48, |x, y| image::Rgb([x as u8 * 4, y as u8 * 5, 7]));
+        for format in [ImageFormat::Jpeg, ImageFormat::Png] {
+            let mut buf = Cursor::new(Vec::new());
+            img.write_to(&mut buf, format).unwrap();
+            let bytes = buf.into_inner();
+            assert!(decode_image(&bytes, DEFAULT_MAX_PIXELS).is_ok());
+            let mut padded = bytes.clone();
+            padded.extend_from_slice(&[0; 16]);
+            if format == ImageFormat::Jpeg {
+                assert!(decode_image(&padded, DEFAULT_MAX_PIXELS).is_ok());
+            }
+            // A PNG cut inside its final IEND chunk still holds every pixel; a JPEG cut there
+            // has lost its end marker.
+            let mut cuts = vec![bytes.len() / 4, bytes.len() / 2];
+            if format == ImageFormat::Jpeg {
+                cuts.push(bytes.len() - 2);
+            }
+            for keep in cuts {
+                let e = decode_image(&bytes[..keep], DEFAULT_MAX_PIXELS).err();
+                let code = e.as_ref().map(Error::code);
+                assert_eq!(
+                    code,
+                    Some("invalid_image"),
+                    "{format:?} cut at {keep}: {e:?}"
+                );
+            }
+        }
     }
 
     fn crc32(data: &[u8]) -> u32 {

@@ -7,9 +7,9 @@
 use std::f64::consts::PI;
 
 /// Vertices of an ellipse's polygonisation. The inscribed 128-gon has
-/// (N / 2π)·sin(2π / N) = 0.999599 of the ellipse's area, so each ellipse loses at most
-/// δ = 4.0e-4 of its area, its boundary is within a·(1 − cos(π/N)) = 3.0e-4·a of the true
-/// one, and an IoU between two polygonised ellipses is within 2δ/(1 − 2δ) = 8.0e-4 of the IoU
+/// (N / 2π)·sin(2π / N) = 0.9995985 of the ellipse's area, so each ellipse loses at most
+/// δ = 4.02e-4 of its area, its boundary is within a·(1 − cos(π/N)) = 3.02e-4·a of the true
+/// one, and an IoU between two polygonised ellipses is within 2δ/(1 − 2δ) = 8.1e-4 of the IoU
 /// of the true ellipses.
 pub const ELLIPSE_VERTICES: usize = 128;
 

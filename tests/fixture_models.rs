@@ -16,8 +16,11 @@ use serde_json::Value;
 const REPS: [&str; 4] = ["box", "oriented_box", "ellipse", "polygon"];
 
 fn detector(rep: &str) -> Detector {
-    let model = Model::load(fixture(&format!("{rep}.onnx")), &SessionOptions { intra_threads: 1 })
-        .unwrap_or_else(|e| panic!("{rep}: {e}"));
+    let model = Model::load(
+        fixture(&format!("{rep}.onnx")),
+        &SessionOptions { intra_threads: 1 },
+    )
+    .unwrap_or_else(|e| panic!("{rep}: {e}"));
     Detector::new(model)
 }
 
@@ -37,21 +40,47 @@ fn num(v: &Value) -> f64 {
 }
 
 fn assert_matches_reference(rep: &str, got: &Detection, want: &Value) {
-    assert_eq!(got.class_id as u64, want["class_id"].as_u64().unwrap(), "{rep}");
+    assert_eq!(
+        got.class_id as u64,
+        want["class_id"].as_u64().unwrap(),
+        "{rep}"
+    );
     assert_eq!(got.class, want["class"].as_str().unwrap());
-    assert!(close(got.score as f64, num(&want["score"]), 1e-5), "{rep} score {} vs {}", got.score, want["score"]);
+    assert!(
+        close(got.score as f64, num(&want["score"]), 1e-5),
+        "{rep} score {} vs {}",
+        got.score,
+        want["score"]
+    );
     for (g, w) in got.bbox.iter().zip(want["bbox"].as_array().unwrap()) {
-        assert!(close(*g, num(w), 2e-3), "{rep} bbox {:?} vs {}", got.bbox, want["bbox"]);
+        assert!(
+            close(*g, num(w), 2e-3),
+            "{rep} bbox {:?} vs {}",
+            got.bbox,
+            want["bbox"]
+        );
     }
     match rep {
-        "box" => assert!(got.oriented_box.is_none() && got.ellipse.is_none() && got.polygon.is_none()),
+        "box" => {
+            assert!(got.oriented_box.is_none() && got.ellipse.is_none() && got.polygon.is_none())
+        }
         "oriented_box" => {
             let o = got.oriented_box.as_ref().expect("oriented box");
-            for (g, w) in o.corners.iter().zip(want["oriented_box"]["corners"].as_array().unwrap()) {
-                assert!(close(g[0], num(&w[0]), 2e-3) && close(g[1], num(&w[1]), 2e-3), "{rep} {o:?}");
+            for (g, w) in o
+                .corners
+                .iter()
+                .zip(want["oriented_box"]["corners"].as_array().unwrap())
+            {
+                assert!(
+                    close(g[0], num(&w[0]), 2e-3) && close(g[1], num(&w[1]), 2e-3),
+                    "{rep} {o:?}"
+                );
             }
             // w·h is the parallelogram's exact area (documented in detection.rs).
-            assert!(close(o.w * o.h, num(&want["oriented_box"]["area"]), 0.05), "{o:?}");
+            assert!(
+                close(o.w * o.h, num(&want["oriented_box"]["area"]), 0.05),
+                "{o:?}"
+            );
         }
         "ellipse" => {
             let e = got.ellipse.as_ref().expect("ellipse");
@@ -69,7 +98,10 @@ fn assert_matches_reference(rep: &str, got: &Detection, want: &Value) {
             assert_eq!(p.len(), wp.len());
             assert_eq!(p.len(), 12);
             for (g, w) in p.iter().zip(wp) {
-                assert!(close(g[0], num(&w[0]), 2e-3) && close(g[1], num(&w[1]), 2e-3), "{rep}");
+                assert!(
+                    close(g[0], num(&w[0]), 2e-3) && close(g[1], num(&w[1]), 2e-3),
+                    "{rep}"
+                );
             }
         }
         _ => unreachable!(),
@@ -80,14 +112,20 @@ fn assert_matches_reference(rep: &str, got: &Detection, want: &Value) {
 fn all_representations_match_the_python_reference_in_one_batch() {
     for rep in REPS {
         let mut det = detector(rep);
-        let expected: Value = serde_json::from_slice(&read(&fixture(&format!("expected/{rep}.json")))).unwrap();
+        let expected: Value =
+            serde_json::from_slice(&read(&fixture(&format!("expected/{rep}.json")))).unwrap();
         // Both images in one batch: results must come back to the right image.
         let (res, _) = det.detect(&images(), &DetectOptions::default()).unwrap();
         assert_eq!(res.len(), 2);
         for (r, name) in res.iter().zip(["black", "white"]) {
             assert_eq!((r.width, r.height), (192, 96));
             let want = expected[name].as_array().unwrap();
-            assert_eq!(r.detections.len(), want.len(), "{rep}/{name}: {:#?}", r.detections);
+            assert_eq!(
+                r.detections.len(),
+                want.len(),
+                "{rep}/{name}: {:#?}",
+                r.detections
+            );
             for (g, w) in r.detections.iter().zip(want) {
                 assert_matches_reference(rep, g, w);
             }
@@ -110,14 +148,29 @@ fn box_fixture_hand_derived() {
     // score σ(2)·softmax([2, 0])₀; the image is the 96x64 input stretched x2, x1.5.
     let x = (sig(2.0) + 3.0) * 8.0;
     let y = 2.5 * 8.0;
-    let a = black.iter().find(|d| d.class == "vehicle" && close(d.score as f64, sig(2.0) * sig(2.0), 1e-6)).expect("A");
-    let want = [(x - 12.0) * 2.0, (y - 7.5) * 1.5, (x + 12.0) * 2.0, (y + 7.5) * 1.5];
+    let a = black
+        .iter()
+        .find(|d| d.class == "vehicle" && close(d.score as f64, sig(2.0) * sig(2.0), 1e-6))
+        .expect("A");
+    let want = [
+        (x - 12.0) * 2.0,
+        (y - 7.5) * 1.5,
+        (x + 12.0) * 2.0,
+        (y + 7.5) * 1.5,
+    ];
     for (g, w) in a.bbox.iter().zip(want) {
         assert!(close(*g, w, 1e-3), "{:?} vs {want:?}", a.bbox);
     }
     // A-dup (score σ(1)·σ(2)) is suppressed by A; A-ped (same box, other class) is kept.
-    assert!(!black.iter().any(|d| close(d.score as f64, sig(1.0) * sig(2.0), 1e-6)));
-    let ped = black.iter().find(|d| d.class == "pedestrian" && close(d.score as f64, sig(1.5) * sig(2.0), 1e-6)).expect("A-ped");
+    assert!(
+        !black
+            .iter()
+            .any(|d| close(d.score as f64, sig(1.0) * sig(2.0), 1e-6))
+    );
+    let ped = black
+        .iter()
+        .find(|d| d.class == "pedestrian" && close(d.score as f64, sig(1.5) * sig(2.0), 1e-6))
+        .expect("A-ped");
     for (g, w) in ped.bbox.iter().zip(want) {
         assert!(close(*g, w, 1e-3));
     }
@@ -125,10 +178,17 @@ fn box_fixture_hand_derived() {
     assert!(!black.iter().chain(white).any(|d| d.score < 0.25));
     assert_eq!(white.len(), black.len() + 1);
     let gated = &white[0];
-    assert!(close(gated.score as f64, sig(10.0) * (3f64.exp() / (3f64.exp() + 1.0)), 1e-5));
+    assert!(close(
+        gated.score as f64,
+        sig(10.0) * (3f64.exp() / (3f64.exp() + 1.0)),
+        1e-5
+    ));
     assert!(close(gated.bbox[0], (72.0 - 12.0) * 2.0, 1e-3));
     // The edge object is clipped to the image.
-    let edge = black.iter().find(|d| d.bbox[2] == 192.0).expect("edge object");
+    let edge = black
+        .iter()
+        .find(|d| d.bbox[2] == 192.0)
+        .expect("edge object");
     assert_eq!(edge.bbox[3], 96.0);
     // Sorted best first.
     assert!(white.windows(2).all(|w| w[0].score >= w[1].score));
@@ -138,7 +198,10 @@ fn box_fixture_hand_derived() {
 fn options_change_what_comes_out() {
     let mut det = detector("polygon");
     let imgs = images();
-    let strict = DetectOptions { score_threshold: 0.8, ..Default::default() };
+    let strict = DetectOptions {
+        score_threshold: 0.8,
+        ..Default::default()
+    };
     let (res, _) = det.detect(&imgs[..1], &strict).unwrap();
     assert!(res[0].detections.iter().all(|d| d.score >= 0.8));
     assert_eq!(res[0].detections.len(), 1);
@@ -153,17 +216,25 @@ fn options_change_what_comes_out() {
     assert_eq!(res[0].detections.len(), 1);
     let mut bad = DetectOptions::default();
     bad.score_threshold = 1.5;
-    assert_eq!(det.detect(&imgs, &bad).unwrap_err().code(), "invalid_parameter");
+    assert_eq!(
+        det.detect(&imgs, &bad).unwrap_err().code(),
+        "invalid_parameter"
+    );
 }
 
 #[test]
 fn masks_are_rle_and_polygons_of_the_same_shape() {
     for rep in REPS {
         let mut det = detector(rep);
-        let opts = DetectOptions { masks: MaskFormat::Rle, ..Default::default() };
+        let opts = DetectOptions {
+            masks: MaskFormat::Rle,
+            ..Default::default()
+        };
         let (res, _) = det.detect(&images()[1..], &opts).unwrap();
         for d in &res[0].detections {
-            let Some(Segmentation::Rle(rle)) = &d.segmentation else { panic!("{rep}: no RLE") };
+            let Some(Segmentation::Rle(rle)) = &d.segmentation else {
+                panic!("{rep}: no RLE")
+            };
             assert_eq!(rle.size, [96, 192]);
             let rle = Rle::from_coco(rle).unwrap();
             let bitmap = rle.to_bitmap();
@@ -171,15 +242,23 @@ fn masks_are_rle_and_polygons_of_the_same_shape() {
             for (i, set) in bitmap.iter().enumerate() {
                 if *set {
                     let (x, y) = ((i % 192) as f64 + 0.5, (i / 192) as f64 + 0.5);
-                    assert!(x >= d.bbox[0] && x <= d.bbox[2] && y >= d.bbox[1] && y <= d.bbox[3], "{rep}");
+                    assert!(
+                        x >= d.bbox[0] && x <= d.bbox[2] && y >= d.bbox[1] && y <= d.bbox[3],
+                        "{rep}"
+                    );
                 }
             }
             assert!(rle.area() > 50, "{rep}: area {}", rle.area());
         }
-        let opts = DetectOptions { masks: MaskFormat::Polygon, ..Default::default() };
+        let opts = DetectOptions {
+            masks: MaskFormat::Polygon,
+            ..Default::default()
+        };
         let (res, _) = det.detect(&images()[1..], &opts).unwrap();
         for d in &res[0].detections {
-            let Some(Segmentation::Polygon(p)) = &d.segmentation else { panic!("{rep}: no polygon") };
+            let Some(Segmentation::Polygon(p)) = &d.segmentation else {
+                panic!("{rep}: no polygon")
+            };
             assert_eq!(p.len(), 1);
             assert!(p[0].len() >= 8 && p[0].len() % 2 == 0);
         }
@@ -189,7 +268,10 @@ fn masks_are_rle_and_polygons_of_the_same_shape() {
 #[test]
 fn contract_violations_are_rejected_at_load_with_the_problem_named() {
     let cases = [
-        ("bad_no_metadata.onnx", "missing the 'fisheyedet' metadata property"),
+        (
+            "bad_no_metadata.onnx",
+            "missing the 'fisheyedet' metadata property",
+        ),
         ("bad_anchor_sets.onnx", "2 anchor sets for 3 strides"),
         ("bad_channels.onnx", "contract needs [N, 38, 8, 12]"),
         ("bad_fixed_batch.onnx", "fixed batch size 1"),
@@ -198,7 +280,9 @@ fn contract_violations_are_rejected_at_load_with_the_problem_named() {
         ("does_not_exist.onnx", "no such file"),
     ];
     for (file, needle) in cases {
-        let err = Model::load(fixture(file), &SessionOptions::default()).err().unwrap_or_else(|| panic!("{file} loaded"));
+        let err = Model::load(fixture(file), &SessionOptions::default())
+            .err()
+            .unwrap_or_else(|| panic!("{file} loaded"));
         assert_eq!(err.code(), "invalid_model", "{file}: {err}");
         let msg = err.to_string();
         assert!(msg.contains(needle) && msg.contains(file), "{file}: {msg}");
@@ -208,11 +292,21 @@ fn contract_violations_are_rejected_at_load_with_the_problem_named() {
 #[test]
 fn outputs_whose_runtime_shape_breaks_the_contract_fail_the_run_not_the_process() {
     // Symbolic output dims pass the load check; the real shape is caught after the run.
-    let model = Model::load(fixture("bad_runtime_shape.onnx"), &SessionOptions::default()).unwrap();
+    let model = Model::load(
+        fixture("bad_runtime_shape.onnx"),
+        &SessionOptions::default(),
+    )
+    .unwrap();
     let mut det = Detector::new(model);
-    let err = det.detect(&images(), &DetectOptions::default()).unwrap_err();
+    let err = det
+        .detect(&images(), &DetectOptions::default())
+        .unwrap_err();
     assert_eq!(err.code(), "inference_failed");
-    assert!(err.to_string().contains("has shape [2, 14, 8, 12], the contract says [2, 38, 8, 12]"), "{err}");
+    assert!(
+        err.to_string()
+            .contains("has shape [2, 14, 8, 12], the contract says [2, 38, 8, 12]"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -224,12 +318,27 @@ fn bundled_models_load_and_run() {
         ("ellipse.onnx", Representation::Ellipse),
         ("polygon24.onnx", Representation::Polygon),
     ] {
-        let model = Model::load(common::root().join("models").join(file), &SessionOptions::default()).unwrap();
+        let model = Model::load(
+            common::root().join("models").join(file),
+            &SessionOptions::default(),
+        )
+        .unwrap();
         assert_eq!(model.spec.representation, rep);
-        assert_eq!((model.spec.input.width, model.spec.input.height), (544, 288));
+        assert_eq!(
+            (model.spec.input.width, model.spec.input.height),
+            (544, 288)
+        );
         let mut det = Detector::new(model);
-        let (res, _) = det.detect(&[img.clone(), img.clone()], &DetectOptions::default()).unwrap();
-        assert_eq!(res[0], res[1], "{file}: the same image twice in a batch gives the same detections");
-        assert!(!res[0].detections.is_empty(), "{file}: the placeholder is calibrated to detect something");
+        let (res, _) = det
+            .detect(&[img.clone(), img.clone()], &DetectOptions::default())
+            .unwrap();
+        assert_eq!(
+            res[0], res[1],
+            "{file}: the same image twice in a batch gives the same detections"
+        );
+        assert!(
+            !res[0].detections.is_empty(),
+            "{file}: the placeholder is calibrated to detect something"
+        );
     }
 }

@@ -1,0 +1,164 @@
+//! The `fisheyedet` binary as a user runs it: inspect, detect (JSON, masks, drawings) and the
+//! errors a user sees for bad input or a missing ONNX Runtime.
+
+mod common;
+
+use std::process::{Command, Output};
+
+use common::fixture;
+use serde_json::Value;
+
+fn fisheyedet(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_fisheyedet"))
+        .args(args)
+        .output()
+        .expect("binary runs")
+}
+
+fn model(name: &str) -> String {
+    common::root()
+        .join("models")
+        .join(name)
+        .display()
+        .to_string()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn inspect_prints_the_metadata_and_graph_io() {
+    let o = fisheyedet(&["inspect", &model("polygon24.onnx")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(doc["metadata"]["representation"], "polygon");
+    assert_eq!(doc["metadata"]["rays"], 24);
+    assert_eq!(doc["channels_per_anchor"], 5 + 2 + 24);
+    assert_eq!(doc["inputs"][0]["name"], "images");
+    assert_eq!(
+        doc["inputs"][0]["shape"],
+        serde_json::json!([-1, 3, 288, 544])
+    );
+    assert_eq!(doc["outputs"].as_array().unwrap().len(), 3);
+}
+
+#[test]
+fn detect_prints_json_with_masks_and_draws_each_image() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("drawn.png");
+    let sample = fixture("sample_1280x966.jpg").display().to_string();
+    let white = fixture("white.png").display().to_string();
+    let o = fisheyedet(&[
+        "detect",
+        "--model",
+        &model("ellipse.onnx"),
+        &sample,
+        &white,
+        "--masks",
+        "rle",
+        "--draw",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let images = doc["images"].as_array().unwrap();
+    assert_eq!(images.len(), 2);
+    assert_eq!(images[0]["width"], 1280);
+    assert_eq!(images[0]["height"], 966);
+    let dets = images[0]["detections"].as_array().unwrap();
+    assert!(
+        !dets.is_empty(),
+        "the bundled model finds something on the sample"
+    );
+    for d in dets {
+        assert!(d["ellipse"]["a"].as_f64().unwrap() > 0.0);
+        assert_eq!(d["segmentation"]["size"], serde_json::json!([966, 1280]));
+        assert!(!d["segmentation"]["counts"].as_str().unwrap().is_empty());
+    }
+    for (i, input) in [&sample, &white].iter().enumerate() {
+        let drawn = image::open(dir.path().join(format!("drawn-{i}.png")))
+            .unwrap()
+            .to_rgb8();
+        let orig = image::open(input).unwrap().to_rgb8();
+        assert_eq!(drawn.dimensions(), orig.dimensions());
+        if !images[i]["detections"].as_array().unwrap().is_empty() {
+            assert_ne!(drawn.as_raw(), orig.as_raw(), "image {i}: nothing drawn");
+        }
+    }
+}
+
+#[test]
+fn bad_inputs_exit_non_zero_with_one_clear_line() {
+    let sample = fixture("sample_1280x966.jpg").display().to_string();
+    let cases: [(Vec<String>, &str); 6] = [
+        (
+            vec![fixture("corrupt.png").display().to_string()],
+            "corrupt.png",
+        ),
+        (
+            vec![fixture("truncated.jpg").display().to_string()],
+            "truncated.jpg",
+        ),
+        (
+            vec![fixture("not_image.txt").display().to_string()],
+            "not_image.txt",
+        ),
+        (vec![fixture("bomb.png").display().to_string()], "bomb.png"),
+        (
+            vec![sample.clone(), "/nonexistent/x.jpg".into()],
+            "/nonexistent/x.jpg",
+        ),
+        (
+            vec![sample.clone(), "--score-threshold".into(), "1.5".into()],
+            "score",
+        ),
+    ];
+    for (args, needle) in cases {
+        let mut all = vec!["detect".to_string(), "--model".into(), model("box.onnx")];
+        all.extend(args);
+        let all: Vec<&str> = all.iter().map(String::as_str).collect();
+        let o = fisheyedet(&all);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{all:?}: {err}");
+        assert!(
+            err.starts_with("error: ") && err.contains(needle),
+            "{all:?}: {err}"
+        );
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    let o = fisheyedet(&[
+        "inspect",
+        &fixture("bad_channels.onnx").display().to_string(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("bad_channels.onnx"), "{}", stderr(&o));
+}
+
+#[test]
+fn a_missing_onnx_runtime_is_one_error_line_saying_what_to_run() {
+    let o = Command::new(env!("CARGO_BIN_EXE_fisheyedet"))
+        .args(["inspect", &model("box.onnx")])
+        .env("ORT_DYLIB_PATH", "/nonexistent/libonnxruntime.so.1.31.1")
+        .output()
+        .unwrap();
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("install-ort.sh") && err.contains("/nonexistent/libonnxruntime"),
+        "{err}"
+    );
+    // A file that is not a shared library at all.
+    let o = Command::new(env!("CARGO_BIN_EXE_fisheyedet"))
+        .args(["inspect", &model("box.onnx")])
+        .env("ORT_DYLIB_PATH", fixture("not_image.txt"))
+        .output()
+        .unwrap();
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("install-ort.sh") && !err.contains("panicked"),
+        "{err}"
+    );
+}
