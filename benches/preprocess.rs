@@ -1,1 +1,51 @@
-fn main() {}
+//! Preprocessing one camera frame: decode a 1280×966 JPEG, resize to 544×288 (Pillow-style
+//! bilinear), normalise into its slot of the float batch tensor. Also each step alone.
+//!
+//! Run: `cargo bench --bench preprocess`.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use std::hint::black_box;
+
+use fisheyedet::contract::{InputSpec, ResizeMode};
+use fisheyedet::preprocess::{DEFAULT_MAX_PIXELS, Preprocessor, decode_image};
+
+fn bench(c: &mut Criterion) {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/sample_1280x966.jpg"
+    );
+    let jpeg = std::fs::read(path).expect("sample image");
+    let input = InputSpec {
+        name: "images".into(),
+        width: 544,
+        height: 288,
+        resize: ResizeMode::Stretch,
+        mean: [0.485, 0.456, 0.406],
+        std: [0.229, 0.224, 0.225],
+        pad_value: 0.0,
+    };
+    let mut pre = Preprocessor::new(&input);
+    let mut slot = vec![0.0f32; pre.slot_len()];
+    let img = decode_image(&jpeg, DEFAULT_MAX_PIXELS).expect("sample decodes");
+    let mut g = c.benchmark_group("preprocess");
+    g.bench_function("decode_resize_normalise_1280x966_jpeg", |b| {
+        b.iter(|| {
+            let img = decode_image(black_box(&jpeg), DEFAULT_MAX_PIXELS).expect("decodes");
+            pre.run(&img, &mut slot).expect("fits")
+        })
+    });
+    g.bench_function("decode_only", |b| {
+        b.iter(|| decode_image(black_box(&jpeg), DEFAULT_MAX_PIXELS).expect("decodes"))
+    });
+    g.bench_function("resize_normalise_only", |b| {
+        b.iter(|| pre.run(black_box(&img), &mut slot).expect("fits"))
+    });
+    g.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(30).warm_up_time(std::time::Duration::from_millis(500)).measurement_time(std::time::Duration::from_secs(3));
+    targets = bench
+}
+criterion_main!(benches);

@@ -6,6 +6,7 @@ use std::time::Instant;
 use image::RgbImage;
 use serde::{Deserialize, Serialize};
 
+use crate::contract::ModelSpec;
 use crate::decode::decode;
 use crate::detection::{Detection, MaskFormat, to_detection};
 use crate::error::{Error, Result};
@@ -81,7 +82,7 @@ pub struct ImageDetections {
 
 /// Decode + NMS + mapping for batch element `i` of a model run.
 pub fn postprocess(
-    model: &Model,
+    spec: &ModelSpec,
     heads: &[HeadOutput],
     i: usize,
     placement: &Placement,
@@ -90,19 +91,10 @@ pub fn postprocess(
     opts: &DetectOptions,
 ) -> Vec<Detection> {
     let views: Vec<_> = heads.iter().map(|h| h.view(i)).collect();
-    let cands = decode(&model.spec, &views, opts.score_threshold);
+    let cands = decode(spec, &views, opts.score_threshold);
     nms(cands, &opts.nms)
         .iter()
-        .map(|c| {
-            to_detection(
-                &model.spec,
-                c,
-                &placement.to_original,
-                width,
-                height,
-                opts.masks,
-            )
-        })
+        .map(|c| to_detection(spec, c, &placement.to_original, width, height, opts.masks))
         .collect()
 }
 
@@ -144,7 +136,15 @@ impl Detector {
             .map(|(i, (img, p))| ImageDetections {
                 width: img.width(),
                 height: img.height(),
-                detections: postprocess(&self.model, &heads, i, p, img.width(), img.height(), opts),
+                detections: postprocess(
+                    &self.model.spec,
+                    &heads,
+                    i,
+                    p,
+                    img.width(),
+                    img.height(),
+                    opts,
+                ),
             })
             .collect();
         let t3 = Instant::now();

@@ -9,12 +9,16 @@
 //!
 //! Every path starts with an envelope check, so disjoint shapes cost four comparisons and
 //! have IoU exactly 0.
+//!
+//! NMS only needs to know whether an IoU exceeds its threshold; [`iou_exceeds`] answers that
+//! from cheap bounds first and clips at full resolution only when the bounds straddle the
+//! threshold, so its answer is the one the exact IoU gives.
 
 use i_overlay::core::fill_rule::FillRule;
 use i_overlay::core::overlay_rule::OverlayRule;
 use i_overlay::float::single::SingleFloatOverlay;
 
-use crate::shape::{Envelope, Point, Shape, signed_area};
+use crate::shape::{ELLIPSE_VERTICES, Envelope, Point, Shape, is_simple, signed_area};
 
 /// A shape with what IoU needs computed once (NMS compares each candidate many times).
 #[derive(Debug, Clone)]
@@ -23,6 +27,45 @@ pub struct Prepared {
     pub area: f64,
     outline: Vec<Point>,
     kind: Kind,
+    /// For ellipses: coarse convex polygons with inner ⊆ outline ⊆ outer.
+    sandwich: Option<Box<Sandwich>>,
+}
+
+#[derive(Debug, Clone)]
+struct Sandwich {
+    inner: Vec<Point>,
+    outer: Vec<Point>,
+}
+
+/// Vertices of the coarse ellipse bounds: every 8th vertex of the 128-gon (inscribed, so
+/// inside it) and the circumscribed 16-gon (outside the true ellipse, so outside the 128-gon).
+const SANDWICH_STEP: usize = ELLIPSE_VERTICES / 16;
+
+fn sandwich(shape: &Shape, outline: &[Point]) -> Option<Box<Sandwich>> {
+    let Shape::Ellipse {
+        cx,
+        cy,
+        a,
+        b,
+        angle,
+    } = shape
+    else {
+        return None;
+    };
+    let n = ELLIPSE_VERTICES / SANDWICH_STEP;
+    let inner = outline.iter().step_by(SANDWICH_STEP).copied().collect();
+    // The regular n-gon circumscribing the unit circle has its vertices at radius
+    // 1 / cos(π/n), half a step off the inscribed one; the ellipse is its affine image.
+    let rho = 1.0 / (std::f64::consts::PI / n as f64).cos();
+    let (s, c) = angle.sin_cos();
+    let outer = (0..n)
+        .map(|k| {
+            let t = std::f64::consts::PI * (2 * k + 1) as f64 / n as f64;
+            let (u, v) = (a * rho * t.cos(), b * rho * t.sin());
+            [cx + u * c - v * s, cy + u * s + v * c]
+        })
+        .collect();
+    Some(Box::new(Sandwich { inner, outer }))
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -40,6 +83,7 @@ impl Prepared {
             s if s.is_convex() => Kind::Convex,
             _ => Kind::General,
         };
+        let sandwich = sandwich(shape, &outline);
         let (envelope, area) = match shape {
             Shape::Box { x1, y1, x2, y2 } => (
                 [*x1, *y1, *x2, *y2],
@@ -57,6 +101,7 @@ impl Prepared {
             area,
             outline,
             kind,
+            sandwich,
         }
     }
 
@@ -67,7 +112,9 @@ impl Prepared {
 
 fn polygon_area(outline: &[Point], kind: Kind) -> f64 {
     match kind {
-        Kind::General => union_area(outline),
+        // Polar polygons with positive radii are simple; only a self-intersecting outline
+        // needs the clipper's view of its area.
+        Kind::General if !is_simple(outline) => union_area(outline),
         _ => signed_area(outline).abs(),
     }
 }
@@ -129,6 +176,39 @@ pub fn iou(a: &Prepared, b: &Prepared) -> f64 {
     } else {
         (inter / union).clamp(0.0, 1.0)
     }
+}
+
+/// Whether iou(a, b) > `threshold`, deciding from bounds where they suffice:
+/// I ≤ min(area a, area b, envelope overlap), and for ellipses I between the intersections
+/// of their inner and outer 16-gons. IoU = I / (A + B − I) grows with I, so a bound on I is
+/// a bound on IoU.
+pub fn iou_exceeds(a: &Prepared, b: &Prepared, threshold: f64) -> bool {
+    if !envelopes_overlap(&a.envelope, &b.envelope) {
+        return false;
+    }
+    let iou_of = |i: f64| {
+        let union = a.area + b.area - i;
+        if i <= 0.0 || union <= 0.0 {
+            0.0
+        } else {
+            (i / union).clamp(0.0, 1.0)
+        }
+    };
+    let (ea, eb) = (&a.envelope, &b.envelope);
+    let env_overlap = (ea[2].min(eb[2]) - ea[0].max(eb[0])) * (ea[3].min(eb[3]) - ea[1].max(eb[1]));
+    let upper = a.area.min(b.area).min(env_overlap);
+    if iou_of(upper) <= threshold {
+        return false;
+    }
+    if let (Some(sa), Some(sb)) = (&a.sandwich, &b.sandwich) {
+        if iou_of(convex_clip_area(&sa.inner, &sb.inner)) > threshold {
+            return true;
+        }
+        if iou_of(convex_clip_area(&sa.outer, &sb.outer).min(upper)) <= threshold {
+            return false;
+        }
+    }
+    iou(a, b) > threshold
 }
 
 /// IoU of two shapes (prepares both; use [`Prepared`] when comparing one shape many times).
@@ -260,6 +340,51 @@ mod tests {
         let c = Shape::Polygon(polar_polygon(3.0, 1.0, r.iter().copied()));
         let v = shape_iou(&a, &c);
         assert!(v > 0.0 && v < 1.0);
+    }
+
+    #[test]
+    fn iou_exceeds_decides_as_the_exact_iou_does() {
+        // Pairs near each other of every kind, at thresholds across the range: the bounds
+        // must never change a decision.
+        let mut seed = 0x1234_5678_9abc_def1u64;
+        let mut u = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut decided = 0;
+        for i in 0..4000 {
+            let mut make = |u: &mut dyn FnMut() -> f64| {
+                let (cx, cy) = (20.0 * u(), 20.0 * u());
+                let (w, h, t) = (5.0 + 30.0 * u(), 5.0 + 30.0 * u(), 6.3 * u());
+                match i % 4 {
+                    0 => bx(cx - w / 2.0, cy - h / 2.0, cx + w / 2.0, cy + h / 2.0),
+                    1 => Shape::Quad(rotated_rect_corners(cx, cy, w, h, t)),
+                    2 => Shape::Ellipse { cx, cy, a: w / 2.0, b: h / 2.0, angle: t },
+                    _ => Shape::Polygon(polar_polygon(cx, cy, (0..24).map(|_| w * (0.3 + 0.7 * u())).collect::<Vec<_>>().into_iter())),
+                }
+            };
+            let (a, b) = (Prepared::new(&make(&mut u)), Prepared::new(&make(&mut u)));
+            let v = iou(&a, &b);
+            for thr in [0.0, 0.1, 0.3, 0.5, 0.7, 0.9] {
+                assert_eq!(iou_exceeds(&a, &b, thr), v > thr, "case {i}: iou {v}, threshold {thr}");
+                decided += 1;
+            }
+        }
+        assert_eq!(decided, 24_000);
+    }
+
+    #[test]
+    fn simple_and_self_intersecting_polygons() {
+        use crate::shape::is_simple;
+        let star: Vec<f64> = (0..24).map(|k| if k % 2 == 0 { 10.0 } else { 4.0 }).collect();
+        assert!(is_simple(&polar_polygon(0.0, 0.0, star.into_iter())));
+        let bowtie = [[0.0, 0.0], [2.0, 2.0], [2.0, 0.0], [0.0, 2.0]];
+        assert!(!is_simple(&bowtie));
+        // The clipper's non-zero area of a bowtie is its two triangles (shoelace would say 0).
+        let p = Prepared::new(&Shape::Polygon(bowtie.to_vec()));
+        assert!((p.area - 2.0).abs() < 1e-12, "{}", p.area);
     }
 
     #[test]

@@ -108,20 +108,51 @@ pub fn rasterize(outline: &[Point], width: u32, height: u32) -> Rle {
     let x_first = ((env[0] - 0.5).ceil() as i64).clamp(0, w);
     let x_end = ((env[2] - 0.5).ceil() as i64).clamp(0, w);
     push(false, (x_first * h) as u64, &mut counts);
-    let mut ys: Vec<f64> = Vec::with_capacity(8);
+    // Edges that cross some column centre, by the first column they cross. Edge (p, q) crosses
+    // the centre xc of column x when min(p.x, q.x) ≤ xc < max(p.x, q.x) (half-open, so a
+    // vertex on the scan line counts once), i.e. for x in ceil(min − 0.5) .. ceil(max − 0.5).
+    // Walking columns with an active-edge list makes the cost the number of crossings, not
+    // columns × edges (a 128-vertex ellipse).
+    struct Edge {
+        x0: f64,
+        y0: f64,
+        slope: f64,
+        last_col: i64,
+    }
     let n = outline.len();
+    let mut edges: Vec<(i64, Edge)> = Vec::with_capacity(n);
+    for i in 0..n {
+        let (p, q) = (outline[i], outline[(i + 1) % n]);
+        if p[0] == q[0] {
+            continue;
+        }
+        let (lo, hi) = if p[0] < q[0] { (p, q) } else { (q, p) };
+        let first = ((lo[0] - 0.5).ceil() as i64).max(x_first);
+        let end = ((hi[0] - 0.5).ceil() as i64).min(x_end);
+        if first < end {
+            edges.push((
+                first,
+                Edge {
+                    x0: lo[0],
+                    y0: lo[1],
+                    slope: (hi[1] - lo[1]) / (hi[0] - lo[0]),
+                    last_col: end - 1,
+                },
+            ));
+        }
+    }
+    edges.sort_unstable_by_key(|e| e.0);
+    let mut pending = edges.into_iter().peekable();
+    let mut active: Vec<Edge> = Vec::new();
+    let mut ys: Vec<f64> = Vec::with_capacity(8);
     for x in x_first..x_end {
         let xc = x as f64 + 0.5;
-        ys.clear();
-        for i in 0..n {
-            let p = outline[i];
-            let q = outline[(i + 1) % n];
-            // Half-open in x so a vertex on the scan line is counted once.
-            if (p[0] <= xc) != (q[0] <= xc) {
-                let t = (xc - p[0]) / (q[0] - p[0]);
-                ys.push(p[1] + t * (q[1] - p[1]));
-            }
+        active.retain(|e| e.last_col >= x);
+        while let Some((_, e)) = pending.next_if(|(first, _)| *first <= x) {
+            active.push(e);
         }
+        ys.clear();
+        ys.extend(active.iter().map(|e| e.y0 + (xc - e.x0) * e.slope));
         ys.sort_unstable_by(f64::total_cmp);
         let mut y_pos: i64 = 0;
         for pair in ys.chunks_exact(2) {

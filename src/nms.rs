@@ -5,7 +5,7 @@
 //! makes the usual case (far-apart objects) four comparisons.
 
 use crate::decode::Candidate;
-use crate::iou::{Prepared, iou};
+use crate::iou::{Prepared, iou_exceeds};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NmsOptions {
@@ -48,7 +48,7 @@ pub fn nms(mut candidates: Vec<Candidate>, opts: &NmsOptions) -> Vec<Candidate> 
         let p = Prepared::new(&c.shape);
         let suppressed = kept
             .iter()
-            .any(|(j, q)| candidates[*j].class_id == c.class_id && iou(&p, q) > opts.iou_threshold);
+            .any(|(j, q)| candidates[*j].class_id == c.class_id && iou_exceeds(&p, q, opts.iou_threshold));
         if !suppressed {
             kept.push((i, p));
             keep[i] = true;

@@ -97,6 +97,43 @@ pub fn wrap_angle(a: f64) -> f64 {
     x
 }
 
+/// Whether a closed polygon is simple: no two non-adjacent edges touch. O(n²), which for
+/// the 4–64 vertices of a detection is cheaper than any sweep.
+pub fn is_simple(pts: &[Point]) -> bool {
+    let n = pts.len();
+    if n < 3 {
+        return false;
+    }
+    let orient = |a: Point, b: Point, c: Point| {
+        let v = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
+        if v > 0.0 {
+            1
+        } else if v < 0.0 {
+            -1
+        } else {
+            0
+        }
+    };
+    for i in 0..n {
+        let (p1, p2) = (pts[i], pts[(i + 1) % n]);
+        for j in i + 1..n {
+            // Adjacent edges share a vertex; that is not a crossing.
+            if j == i + 1 || (i == 0 && j == n - 1) {
+                continue;
+            }
+            let (q1, q2) = (pts[j], pts[(j + 1) % n]);
+            let (d1, d2) = (orient(q1, q2, p1), orient(q1, q2, p2));
+            let (d3, d4) = (orient(p1, p2, q1), orient(p1, p2, q2));
+            // Proper crossings, and any touching or collinear contact, count as not simple
+            // (the general clipper then decides the area).
+            if d1 * d2 <= 0 && d3 * d4 <= 0 {
+                return false;
+            }
+        }
+    }
+    true
+}
+
 /// Shoelace area, positive for the orientation used here.
 pub fn signed_area(pts: &[Point]) -> f64 {
     let n = pts.len();
