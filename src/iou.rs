@@ -361,14 +361,31 @@ mod tests {
                 match i % 4 {
                     0 => bx(cx - w / 2.0, cy - h / 2.0, cx + w / 2.0, cy + h / 2.0),
                     1 => Shape::Quad(rotated_rect_corners(cx, cy, w, h, t)),
-                    2 => Shape::Ellipse { cx, cy, a: w / 2.0, b: h / 2.0, angle: t },
-                    _ => Shape::Polygon(polar_polygon(cx, cy, (0..24).map(|_| w * (0.3 + 0.7 * u())).collect::<Vec<_>>().into_iter())),
+                    2 => Shape::Ellipse {
+                        cx,
+                        cy,
+                        a: w / 2.0,
+                        b: h / 2.0,
+                        angle: t,
+                    },
+                    _ => Shape::Polygon(polar_polygon(
+                        cx,
+                        cy,
+                        (0..24)
+                            .map(|_| w * (0.3 + 0.7 * u()))
+                            .collect::<Vec<_>>()
+                            .into_iter(),
+                    )),
                 }
             };
             let (a, b) = (Prepared::new(&make(&mut u)), Prepared::new(&make(&mut u)));
             let v = iou(&a, &b);
             for thr in [0.0, 0.1, 0.3, 0.5, 0.7, 0.9] {
-                assert_eq!(iou_exceeds(&a, &b, thr), v > thr, "case {i}: iou {v}, threshold {thr}");
+                assert_eq!(
+                    iou_exceeds(&a, &b, thr),
+                    v > thr,
+                    "case {i}: iou {v}, threshold {thr}"
+                );
                 decided += 1;
             }
         }
@@ -378,10 +395,32 @@ mod tests {
     #[test]
     fn simple_and_self_intersecting_polygons() {
         use crate::shape::is_simple;
-        let star: Vec<f64> = (0..24).map(|k| if k % 2 == 0 { 10.0 } else { 4.0 }).collect();
+        let star: Vec<f64> = (0..24)
+            .map(|k| if k % 2 == 0 { 10.0 } else { 4.0 })
+            .collect();
         assert!(is_simple(&polar_polygon(0.0, 0.0, star.into_iter())));
         let bowtie = [[0.0, 0.0], [2.0, 2.0], [2.0, 0.0], [0.0, 2.0]];
         assert!(!is_simple(&bowtie));
+        // A pentagram winds twice around its mean, every step turning the same way: not simple.
+        let twice: Vec<[f64; 2]> = (0..5)
+            .map(|k| {
+                let t = 4.0 * std::f64::consts::PI * k as f64 / 5.0;
+                [10.0 * t.cos(), 10.0 * t.sin()]
+            })
+            .collect();
+        assert!(!is_simple(&twice));
+        // Simple but not star-shaped about its mean (a thin spiral-ish hook): the slow path.
+        let hook = [
+            [0.0, 0.0],
+            [10.0, 0.0],
+            [10.0, 10.0],
+            [1.0, 10.0],
+            [1.0, 9.0],
+            [9.0, 9.0],
+            [9.0, 1.0],
+            [0.0, 1.0],
+        ];
+        assert!(is_simple(&hook));
         // The clipper's non-zero area of a bowtie is its two triangles (shoelace would say 0).
         let p = Prepared::new(&Shape::Polygon(bowtie.to_vec()));
         assert!((p.area - 2.0).abs() < 1e-12, "{}", p.area);

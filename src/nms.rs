@@ -46,9 +46,9 @@ pub fn nms(mut candidates: Vec<Candidate>, opts: &NmsOptions) -> Vec<Candidate> 
             break;
         }
         let p = Prepared::new(&c.shape);
-        let suppressed = kept
-            .iter()
-            .any(|(j, q)| candidates[*j].class_id == c.class_id && iou_exceeds(&p, q, opts.iou_threshold));
+        let suppressed = kept.iter().any(|(j, q)| {
+            candidates[*j].class_id == c.class_id && iou_exceeds(&p, q, opts.iou_threshold)
+        });
         if !suppressed {
             kept.push((i, p));
             keep[i] = true;

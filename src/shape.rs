@@ -104,6 +104,30 @@ pub fn is_simple(pts: &[Point]) -> bool {
     if n < 3 {
         return false;
     }
+    // Fast path, O(n): star-shaped about the vertex mean (a polar polygon is, about its centre,
+    // and nearly always about its mean). Every step turns positively around c and the
+    // outline winds around c exactly once ⇒ the fan triangles tile it ⇒ simple.
+    let c = [
+        pts.iter().map(|p| p[0]).sum::<f64>() / n as f64,
+        pts.iter().map(|p| p[1]).sum::<f64>() / n as f64,
+    ];
+    let mut turns_positively = true;
+    let mut windings = 0;
+    for i in 0..n {
+        let (a, b) = (pts[i], pts[(i + 1) % n]);
+        let (ax, ay, bx, by) = (a[0] - c[0], a[1] - c[1], b[0] - c[0], b[1] - c[1]);
+        if ax * by - ay * bx <= 0.0 {
+            turns_positively = false;
+            break;
+        }
+        // A positive step from y < 0 to y ≥ 0 crosses the half-line x > 0 once.
+        if ay < 0.0 && by >= 0.0 {
+            windings += 1;
+        }
+    }
+    if turns_positively && windings == 1 {
+        return true;
+    }
     let orient = |a: Point, b: Point, c: Point| {
         let v = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
         if v > 0.0 {
