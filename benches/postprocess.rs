@@ -2,18 +2,23 @@
 //! two classes, for each representation (polygon with 24 rays), from the raw head tensors to
 //! JSON-ready detections in a 1280×966 camera image (optionally with COCO RLE masks).
 //!
-//! - `realistic`: 10 objects, each found by 5–6 neighbouring cells/anchors (57 candidates
-//!   pass score 0.25), as a trained detector's head looks; targets ≤ 0.3 ms without masks and
-//!   ≤ 1 ms with RLE masks per frame on one core.
+//! - `realistic`: 10 objects, each predicted by 6 neighbouring cells/anchors with nearly the
+//!   same shape (60 candidates pass score 0.25; NMS at IoU 0.7 keeps 22–30: a neighbour
+//!   cell cannot put the centre outside itself, so its copy is shifted), as a trained
+//!   detector's head looks; targets ≤ 0.3 ms without masks and ≤ 1 ms with RLE masks per
+//!   frame on one core.
 //! - `worst`: every one of the 9639 cells × anchors passes the threshold, with shapes spread
 //!   over the image; NMS stops at 300 kept.
 //!
 //! Run: `cargo bench --bench postprocess` (single-threaded: postprocessing never spawns).
 
+#![allow(clippy::unwrap_used)] // test code: a panic is a failed test
+
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 
 use fisheyedet::contract::ModelSpec;
+use fisheyedet::decode::decode;
 use fisheyedet::detection::MaskFormat;
 use fisheyedet::detector::{DetectOptions, postprocess};
 use fisheyedet::model::HeadOutput;
@@ -74,31 +79,67 @@ fn heads(
         .collect()
 }
 
-/// 10 objects on the stride-16 head, each seen by its cell, two neighbours and all anchors of
-/// its cell (5–6 candidates each): 57 candidates in all.
+/// What a trained head looks like: 10 objects (20–110 px, input pixels) on the stride-16 head,
+/// each predicted by 6 (cell, anchor) slots — all three anchors of its cell and anchor 1 of
+/// three neighbouring cells — with nearly the same shape (centre offsets clamped to the
+/// cell, sizes, angle and radii within a few percent): 60 candidates.
 fn realistic(spec: &ModelSpec) -> Vec<HeadOutput> {
-    let objects: [(usize, usize); 10] = [
-        (3, 4),
-        (3, 12),
-        (5, 20),
-        (8, 28),
-        (10, 6),
-        (12, 15),
-        (14, 24),
-        (6, 30),
-        (15, 2),
-        (9, 11),
-    ];
-    heads(spec, move |h, a, y, x, rng| {
-        if h != 1 {
-            return None;
+    let mut heads = heads(spec, |_, _, _, _, _| None);
+    let cpa = spec.channels_per_anchor();
+    let nc = spec.num_classes();
+    let (gh, gw) = spec.head_size(1);
+    let plane = gh * gw;
+    let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
+    let logit = |p: f32| (p / (1.0 - p)).ln();
+    let head = &mut heads[1].data;
+    for i in 0..10 {
+        let (cx, cy) = (
+            40.0 + 50.0 * i as f32 + 10.0 * rng.f(),
+            50.0 + 190.0 * rng.f(),
+        );
+        let size = 20.0 + 90.0 * rng.f();
+        let (w, h) = (size * (0.6 + 0.8 * rng.f()), size);
+        let angle = 0.8 * (rng.f() - 0.5);
+        let phase = 6.3 * rng.f();
+        let (gx, gy) = ((cx / 16.0) as usize, (cy / 16.0) as usize);
+        let slots = [
+            (gx, gy, 0),
+            (gx, gy, 1),
+            (gx, gy, 2),
+            (gx + 1, gy, 1),
+            (gx.saturating_sub(1), gy, 1),
+            (gx, gy + 1, 1),
+        ];
+        for (x, y, a) in slots {
+            let (x, y) = (x.min(gw - 1), y.min(gh - 1));
+            let anchor = spec.anchors[1][a];
+            let base = a * cpa * plane + y * gw + x;
+            let mut set = |c: usize, v: f32| head[base + c * plane] = v;
+            let jitter = |rng: &mut Rng| 1.0 + 0.06 * (rng.f() - 0.5);
+            set(0, logit((cx / 16.0 - x as f32).clamp(0.05, 0.95)));
+            set(1, logit((cy / 16.0 - y as f32).clamp(0.05, 0.95)));
+            set(2, (w * jitter(&mut rng) / anchor[0]).ln());
+            set(3, (h * jitter(&mut rng) / anchor[1]).ln());
+            set(4, 1.5 + 2.0 * rng.f());
+            set(5 + (i % 2), 2.0);
+            set(5 + (1 - i % 2), -1.0);
+            match spec.representation {
+                fisheyedet::contract::Representation::Polygon => {
+                    let unit = (anchor[0] * anchor[1]).sqrt() / 2.0;
+                    let rays = spec.rays as usize;
+                    for k in 0..rays {
+                        let t = std::f32::consts::TAU * k as f32 / rays as f32;
+                        let r =
+                            size / 2.0 * (0.75 + 0.25 * (3.0 * t + phase).sin()) * jitter(&mut rng);
+                        set(5 + nc + k, (r / unit).ln());
+                    }
+                }
+                fisheyedet::contract::Representation::Box => {}
+                _ => set(5 + nc, (angle + 0.02 * (rng.f() - 0.5)).atanh()),
+            }
         }
-        objects.iter().enumerate().find_map(|(i, &(oy, ox))| {
-            let own = y == oy && x == ox;
-            let side = a == 1 && y == oy && (x == ox + 1 || (i % 3 != 0 && x + 1 == ox));
-            (own || side).then(|| 1.5 + 2.0 * rng.f())
-        })
-    })
+    }
+    heads
 }
 
 fn worst(spec: &ModelSpec) -> Vec<HeadOutput> {
@@ -131,7 +172,9 @@ fn bench(c: &mut Criterion) {
                         "no_masks"
                     }
                 );
-                eprintln!("{name}: {n} detections");
+                let views: Vec<_> = heads.iter().map(|h| h.view(0)).collect();
+                let cands = decode(&spec, &views, opts.score_threshold).len();
+                eprintln!("{name}: {cands} candidates, {n} detections");
                 if *case == "worst" && rep != "polygon" && masks == MaskFormat::Rle {
                     continue; // keep the run short: the polygon worst case is the one asked for
                 }

@@ -3,6 +3,8 @@
 //!
 //! Run: `cargo bench --bench preprocess`.
 
+#![allow(clippy::unwrap_used)] // test code: a panic is a failed test
+
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 

@@ -68,8 +68,8 @@ pub fn decode(spec: &ModelSpec, heads: &[HeadView<'_>], score_threshold: f32) ->
             let ch = |c: usize, idx: usize| view.data[base + c * plane + idx];
             let obj_plane = &view.data[base + 4 * plane..base + 5 * plane];
             for (idx, &to) in obj_plane.iter().enumerate() {
-                // `!(>=)` also skips NaN.
-                if !(to >= obj_min) {
+                // Also skips NaN (a NaN is not >= anything).
+                if to.partial_cmp(&obj_min).is_none_or(|o| o.is_lt()) {
                     continue;
                 }
                 let (best, best_logit) =
@@ -81,7 +81,10 @@ pub fn decode(spec: &ModelSpec, heads: &[HeadView<'_>], score_threshold: f32) ->
                         );
                 let denom: f32 = (0..nc).map(|c| (ch(5 + c, idx) - best_logit).exp()).sum();
                 let score = sigmoid(to) / denom;
-                if !(score >= score_threshold) {
+                if score
+                    .partial_cmp(&score_threshold)
+                    .is_none_or(|o| o.is_lt())
+                {
                     continue;
                 }
                 let (gy, gx) = (idx / view.width, idx % view.width);

@@ -355,7 +355,7 @@ mod tests {
         };
         let mut decided = 0;
         for i in 0..4000 {
-            let mut make = |u: &mut dyn FnMut() -> f64| {
+            let make = |u: &mut dyn FnMut() -> f64| {
                 let (cx, cy) = (20.0 * u(), 20.0 * u());
                 let (w, h, t) = (5.0 + 30.0 * u(), 5.0 + 30.0 * u(), 6.3 * u());
                 match i % 4 {

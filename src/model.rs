@@ -10,16 +10,10 @@ use crate::contract::{METADATA_KEY, ModelSpec};
 use crate::error::{Error, Result};
 
 /// Session settings.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct SessionOptions {
     /// ONNX Runtime intra-op threads (0 = ONNX Runtime's default: one per core).
     pub intra_threads: usize,
-}
-
-impl Default for SessionOptions {
-    fn default() -> Self {
-        SessionOptions { intra_threads: 0 }
-    }
 }
 
 /// One graph input or output as the graph declares it (−1 = dynamic).

@@ -1,6 +1,8 @@
 //! The `fisheyedet` binary as a user runs it: inspect, detect (JSON, masks, drawings) and the
 //! errors a user sees for bad input or a missing ONNX Runtime.
 
+#![allow(clippy::unwrap_used)] // test code: a panic is a failed test
+
 mod common;
 
 use std::process::{Command, Output};

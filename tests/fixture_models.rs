@@ -2,6 +2,8 @@
 //! detections derived by hand and with the independent Python reference decoder
 //! (tests/fixtures/make_fixtures.py, shapely NMS).
 
+#![allow(clippy::unwrap_used)] // test code: a panic is a failed test
+
 mod common;
 
 use common::{fixture, read};
@@ -214,8 +216,10 @@ fn options_change_what_comes_out() {
     one.nms.max_detections = 1;
     let (res, _) = det.detect(&imgs[..1], &one).unwrap();
     assert_eq!(res[0].detections.len(), 1);
-    let mut bad = DetectOptions::default();
-    bad.score_threshold = 1.5;
+    let bad = DetectOptions {
+        score_threshold: 1.5,
+        ..DetectOptions::default()
+    };
     assert_eq!(
         det.detect(&imgs, &bad).unwrap_err().code(),
         "invalid_parameter"

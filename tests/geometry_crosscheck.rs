@@ -1,6 +1,8 @@
 //! Areas and IoU of every representation against shapely (tests/crosscheck/geometry.py), on
 //! randomised shapes built from their parameters on both sides independently.
 
+#![allow(clippy::unwrap_used)] // test code: a panic is a failed test
+
 mod common;
 
 use common::Rng;

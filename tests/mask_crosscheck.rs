@@ -2,6 +2,8 @@
 //! decodes with pycocotools to exactly the pixels whose centres shapely finds inside the
 //! outline, its area matches, and pycocotools re-encodes that mask to the same bytes.
 
+#![allow(clippy::unwrap_used)] // test code: a panic is a failed test
+
 mod common;
 
 use common::Rng;

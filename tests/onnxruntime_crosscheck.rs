@@ -3,6 +3,8 @@
 //! graph against Python `onnxruntime` on the same input, and the resize + normalise step
 //! against Pillow's BILINEAR resize and numpy.
 
+#![allow(clippy::unwrap_used)] // test code: a panic is a failed test
+
 mod common;
 
 use std::path::Path;

@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# The test command (README): installs what the tests need, then runs them all.
+#   - ONNX Runtime 1.31.1 (scripts/install-ort.sh, pinned wheel + sha256) into .ort/
+#   - the independent Python checkers (scripts/setup-python.sh) into .venv/
+#   - cargo test: unit tests, the fixture graphs through real ONNX Runtime, the CLI, and the
+#     cross-checks against shapely, pycocotools, Python onnxruntime and Pillow.
+# Extra arguments go to `cargo test` (e.g. ./scripts/test.sh --test cli).
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+./scripts/install-ort.sh
+./scripts/setup-python.sh
+cargo test --locked "$@"
