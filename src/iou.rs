@@ -27,8 +27,8 @@ pub struct Prepared {
     pub area: f64,
     outline: Vec<Point>,
     kind: Kind,
-    /// For ellipses: coarse convex polygons with inner ⊆ outline ⊆ outer.
-    sandwich: Option<Box<Sandwich>>,
+    /// For ellipses, coarse to fine: convex polygons with inner ⊆ outline ⊆ outer.
+    sandwich: Vec<Sandwich>,
 }
 
 #[derive(Debug, Clone)]
@@ -37,41 +37,43 @@ struct Sandwich {
     outer: Vec<Point>,
 }
 
-/// Vertices of the coarse ellipse bounds: every 8th vertex of the 128-gon (inscribed, so
-/// inside it) and the circumscribed 16-gon (outside the true ellipse, so outside the 128-gon).
-const SANDWICH_STEP: usize = ELLIPSE_VERTICES / 16;
+/// Vertex counts of the ellipse bounds tried before the full 128-gon.
+const SANDWICH_LEVELS: [usize; 2] = [16, 64];
 
-fn sandwich(shape: &Shape, outline: &[Point]) -> Option<Box<Sandwich>> {
-    let Shape::Ellipse {
-        cx,
-        cy,
-        a,
-        b,
-        angle,
-    } = shape
-    else {
-        return None;
+/// The n-gon bounds of an ellipse from its 128-gon outline (vertex k at parameter angle
+/// 2πk/128), without trigonometry: the inscribed n-gon is every (128/n)-th vertex; the
+/// circumscribed one is the inscribed n-gon turned half a step (the vertices in between)
+/// scaled by 1/cos(π/n) about the centre, the affine image of the regular n-gon around the
+/// unit circle. So inner ⊆ 128-gon ⊆ ellipse ⊆ outer.
+fn sandwich(shape: &Shape, outline: &[Point]) -> Vec<Sandwich> {
+    let Shape::Ellipse { cx, cy, .. } = shape else {
+        return Vec::new();
     };
-    let n = ELLIPSE_VERTICES / SANDWICH_STEP;
-    let inner = outline.iter().step_by(SANDWICH_STEP).copied().collect();
-    // The regular n-gon circumscribing the unit circle has its vertices at radius
-    // 1 / cos(π/n), half a step off the inscribed one; the ellipse is its affine image.
-    let rho = 1.0 / (std::f64::consts::PI / n as f64).cos();
-    let (s, c) = angle.sin_cos();
-    let outer = (0..n)
-        .map(|k| {
-            let t = std::f64::consts::PI * (2 * k + 1) as f64 / n as f64;
-            let (u, v) = (a * rho * t.cos(), b * rho * t.sin());
-            [cx + u * c - v * s, cy + u * s + v * c]
+    SANDWICH_LEVELS
+        .iter()
+        .map(|&n| {
+            let step = ELLIPSE_VERTICES / n;
+            let rho = 1.0 / (std::f64::consts::PI / n as f64).cos();
+            Sandwich {
+                inner: outline.iter().step_by(step).copied().collect(),
+                outer: outline
+                    .iter()
+                    .skip(step / 2)
+                    .step_by(step)
+                    .map(|p| [cx + rho * (p[0] - cx), cy + rho * (p[1] - cy)])
+                    .collect(),
+            }
         })
-        .collect();
-    Some(Box::new(Sandwich { inner, outer }))
+        .collect()
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Kind {
     Box,
     Convex,
+    /// Simple, positively oriented, not convex (a polar polygon).
+    Simple,
+    /// Self-intersecting or negatively oriented: only the general clipper handles it.
     General,
 }
 
@@ -81,6 +83,7 @@ impl Prepared {
         let kind = match shape {
             Shape::Box { .. } => Kind::Box,
             s if s.is_convex() => Kind::Convex,
+            _ if is_simple(&outline) && signed_area(&outline) > 0.0 => Kind::Simple,
             _ => Kind::General,
         };
         let sandwich = sandwich(shape, &outline);
@@ -112,9 +115,8 @@ impl Prepared {
 
 fn polygon_area(outline: &[Point], kind: Kind) -> f64 {
     match kind {
-        // Polar polygons with positive radii are simple; only a self-intersecting outline
-        // needs the clipper's view of its area.
-        Kind::General if !is_simple(outline) => union_area(outline),
+        // Only a self-intersecting outline needs the clipper's view of its area.
+        Kind::General => union_area(outline),
         _ => signed_area(outline).abs(),
     }
 }
@@ -154,14 +156,20 @@ pub fn intersection_area(a: &Prepared, b: &Prepared) -> f64 {
             let h = a.envelope[3].min(b.envelope[3]) - a.envelope[1].max(b.envelope[1]);
             w.max(0.0) * h.max(0.0)
         }
-        (Kind::General, _) | (_, Kind::General) => {
-            let shapes = a
-                .outline
-                .overlay(&b.outline, OverlayRule::Intersect, FillRule::NonZero);
-            shapes_area(&shapes)
+        (Kind::General, _) | (_, Kind::General) => general_intersection_area(a, b),
+        (Kind::Simple, _) | (_, Kind::Simple) => {
+            crate::clip::intersection_area(&a.outline, &b.outline)
+                .unwrap_or_else(|| general_intersection_area(a, b))
         }
         _ => convex_clip_area(&a.outline, &b.outline),
     }
+}
+
+fn general_intersection_area(a: &Prepared, b: &Prepared) -> f64 {
+    let shapes = a
+        .outline
+        .overlay(&b.outline, OverlayRule::Intersect, FillRule::NonZero);
+    shapes_area(&shapes)
 }
 
 /// IoU in [0, 1]; 0 for disjoint or empty shapes.
@@ -180,7 +188,7 @@ pub fn iou(a: &Prepared, b: &Prepared) -> f64 {
 
 /// Whether iou(a, b) > `threshold`, deciding from bounds where they suffice:
 /// I ≤ min(area a, area b, envelope overlap), and for ellipses I between the intersections
-/// of their inner and outer 16-gons. IoU = I / (A + B − I) grows with I, so a bound on I is
+/// of their inner and outer 16-gons, then 64-gons. IoU = I / (A + B − I) grows with I, so a bound on I is
 /// a bound on IoU.
 pub fn iou_exceeds(a: &Prepared, b: &Prepared, threshold: f64) -> bool {
     if !envelopes_overlap(&a.envelope, &b.envelope) {
@@ -200,7 +208,7 @@ pub fn iou_exceeds(a: &Prepared, b: &Prepared, threshold: f64) -> bool {
     if iou_of(upper) <= threshold {
         return false;
     }
-    if let (Some(sa), Some(sb)) = (&a.sandwich, &b.sandwich) {
+    for (sa, sb) in a.sandwich.iter().zip(&b.sandwich) {
         if iou_of(convex_clip_area(&sa.inner, &sb.inner)) > threshold {
             return true;
         }
@@ -308,6 +316,44 @@ mod tests {
             ..Prepared::new(&pb)
         };
         assert!((iou(&ga, &gb) - want).abs() < 1e-9);
+        // And the boundary-integral path.
+        let sa = Prepared {
+            kind: Kind::Simple,
+            ..Prepared::new(&pa)
+        };
+        let sb = Prepared {
+            kind: Kind::Simple,
+            ..Prepared::new(&pb)
+        };
+        assert!((iou(&sa, &sb) - want).abs() < 1e-9);
+    }
+
+    #[test]
+    fn boundary_integral_agrees_with_the_general_clipper_on_stars() {
+        let mut seed = 0x0dd_ba11_u64;
+        let mut u = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for i in 0..500 {
+            let star = |u: &mut dyn FnMut() -> f64| {
+                let (cx, cy, base) = (10.0 * u(), 10.0 * u(), 5.0 + 20.0 * u());
+                let r: Vec<f64> = (0..24).map(|_| base * (0.3 + 0.7 * u())).collect();
+                Prepared::new(&Shape::Polygon(polar_polygon(cx, cy, r.into_iter())))
+            };
+            let (a, b) = (star(&mut u), star(&mut u));
+            assert_eq!(a.kind, Kind::Simple);
+            let fast = crate::clip::intersection_area(&a.outline, &b.outline).unwrap();
+            let general = general_intersection_area(&a, &b);
+            // i_overlay snaps to an integer grid, so it is the less precise of the two (the
+            // shapely cross-check holds this path to 2e-10 and the tests to 1e-6).
+            assert!(
+                (fast - general).abs() <= 1e-7 * general.max(1.0),
+                "case {i}: {fast} vs {general}"
+            );
+        }
     }
 
     #[test]

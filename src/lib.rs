@@ -6,6 +6,7 @@
 //! [`detection`] (original-image coordinates, [`mask`]s) → JSON. [`detector`] strings them
 //! together; [`contract`] is the model contract; [`runtime`] finds ONNX Runtime.
 
+pub mod clip;
 pub mod contract;
 pub mod decode;
 pub mod detection;

@@ -15,6 +15,18 @@ pub const ELLIPSE_VERTICES: usize = 128;
 
 pub type Point = [f64; 2];
 
+/// (cos, sin) of 2πk/N for the ellipse polygonisation, computed once: NMS polygonises every
+/// ellipse candidate, and 128 `sin_cos` calls each were a quarter of its time.
+fn unit_circle() -> &'static [[f64; 2]; ELLIPSE_VERTICES] {
+    static TABLE: std::sync::OnceLock<[[f64; 2]; ELLIPSE_VERTICES]> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        std::array::from_fn(|k| {
+            let (s, c) = (2.0 * PI * k as f64 / ELLIPSE_VERTICES as f64).sin_cos();
+            [c, s]
+        })
+    })
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub enum Shape {
     /// Axis-aligned box.
@@ -232,9 +244,9 @@ impl Shape {
                 angle,
             } => {
                 let (s, c) = angle.sin_cos();
-                (0..ELLIPSE_VERTICES)
-                    .map(|k| {
-                        let (st, ct) = (2.0 * PI * k as f64 / ELLIPSE_VERTICES as f64).sin_cos();
+                unit_circle()
+                    .iter()
+                    .map(|&[ct, st]| {
                         let (u, v) = (a * ct, b * st);
                         [cx + u * c - v * s, cy + u * s + v * c]
                     })
