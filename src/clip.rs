@@ -40,7 +40,7 @@ fn boxes_touch(a: &Envelope, b: &Envelope) -> bool {
 /// (`None`) when it touches a vertex or an edge exactly.
 fn inside(p: Point, poly: &[Point], far_x: f64) -> Option<bool> {
     'slope: for slope in [
-        0.318_309_886_183_790_7,
+        0.377_964_473_009_227_2, // 1/√7
         -0.577_215_664_901_532_9,
         0.141_421_356_237_309_5,
     ] {
