@@ -9,7 +9,18 @@ use crate::mask::{CocoRle, rasterize};
 use crate::shape::{Shape, Transform, signed_area};
 
 /// How (and whether) to attach an instance mask to each detection.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    Serialize,
+    Deserialize,
+    clap::ValueEnum,
+    utoipa::ToSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum MaskFormat {
     /// No mask.
@@ -25,7 +36,7 @@ pub enum MaskFormat {
 /// first side (corner 0 → 1), `angle_deg` its direction, `h` = area / w. Under a letterbox
 /// resize the corners form a rectangle and (cx, cy, w, h, angle) describe it exactly; under an
 /// anisotropic stretch the model's rectangle maps to a parallelogram, which the corners give.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct OrientedBox {
     pub cx: f64,
     pub cy: f64,
@@ -36,7 +47,7 @@ pub struct OrientedBox {
 }
 
 /// An ellipse in original-image pixels: semi-axis `a` along `angle_deg`, `b` across it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct EllipseParams {
     pub cx: f64,
     pub cy: f64,
@@ -46,14 +57,14 @@ pub struct EllipseParams {
 }
 
 /// A COCO `segmentation`: RLE or polygons.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(untagged)]
 pub enum Segmentation {
     Rle(CocoRle),
     Polygon(Vec<Vec<f64>>),
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Detection {
     pub class: String,
     pub class_id: usize,

@@ -6,19 +6,26 @@
 //! [`detection`] (original-image coordinates, [`mask`]s) → JSON. [`detector`] strings them
 //! together; [`contract`] is the model contract; [`runtime`] finds ONNX Runtime.
 
+pub mod batcher;
 pub mod clip;
+pub mod config;
 pub mod contract;
 pub mod decode;
 pub mod detection;
 pub mod detector;
 pub mod draw;
 pub mod error;
+pub mod http;
 pub mod iou;
 pub mod mask;
+pub mod metrics;
 pub mod model;
 pub mod nms;
+pub mod openapi;
 pub mod preprocess;
 pub mod runtime;
+pub mod serve;
+pub mod service;
 pub mod shape;
 
 pub use error::{Error, Result};

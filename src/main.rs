@@ -33,6 +33,8 @@ enum Command {
     },
     /// Detect objects in images and print one JSON document.
     Detect(DetectArgs),
+    /// Serve every graph of a models folder over HTTP and gRPC.
+    Serve(fisheyedet::config::ServeArgs),
 }
 
 #[derive(clap::Args)]
@@ -70,18 +72,31 @@ struct DetectArgs {
     max_pixels: u64,
 }
 
-fn main() -> ExitCode {
-    tracing_subscriber::fmt()
+fn init_logs(json: bool) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,ort=warn"));
+    let b = tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,ort=warn")),
-        )
-        .init();
+        .with_env_filter(filter);
+    if json {
+        b.json().init();
+    } else {
+        b.init();
+    }
+}
+
+fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Inspect { model } => inspect(&model),
-        Command::Detect(args) => detect(&args),
+        Command::Inspect { model } => {
+            init_quiet_logs();
+            inspect(&model)
+        }
+        Command::Detect(args) => {
+            init_quiet_logs();
+            detect(&args)
+        }
+        Command::Serve(args) => serve(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -90,6 +105,37 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn init_quiet_logs() {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,ort=warn")),
+        )
+        .init();
+}
+
+fn serve(args: fisheyedet::config::ServeArgs) -> Result<()> {
+    let config = args.validate().map_err(anyhow::Error::msg)?;
+    init_logs(config.log_format == fisheyedet::config::LogFormat::Json);
+    // Fail fast, with the one-line message, when ONNX Runtime is missing.
+    fisheyedet::runtime::environment()?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    rt.block_on(async move {
+        let running = fisheyedet::serve::Running::start(config)
+            .await
+            .map_err(anyhow::Error::msg)?;
+        fisheyedet::serve::signal().await;
+        tracing::info!("shutting down: refusing new work, finishing accepted work");
+        running.shutdown().await;
+        tracing::info!("stopped");
+        Ok(())
+    })
 }
 
 fn inspect(path: &Path) -> Result<()> {

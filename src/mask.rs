@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::shape::Point;
 
 /// COCO RLE with the counts in pycocotools' compressed string form.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct CocoRle {
     /// [height, width]
     pub size: [u32; 2],

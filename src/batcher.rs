@@ -1,0 +1,378 @@
+//! Dynamic batching: frames from every request to one model join one queue; a batch leaves
+//! when it holds `max_batch` frames or when `max_delay` has passed since its oldest frame
+//! arrived (Triton's / DeepStream's semantics). A frame set is never split across batches
+//! when it fits in one; a set larger than `max_batch` fills whole batches of its own.
+//!
+//! [`BatchQueue`] is the pure state (no clocks, no channels: the caller passes `now`), unit
+//! tested directly; [`run`] is the actor around it that owns the queue, waits for an idle
+//! inference worker and hands it the batch.
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::time::Duration;
+
+use tokio::sync::{Semaphore, mpsc};
+use tokio::time::Instant;
+
+/// What the queue needs to know about a queued frame.
+pub trait Pending {
+    /// The client is gone (its request was dropped): the frame is discarded, not run.
+    fn is_cancelled(&self) -> bool;
+    /// The frame must have started inference by then.
+    fn deadline(&self) -> Option<Instant>;
+}
+
+struct Set<T> {
+    frames: VecDeque<T>,
+    /// Frames the set had when it arrived (a set is split only when larger than a batch).
+    size: usize,
+    arrived: Instant,
+}
+
+/// Frames taken out of the queue.
+pub struct Taken<T> {
+    /// The batch to run, in arrival order.
+    pub batch: Vec<T>,
+    /// Frames whose deadline passed while queued: answer them with an error.
+    pub expired: Vec<T>,
+    /// Frames whose client went away: drop them.
+    pub cancelled: usize,
+}
+
+pub struct BatchQueue<T> {
+    sets: VecDeque<Set<T>>,
+    frames: usize,
+    max_batch: usize,
+    max_delay: Duration,
+}
+
+impl<T: Pending> BatchQueue<T> {
+    pub fn new(max_batch: usize, max_delay: Duration) -> Self {
+        BatchQueue {
+            sets: VecDeque::new(),
+            frames: 0,
+            max_batch: max_batch.max(1),
+            max_delay,
+        }
+    }
+
+    /// Frames waiting.
+    pub fn len(&self) -> usize {
+        self.frames
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.frames == 0
+    }
+
+    /// Queues one frame set (all frames of one request).
+    pub fn push(&mut self, frames: Vec<T>, now: Instant) {
+        if frames.is_empty() {
+            return;
+        }
+        self.frames += frames.len();
+        self.sets.push_back(Set {
+            size: frames.len(),
+            frames: frames.into(),
+            arrived: now,
+        });
+    }
+
+    /// When the oldest waiting frame's delay runs out.
+    pub fn due(&self) -> Option<Instant> {
+        self.sets.front().map(|s| s.arrived + self.max_delay)
+    }
+
+    /// Whether a batch should leave now: a full batch is waiting, or the oldest frame has
+    /// waited `max_delay`.
+    pub fn ready(&self, now: Instant) -> bool {
+        self.frames >= self.max_batch || self.due().is_some_and(|d| now >= d)
+    }
+
+    /// Takes the next batch: whole sets in arrival order while they fit; a set larger than a
+    /// batch is cut into batch-size pieces. Cancelled and expired frames are removed on the way.
+    pub fn take(&mut self, now: Instant) -> Taken<T> {
+        let mut out = Taken {
+            batch: Vec::new(),
+            expired: Vec::new(),
+            cancelled: 0,
+        };
+        while let Some(set) = self.sets.front_mut() {
+            // Drop what can no longer run, so it neither takes room nor holds a set back.
+            let before = set.frames.len();
+            let mut live = VecDeque::with_capacity(before);
+            for f in set.frames.drain(..) {
+                if f.is_cancelled() {
+                    out.cancelled += 1;
+                } else if f.deadline().is_some_and(|d| now >= d) {
+                    out.expired.push(f);
+                } else {
+                    live.push_back(f);
+                }
+            }
+            self.frames -= before - live.len();
+            set.frames = live;
+            if set.frames.is_empty() {
+                self.sets.pop_front();
+                continue;
+            }
+            let room = self.max_batch - out.batch.len();
+            if set.frames.len() <= room {
+                self.frames -= set.frames.len();
+                out.batch.extend(set.frames.drain(..));
+                self.sets.pop_front();
+            } else if out.batch.is_empty() || set.size > self.max_batch {
+                // Too big for any batch: fill this one and leave the rest at the front.
+                self.frames -= room;
+                out.batch.extend(set.frames.drain(..room));
+                break;
+            } else {
+                break;
+            }
+            if out.batch.len() == self.max_batch {
+                break;
+            }
+        }
+        out
+    }
+
+    /// Everything still queued (at shutdown, to answer it).
+    pub fn drain(&mut self) -> Vec<T> {
+        self.frames = 0;
+        self.sets.drain(..).flat_map(|s| s.frames).collect()
+    }
+}
+
+/// What the actor needs from the rest of the service.
+pub struct Hooks<T> {
+    /// Runs a batch on an idle worker (the caller has taken a worker permit).
+    pub dispatch: Box<dyn Fn(Vec<T>) + Send + Sync>,
+    /// Answers frames that expired in the queue.
+    pub expire: Box<dyn Fn(Vec<T>) + Send + Sync>,
+    /// Reports the queue depth after each change.
+    pub depth: Box<dyn Fn(usize) + Send + Sync>,
+    /// Reports frames dropped because their client went away.
+    pub cancelled: Box<dyn Fn(usize) + Send + Sync>,
+}
+
+/// The batching actor: receives frame sets, and whenever a worker is idle (`idle` has a
+/// permit) and a batch is ready, takes the batch and dispatches it. While every worker is busy
+/// the queue keeps filling, so batches grow under load. Ends when every sender is gone and
+/// the queue is empty (accepted work is always run).
+pub async fn run<T: Pending + Send + 'static>(
+    mut rx: mpsc::Receiver<Vec<T>>,
+    idle: Arc<Semaphore>,
+    max_batch: usize,
+    max_delay: Duration,
+    hooks: Hooks<T>,
+) {
+    let mut queue = BatchQueue::new(max_batch, max_delay);
+    let mut open = true;
+    loop {
+        if queue.is_empty() {
+            if !open {
+                break;
+            }
+            match rx.recv().await {
+                Some(set) => queue.push(set, Instant::now()),
+                None => open = false,
+            }
+            (hooks.depth)(queue.len());
+            continue;
+        }
+        // Wait for an idle worker, still taking new frames.
+        let permit = tokio::select! {
+            p = idle.clone().acquire_owned() => match p {
+                Ok(p) => p,
+                Err(_) => break, // the service is gone
+            },
+            set = rx.recv(), if open => {
+                match set {
+                    Some(set) => queue.push(set, Instant::now()),
+                    None => open = false,
+                }
+                (hooks.depth)(queue.len());
+                continue;
+            }
+        };
+        // With a worker in hand, wait until the batch is full or due (no wait once closed).
+        while open && !queue.ready(Instant::now()) {
+            let due = queue.due().unwrap_or_else(Instant::now);
+            tokio::select! {
+                _ = tokio::time::sleep_until(due) => {}
+                set = rx.recv() => match set {
+                    Some(set) => queue.push(set, Instant::now()),
+                    None => open = false,
+                },
+            }
+            (hooks.depth)(queue.len());
+        }
+        let taken = queue.take(Instant::now());
+        (hooks.depth)(queue.len());
+        if taken.cancelled > 0 {
+            (hooks.cancelled)(taken.cancelled);
+        }
+        if !taken.expired.is_empty() {
+            (hooks.expire)(taken.expired);
+        }
+        if taken.batch.is_empty() {
+            continue; // the permit goes back when dropped
+        }
+        // The worker gives the permit back when it is done.
+        permit.forget();
+        (hooks.dispatch)(taken.batch);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    #[derive(Debug)]
+    struct F {
+        id: u32,
+        gone: Arc<AtomicBool>,
+        deadline: Option<Instant>,
+    }
+
+    impl Pending for F {
+        fn is_cancelled(&self) -> bool {
+            self.gone.load(Ordering::Relaxed)
+        }
+        fn deadline(&self) -> Option<Instant> {
+            self.deadline
+        }
+    }
+
+    fn set(ids: std::ops::Range<u32>) -> Vec<F> {
+        ids.map(|id| F {
+            id,
+            gone: Arc::new(AtomicBool::new(false)),
+            deadline: None,
+        })
+        .collect()
+    }
+
+    fn ids(v: &[F]) -> Vec<u32> {
+        v.iter().map(|f| f.id).collect()
+    }
+
+    const MS: Duration = Duration::from_millis(1);
+
+    #[test]
+    fn a_batch_leaves_when_full_or_due() {
+        let t0 = Instant::now();
+        let mut q = BatchQueue::new(8, 5 * MS);
+        q.push(set(0..4), t0);
+        assert!(!q.ready(t0));
+        assert!(!q.ready(t0 + 4 * MS));
+        assert!(
+            q.ready(t0 + 5 * MS),
+            "due after max_delay from the first frame"
+        );
+        q.push(set(4..8), t0 + MS);
+        assert!(q.ready(t0 + MS), "full");
+        let t = q.take(t0 + MS);
+        assert_eq!(ids(&t.batch), (0..8).collect::<Vec<_>>());
+        assert!(q.is_empty() && q.due().is_none());
+    }
+
+    #[test]
+    fn frame_sets_are_not_split_when_they_fit() {
+        let t0 = Instant::now();
+        let mut q = BatchQueue::new(6, 5 * MS);
+        q.push(set(0..4), t0);
+        q.push(set(10..14), t0);
+        let t = q.take(t0);
+        assert_eq!(
+            ids(&t.batch),
+            vec![0, 1, 2, 3],
+            "the second car waits for the next batch"
+        );
+        assert_eq!(q.len(), 4);
+        let t = q.take(t0);
+        assert_eq!(ids(&t.batch), vec![10, 11, 12, 13]);
+    }
+
+    #[test]
+    fn a_set_larger_than_a_batch_fills_whole_batches() {
+        let t0 = Instant::now();
+        let mut q = BatchQueue::new(3, 5 * MS);
+        q.push(set(0..8), t0);
+        q.push(set(20..21), t0);
+        assert_eq!(ids(&q.take(t0).batch), vec![0, 1, 2]);
+        assert_eq!(ids(&q.take(t0).batch), vec![3, 4, 5]);
+        assert_eq!(
+            ids(&q.take(t0).batch),
+            vec![6, 7, 20],
+            "the tail shares a batch"
+        );
+        assert!(q.is_empty());
+    }
+
+    #[test]
+    fn gone_and_expired_frames_are_removed_not_run() {
+        let t0 = Instant::now();
+        let mut q = BatchQueue::new(4, 5 * MS);
+        let a = set(0..2);
+        a[0].gone.store(true, Ordering::Relaxed);
+        a[1].gone.store(true, Ordering::Relaxed);
+        q.push(a, t0);
+        let mut b = set(10..12);
+        for f in &mut b {
+            f.deadline = Some(t0 + 2 * MS);
+        }
+        q.push(b, t0);
+        q.push(set(20..22), t0);
+        let t = q.take(t0 + 3 * MS);
+        assert_eq!(t.cancelled, 2);
+        assert_eq!(ids(&t.expired), vec![10, 11]);
+        assert_eq!(ids(&t.batch), vec![20, 21]);
+        assert!(q.is_empty());
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn the_actor_batches_while_the_worker_is_busy() {
+        use std::sync::Mutex;
+        let (tx, rx) = mpsc::channel(64);
+        let idle = Arc::new(Semaphore::new(1));
+        let batches: Arc<Mutex<Vec<Vec<u32>>>> = Arc::default();
+        let b2 = batches.clone();
+        let hooks = Hooks {
+            dispatch: Box::new(move |b: Vec<F>| b2.lock().unwrap().push(ids(&b))),
+            expire: Box::new(|_| {}),
+            depth: Box::new(|_| {}),
+            cancelled: Box::new(|_| {}),
+        };
+        let actor = tokio::spawn(run(rx, idle.clone(), 4, 10 * MS, hooks));
+        tx.send(set(0..1)).await.unwrap();
+        tokio::time::sleep(11 * MS).await;
+        // Due after 10 ms with one frame: it ran alone, and the worker is now busy.
+        assert_eq!(*batches.lock().unwrap(), vec![vec![0]]);
+        for i in 1..7 {
+            tx.send(set(i..i + 1)).await.unwrap();
+        }
+        tokio::time::sleep(50 * MS).await;
+        assert_eq!(
+            batches.lock().unwrap().len(),
+            1,
+            "no worker is idle: frames wait"
+        );
+        idle.add_permits(1);
+        tokio::time::sleep(MS).await;
+        assert_eq!(
+            batches.lock().unwrap()[1],
+            vec![1, 2, 3, 4],
+            "a full batch leaves at once"
+        );
+        idle.add_permits(1);
+        drop(tx);
+        actor.await.unwrap();
+        assert_eq!(
+            batches.lock().unwrap()[2],
+            vec![5, 6],
+            "accepted frames run at shutdown"
+        );
+    }
+}

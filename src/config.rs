@@ -1,0 +1,189 @@
+//! `fisheyedet serve` configuration: every option is a flag with an environment fallback,
+//! validated into one [`ServeConfig`] before anything starts.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::{Args, ValueEnum};
+
+use crate::preprocess::DEFAULT_MAX_PIXELS;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum LogFormat {
+    Pretty,
+    Json,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ServeArgs {
+    /// Folder of .onnx graphs to serve; each is served under its file stem (models/box.onnx → "box").
+    #[arg(long, env = "FISHEYEDET_MODELS", default_value = "models")]
+    pub models: PathBuf,
+    /// HTTP listen address.
+    #[arg(long, env = "FISHEYEDET_HTTP", default_value = "0.0.0.0:8080")]
+    pub http: SocketAddr,
+    /// gRPC listen address.
+    #[arg(long, env = "FISHEYEDET_GRPC", default_value = "0.0.0.0:50051")]
+    pub grpc: SocketAddr,
+    /// Largest batch a model runs (frames).
+    #[arg(long, env = "FISHEYEDET_MAX_BATCH", default_value_t = 8)]
+    pub max_batch: usize,
+    /// A batch leaves at most this long after its first frame arrived, full or not.
+    #[arg(long, env = "FISHEYEDET_MAX_QUEUE_DELAY_MS", default_value_t = 5.0)]
+    pub max_queue_delay_ms: f64,
+    /// Frames admitted per model (queued, preprocessing or running); beyond it requests get 429.
+    #[arg(long, env = "FISHEYEDET_MAX_QUEUE", default_value_t = 64)]
+    pub max_queue: usize,
+    /// ONNX Runtime intra-op threads per session (0 = one per core).
+    #[arg(long, env = "FISHEYEDET_INTRA_THREADS", default_value_t = 0)]
+    pub intra_threads: usize,
+    /// ONNX Runtime sessions (inference threads) per model.
+    #[arg(long, env = "FISHEYEDET_SESSIONS_PER_MODEL", default_value_t = 1)]
+    pub sessions_per_model: usize,
+    /// Image decode/resize workers (0 = one per core).
+    #[arg(long, env = "FISHEYEDET_PREPROCESS_THREADS", default_value_t = 0)]
+    pub preprocess_threads: usize,
+    /// Largest request body accepted, in bytes.
+    #[arg(long, env = "FISHEYEDET_MAX_BODY_BYTES", default_value_t = 32 << 20)]
+    pub max_body_bytes: usize,
+    /// Largest image accepted, in pixels (checked from the header, before decoding).
+    #[arg(long, env = "FISHEYEDET_MAX_PIXELS", default_value_t = DEFAULT_MAX_PIXELS)]
+    pub max_pixels: u64,
+    /// Seconds to let accepted work finish after SIGTERM/SIGINT.
+    #[arg(long, env = "FISHEYEDET_SHUTDOWN_TIMEOUT_S", default_value_t = 30.0)]
+    pub shutdown_timeout_s: f64,
+    /// Log format.
+    #[arg(long, env = "FISHEYEDET_LOG_FORMAT", value_enum, default_value_t = LogFormat::Pretty)]
+    pub log_format: LogFormat,
+}
+
+/// The validated configuration.
+#[derive(Debug, Clone)]
+pub struct ServeConfig {
+    pub models: PathBuf,
+    pub http: SocketAddr,
+    pub grpc: SocketAddr,
+    pub max_batch: usize,
+    pub max_queue_delay: Duration,
+    pub max_queue: usize,
+    pub intra_threads: usize,
+    pub sessions_per_model: usize,
+    pub preprocess_threads: usize,
+    pub max_body_bytes: usize,
+    pub max_pixels: u64,
+    pub shutdown_timeout: Duration,
+    pub log_format: LogFormat,
+}
+
+impl ServeArgs {
+    pub fn validate(self) -> Result<ServeConfig, String> {
+        if !(1..=256).contains(&self.max_batch) {
+            return Err(format!(
+                "--max-batch must be 1..=256, got {}",
+                self.max_batch
+            ));
+        }
+        if !(self.max_queue_delay_ms.is_finite()
+            && (0.0..=10_000.0).contains(&self.max_queue_delay_ms))
+        {
+            return Err(format!(
+                "--max-queue-delay-ms must be 0..=10000, got {}",
+                self.max_queue_delay_ms
+            ));
+        }
+        if self.max_queue < self.max_batch {
+            return Err(format!(
+                "--max-queue ({}) must be at least --max-batch ({}), or no batch could fill",
+                self.max_queue, self.max_batch
+            ));
+        }
+        if !(1..=64).contains(&self.sessions_per_model) {
+            return Err(format!(
+                "--sessions-per-model must be 1..=64, got {}",
+                self.sessions_per_model
+            ));
+        }
+        if self.max_body_bytes < 1024 {
+            return Err(format!(
+                "--max-body-bytes must be at least 1024, got {}",
+                self.max_body_bytes
+            ));
+        }
+        if self.max_pixels == 0 {
+            return Err("--max-pixels must be positive".into());
+        }
+        if !(self.shutdown_timeout_s.is_finite() && self.shutdown_timeout_s >= 0.0) {
+            return Err(format!(
+                "--shutdown-timeout-s must be ≥ 0, got {}",
+                self.shutdown_timeout_s
+            ));
+        }
+        if self.http == self.grpc {
+            return Err(format!("--http and --grpc are both {}", self.http));
+        }
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        Ok(ServeConfig {
+            models: self.models,
+            http: self.http,
+            grpc: self.grpc,
+            max_batch: self.max_batch,
+            max_queue_delay: Duration::from_secs_f64(self.max_queue_delay_ms / 1000.0),
+            max_queue: self.max_queue,
+            intra_threads: self.intra_threads,
+            sessions_per_model: self.sessions_per_model,
+            preprocess_threads: if self.preprocess_threads == 0 {
+                cores
+            } else {
+                self.preprocess_threads
+            },
+            max_body_bytes: self.max_body_bytes,
+            max_pixels: self.max_pixels,
+            shutdown_timeout: Duration::from_secs_f64(self.shutdown_timeout_s),
+            log_format: self.log_format,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        serve: ServeArgs,
+    }
+
+    fn parse(args: &[&str]) -> Result<ServeConfig, String> {
+        let mut all = vec!["x"];
+        all.extend_from_slice(args);
+        Cli::try_parse_from(all)
+            .map_err(|e| e.to_string())?
+            .serve
+            .validate()
+    }
+
+    #[test]
+    fn defaults_validate_and_bad_values_are_named() {
+        let c = parse(&[]).unwrap();
+        assert_eq!(c.max_batch, 8);
+        assert_eq!(c.http.port(), 8080);
+        assert_eq!(c.grpc.port(), 50051);
+        assert_eq!(c.max_queue_delay, Duration::from_millis(5));
+        for (args, needle) in [
+            (vec!["--max-batch", "0"], "--max-batch"),
+            (vec!["--max-queue", "4"], "--max-queue (4)"),
+            (vec!["--max-queue-delay-ms=-1"], "--max-queue-delay-ms"),
+            (vec!["--sessions-per-model", "0"], "--sessions-per-model"),
+            (
+                vec!["--http", "127.0.0.1:9", "--grpc", "127.0.0.1:9"],
+                "both",
+            ),
+        ] {
+            let e = parse(&args).unwrap_err();
+            assert!(e.contains(needle), "{args:?}: {e}");
+        }
+    }
+}

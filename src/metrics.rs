@@ -1,0 +1,143 @@
+//! Prometheus metrics, all prefixed `fisheyedet_`, in one registry per service (so tests that
+//! start several servers in one process do not share counters). Buckets are defined here once.
+
+use prometheus::{
+    Encoder, HistogramOpts, HistogramVec, IntCounterVec, IntGaugeVec, Opts, Registry, TextEncoder,
+};
+
+/// Stage and request latencies: 0.5 ms … 10 s.
+const LATENCY_BUCKETS: &[f64] = &[
+    0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0,
+];
+const BATCH_BUCKETS: &[f64] = &[1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0, 64.0];
+
+pub struct Metrics {
+    pub registry: Registry,
+    /// model, endpoint, status (HTTP status code or gRPC code name).
+    pub requests: IntCounterVec,
+    /// model, endpoint.
+    pub request_duration: HistogramVec,
+    /// model; seconds per frame in each stage.
+    pub queue_duration: HistogramVec,
+    pub preprocess_duration: HistogramVec,
+    pub inference_duration: HistogramVec,
+    pub postprocess_duration: HistogramVec,
+    /// model; frames per batch run.
+    pub batch_size: HistogramVec,
+    /// model; frames waiting in the batch queue.
+    pub queue_depth: IntGaugeVec,
+    /// model; 1 when loaded and warm.
+    pub model_ready: IntGaugeVec,
+    /// model, reason (queue_full, deadline_exceeded, client_gone, shutting_down).
+    pub rejected: IntCounterVec,
+}
+
+fn histogram(name: &str, help: &str, labels: &[&str], buckets: &[f64]) -> HistogramVec {
+    HistogramVec::new(
+        HistogramOpts::new(name, help).buckets(buckets.to_vec()),
+        labels,
+    )
+    .unwrap_or_else(|e| unreachable!("static metric definition {name}: {e}"))
+}
+
+impl Metrics {
+    pub fn new() -> Self {
+        let counter = |name: &str, help: &str, labels: &[&str]| {
+            IntCounterVec::new(Opts::new(name, help), labels)
+                .unwrap_or_else(|e| unreachable!("static metric definition {name}: {e}"))
+        };
+        let gauge = |name: &str, help: &str| {
+            IntGaugeVec::new(Opts::new(name, help), &["model"])
+                .unwrap_or_else(|e| unreachable!("static metric definition {name}: {e}"))
+        };
+        let m = Metrics {
+            registry: Registry::new(),
+            requests: counter(
+                "fisheyedet_requests_total",
+                "Requests by model, endpoint and status",
+                &["model", "endpoint", "status"],
+            ),
+            request_duration: histogram(
+                "fisheyedet_request_duration_seconds",
+                "Request duration from receipt to response",
+                &["model", "endpoint"],
+                LATENCY_BUCKETS,
+            ),
+            queue_duration: histogram(
+                "fisheyedet_queue_duration_seconds",
+                "Time a frame waited in the batch queue",
+                &["model"],
+                LATENCY_BUCKETS,
+            ),
+            preprocess_duration: histogram(
+                "fisheyedet_preprocess_duration_seconds",
+                "Decode + resize + normalise time per frame",
+                &["model"],
+                LATENCY_BUCKETS,
+            ),
+            inference_duration: histogram(
+                "fisheyedet_inference_duration_seconds",
+                "ONNX Runtime time per batch",
+                &["model"],
+                LATENCY_BUCKETS,
+            ),
+            postprocess_duration: histogram(
+                "fisheyedet_postprocess_duration_seconds",
+                "Decode + NMS + masks time per frame",
+                &["model"],
+                LATENCY_BUCKETS,
+            ),
+            batch_size: histogram(
+                "fisheyedet_batch_size",
+                "Frames per batch run",
+                &["model"],
+                BATCH_BUCKETS,
+            ),
+            queue_depth: gauge(
+                "fisheyedet_queue_depth",
+                "Frames waiting in the batch queue",
+            ),
+            model_ready: gauge(
+                "fisheyedet_model_ready",
+                "1 when the model is loaded and warm",
+            ),
+            rejected: counter(
+                "fisheyedet_rejected_total",
+                "Frames or requests refused or dropped, by reason",
+                &["model", "reason"],
+            ),
+        };
+        let all: [Box<dyn prometheus::core::Collector>; 10] = [
+            Box::new(m.requests.clone()),
+            Box::new(m.request_duration.clone()),
+            Box::new(m.queue_duration.clone()),
+            Box::new(m.preprocess_duration.clone()),
+            Box::new(m.inference_duration.clone()),
+            Box::new(m.postprocess_duration.clone()),
+            Box::new(m.batch_size.clone()),
+            Box::new(m.queue_depth.clone()),
+            Box::new(m.model_ready.clone()),
+            Box::new(m.rejected.clone()),
+        ];
+        for c in all {
+            m.registry
+                .register(c)
+                .unwrap_or_else(|e| unreachable!("metric registered twice: {e}"));
+        }
+        m
+    }
+
+    /// The Prometheus text exposition.
+    pub fn render(&self) -> String {
+        let mut buf = Vec::new();
+        // Encoding our own well-formed families into memory cannot fail.
+        let _ = TextEncoder::new().encode(&self.registry.gather(), &mut buf);
+        String::from_utf8_lossy(&buf).into_owned()
+    }
+}
+
+impl Default for Metrics {
+    fn default() -> Self {
+        Self::new()
+    }
+}

@@ -1,0 +1,86 @@
+//! `fisheyedet serve`: both servers on one service, one shutdown signal for both.
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+
+use tokio::net::TcpListener;
+use tokio::sync::watch;
+use tokio::task::JoinHandle;
+
+use crate::config::ServeConfig;
+use crate::service::Service;
+
+/// A running server (HTTP now; gRPC joins it on the same shutdown signal).
+pub struct Running {
+    pub http: SocketAddr,
+    pub service: Arc<Service>,
+    stop: watch::Sender<bool>,
+    done: JoinHandle<()>,
+}
+
+impl Running {
+    /// Binds the listeners (port 0 picks a free one), starts loading the models and serving.
+    pub async fn start(config: ServeConfig) -> Result<Running, String> {
+        let http = TcpListener::bind(config.http)
+            .await
+            .map_err(|e| format!("cannot listen for HTTP on {}: {e}", config.http))?;
+        let http_addr = http.local_addr().map_err(|e| e.to_string())?;
+        let service = Service::start(config)?;
+        let (stop, mut stopped) = watch::channel(false);
+        let router = crate::http::router(service.clone());
+        let svc = service.clone();
+        let done = tokio::spawn(async move {
+            let shutdown = async move {
+                let _ = stopped.wait_for(|s| *s).await;
+            };
+            if let Err(e) = axum::serve(http, router)
+                .with_graceful_shutdown(shutdown)
+                .await
+            {
+                tracing::error!(error = %e, "HTTP server failed");
+            }
+            // Every connection is finished: nothing can queue more work.
+            svc.close();
+        });
+        tracing::info!(http = %http_addr, "listening");
+        Ok(Running {
+            http: http_addr,
+            service,
+            stop,
+            done,
+        })
+    }
+
+    /// Graceful shutdown: readiness turns false and new work is refused at once; accepted
+    /// work completes; returns when both servers have stopped (or the timeout passed).
+    pub async fn shutdown(self) {
+        self.service.begin_shutdown();
+        let _ = self.stop.send(true);
+        let timeout = self.service.config.shutdown_timeout;
+        if tokio::time::timeout(timeout, self.done).await.is_err() {
+            tracing::warn!(?timeout, "shutdown timed out with work still in flight");
+        }
+    }
+}
+
+/// Resolves on SIGINT or SIGTERM.
+pub async fn signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {},
+        _ = term => {},
+    }
+}
