@@ -223,7 +223,22 @@ async fn parts(req: Request, limit: usize) -> Result<Vec<(String, Bytes)>, ApiEr
         .await
         .map_err(|e| ApiError::new(ErrorKind::InvalidRequest, e.body_text()))?;
     let mut out = Vec::new();
-    while let Some(field) = mp.next_field().await.map_err(|e| body_error(e, limit))? {
+    loop {
+        let field = match mp.next_field().await {
+            Ok(Some(f)) => f,
+            Ok(None) => break,
+            // multer rejects a body that is only the closing boundary.
+            Err(e) if out.is_empty() && !e.to_string().contains("limit") => {
+                return Err(ApiError::new(
+                    ErrorKind::InvalidRequest,
+                    format!(
+                        "the multipart body holds no parts (a frame set has 1 to {} cameras): {e}",
+                        crate::service::MAX_CAMERAS
+                    ),
+                ));
+            }
+            Err(e) => return Err(body_error(e, limit)),
+        };
         let name = field.name().unwrap_or_default().to_string();
         let bytes = field.bytes().await.map_err(|e| body_error(e, limit))?;
         out.push((name, bytes));

@@ -263,6 +263,13 @@ impl Service {
         })
     }
 
+    /// Frames of `model` admitted and not yet answered.
+    pub fn in_flight(&self, model: &str) -> usize {
+        self.models.get(model).map_or(0, |m| {
+            self.config.max_queue - m.admitted.available_permits()
+        })
+    }
+
     /// Ready when not shutting down, at least one model loaded, and none still loading.
     pub fn ready(&self) -> bool {
         !self.is_shutting_down()

@@ -62,3 +62,42 @@ impl Rng {
         lo + (hi - lo) * ((self.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
     }
 }
+
+/// A server on 127.0.0.1:0 serving copies of the named fixture graphs (from tests/fixtures/),
+/// ready (every graph loaded or failed) when this returns.
+pub async fn serve_fixtures(
+    graphs: &[&str],
+    tweak: impl FnOnce(&mut fisheyedet::config::ServeConfig),
+) -> (fisheyedet::serve::Running, tempfile::TempDir) {
+    let dir = tempfile::tempdir().unwrap();
+    for g in graphs {
+        std::fs::copy(fixture(g), dir.path().join(g)).unwrap();
+    }
+    let mut config = fisheyedet::config::ServeConfig {
+        models: dir.path().to_path_buf(),
+        http: "127.0.0.1:0".parse().unwrap(),
+        grpc: "127.0.0.1:0".parse().unwrap(),
+        max_batch: 8,
+        max_queue_delay: std::time::Duration::from_millis(5),
+        max_queue: 64,
+        intra_threads: 1,
+        sessions_per_model: 1,
+        preprocess_threads: 2,
+        max_body_bytes: 1 << 20,
+        max_pixels: fisheyedet::preprocess::DEFAULT_MAX_PIXELS,
+        shutdown_timeout: std::time::Duration::from_secs(20),
+        log_format: fisheyedet::config::LogFormat::Pretty,
+    };
+    tweak(&mut config);
+    let running = fisheyedet::serve::Running::start(config).await.unwrap();
+    let t0 = std::time::Instant::now();
+    while running
+        .service
+        .models()
+        .any(|m| m.state() == fisheyedet::service::ModelState::Loading)
+    {
+        assert!(t0.elapsed().as_secs() < 60, "models did not load in 60 s");
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    }
+    (running, dir)
+}
