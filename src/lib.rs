@@ -15,6 +15,7 @@ pub mod detection;
 pub mod detector;
 pub mod draw;
 pub mod error;
+pub mod grpc;
 pub mod http;
 pub mod iou;
 pub mod mask;

@@ -10,9 +10,10 @@ use tokio::task::JoinHandle;
 use crate::config::ServeConfig;
 use crate::service::Service;
 
-/// A running server (HTTP now; gRPC joins it on the same shutdown signal).
+/// A running server: HTTP and gRPC on one service and one shutdown signal.
 pub struct Running {
     pub http: SocketAddr,
+    pub grpc: SocketAddr,
     pub service: Arc<Service>,
     stop: watch::Sender<bool>,
     done: JoinHandle<()>,
@@ -25,26 +26,39 @@ impl Running {
             .await
             .map_err(|e| format!("cannot listen for HTTP on {}: {e}", config.http))?;
         let http_addr = http.local_addr().map_err(|e| e.to_string())?;
+        let grpc = TcpListener::bind(config.grpc)
+            .await
+            .map_err(|e| format!("cannot listen for gRPC on {}: {e}", config.grpc))?;
+        let grpc_addr = grpc.local_addr().map_err(|e| e.to_string())?;
         let service = Service::start(config)?;
-        let (stop, mut stopped) = watch::channel(false);
+        let (stop, stopped) = watch::channel(false);
+        let when_stopped = |mut rx: watch::Receiver<bool>| async move {
+            let _ = rx.wait_for(|s| *s).await;
+        };
         let router = crate::http::router(service.clone());
         let svc = service.clone();
+        let http_stop = when_stopped(stopped.clone());
+        let grpc_stop = when_stopped(stopped);
+        let grpc_task = tokio::spawn(crate::grpc::serve(service.clone(), grpc, grpc_stop));
         let done = tokio::spawn(async move {
-            let shutdown = async move {
-                let _ = stopped.wait_for(|s| *s).await;
-            };
             if let Err(e) = axum::serve(http, router)
-                .with_graceful_shutdown(shutdown)
+                .with_graceful_shutdown(http_stop)
                 .await
             {
                 tracing::error!(error = %e, "HTTP server failed");
             }
+            match grpc_task.await {
+                Ok(Err(e)) => tracing::error!(error = %e, "gRPC server failed"),
+                Err(e) => tracing::error!(error = %e, "gRPC server task failed"),
+                Ok(Ok(())) => {}
+            }
             // Every connection is finished: nothing can queue more work.
             svc.close();
         });
-        tracing::info!(http = %http_addr, "listening");
+        tracing::info!(http = %http_addr, grpc = %grpc_addr, "listening");
         Ok(Running {
             http: http_addr,
+            grpc: grpc_addr,
             service,
             stop,
             done,

@@ -1,0 +1,18 @@
+//! Compiles proto/fisheyedet/v1/detector.proto with protox (pure Rust: no system protoc) and
+//! generates the tonic service and prost messages; the descriptor set is kept for gRPC
+//! server reflection.
+
+use protox::prost::Message;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let proto = "proto/fisheyedet/v1/detector.proto";
+    println!("cargo:rerun-if-changed={proto}");
+    let fds = protox::compile([proto], ["proto"])?;
+    let out = std::path::PathBuf::from(std::env::var("OUT_DIR")?);
+    std::fs::write(out.join("fisheyedet_descriptor.bin"), fds.encode_to_vec())?;
+    tonic_prost_build::configure()
+        .build_client(true)
+        .build_server(true)
+        .compile_fds(fds)?;
+    Ok(())
+}
