@@ -31,7 +31,9 @@ W, H = 544, 288
 STRIDES = [8, 16, 32]
 ANCHORS = [[[10, 13], [16, 30], [33, 23]], [[30, 61], [62, 45], [59, 119]], [[116, 90], [156, 198], [373, 326]]]
 CLASSES = ["vehicle", "pedestrian"]
-WIDTHS = [16, 32, 64, 128, 256]
+# FISHEYEDET_WIDTH_MULT=4 makes a heavier variant of the same graph for benchmarks only
+# (about the paper network's cost on CPU); the bundled graphs use 1.
+WIDTHS = [w * int(os.environ.get("FISHEYEDET_WIDTH_MULT", "1")) for w in (16, 32, 64, 128, 256)]
 SEED = 2026
 REPS = {"box": ("box", 0), "oriented_box": ("oriented_box", 0), "ellipse": ("ellipse", 0), "polygon24": ("polygon", 24)}
 
@@ -130,7 +132,10 @@ def build(key, obj_bias=None):
 
 def main():
     out_dir = sys.argv[1] if len(sys.argv) > 1 else HERE
+    only = os.environ.get("FISHEYEDET_ONLY")
     for key in REPS:
+        if only and key != only:
+            continue
         path = os.path.join(out_dir, f"{key}.onnx")
         onnx.save(build(key), path)
         print(f"{path}: {os.path.getsize(path) / 1e6:.2f} MB")

@@ -119,7 +119,7 @@ impl ServeArgs {
                 self.shutdown_timeout_s
             ));
         }
-        if self.http == self.grpc {
+        if self.http == self.grpc && self.http.port() != 0 {
             return Err(format!("--http and --grpc are both {}", self.http));
         }
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());

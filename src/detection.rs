@@ -65,6 +65,12 @@ pub enum Segmentation {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[schema(example = json!({
+    "class": "vehicle", "class_id": 0, "score": 0.91,
+    "bbox": [412.5, 300.25, 598.0, 455.75],
+    "ellipse": {"cx": 505.25, "cy": 378.0, "a": 96.5, "b": 71.25, "angle_deg": -12.5},
+    "segmentation": {"size": [966, 1280], "counts": "Pjac05Rm0T1_Oa0J5K6J5K"}
+}))]
 pub struct Detection {
     pub class: String,
     pub class_id: usize,

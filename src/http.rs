@@ -27,6 +27,7 @@ pub const REQUEST_TIMEOUT: HeaderName = HeaderName::from_static("x-request-timeo
 
 /// `{"error": {"code": "…", "message": "…"}}`
 #[derive(Serialize, utoipa::ToSchema)]
+#[schema(example = json!({"error": {"code": "queue_full", "message": "model \"polygon24\" has 64 frames in flight (limit 64); retry later"}}))]
 pub struct ErrorBody {
     pub error: ErrorDetail,
 }

@@ -201,6 +201,8 @@ fn detect(args: &DetectArgs) -> Result<()> {
         &args.model,
         &SessionOptions {
             intra_threads: args.intra_threads,
+            // One batch and exit: nothing else wants the cores.
+            intra_op_spinning: true,
         },
     )?;
     let mut detector = Detector::new(model);

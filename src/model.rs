@@ -14,6 +14,9 @@ use crate::error::{Error, Result};
 pub struct SessionOptions {
     /// ONNX Runtime intra-op threads (0 = ONNX Runtime's default: one per core).
     pub intra_threads: usize,
+    /// Let idle intra-op threads spin (ONNX Runtime's default). Off here: in the service the
+    /// cores are shared with image decoding, which spinning threads would starve.
+    pub intra_op_spinning: bool,
 }
 
 /// One graph input or output as the graph declares it (−1 = dynamic).
@@ -72,6 +75,7 @@ fn build_session(path: &Path, opts: &SessionOptions) -> ort::Result<Session> {
     if opts.intra_threads > 0 {
         b = b.with_intra_threads(opts.intra_threads)?;
     }
+    b = b.with_intra_op_spinning(opts.intra_op_spinning)?;
     b.commit_from_file(path)
 }
 

@@ -20,7 +20,10 @@ const REPS: [&str; 4] = ["box", "oriented_box", "ellipse", "polygon"];
 fn detector(rep: &str) -> Detector {
     let model = Model::load(
         fixture(&format!("{rep}.onnx")),
-        &SessionOptions { intra_threads: 1 },
+        &SessionOptions {
+            intra_threads: 1,
+            ..Default::default()
+        },
     )
     .unwrap_or_else(|e| panic!("{rep}: {e}"));
     Detector::new(model)

@@ -17,7 +17,14 @@ use tonic_health::pb::health_client::HealthClient;
 
 /// (class id, score, bbox) of what the library finds in a fixture image.
 fn library(graph: &str, image: &str) -> Vec<(u32, f32, Vec<f64>)> {
-    let model = Model::load(fixture(graph), &SessionOptions { intra_threads: 1 }).unwrap();
+    let model = Model::load(
+        fixture(graph),
+        &SessionOptions {
+            intra_threads: 1,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let img = decode_image(&read(&fixture(image)), DEFAULT_MAX_PIXELS).unwrap();
     let (res, _) = Detector::new(model)
         .detect(&[img], &DetectOptions::default())

@@ -17,7 +17,14 @@ use serde_json::Value;
 /// What the library itself finds in a fixture image with a fixture graph (the reference the
 /// server's answers must equal).
 fn library_detections(graph: &str, image: &str) -> Value {
-    let model = Model::load(fixture(graph), &SessionOptions { intra_threads: 1 }).unwrap();
+    let model = Model::load(
+        fixture(graph),
+        &SessionOptions {
+            intra_threads: 1,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let img = decode_image(&read(&fixture(image)), DEFAULT_MAX_PIXELS).unwrap();
     let (res, _) = Detector::new(model)
         .detect(&[img], &DetectOptions::default())

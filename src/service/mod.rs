@@ -170,6 +170,7 @@ impl Service {
         let cfg = &self.config;
         let opts = SessionOptions {
             intra_threads: cfg.intra_threads,
+            intra_op_spinning: false,
         };
         let t0 = Instant::now();
         let mut sessions = Vec::with_capacity(cfg.sessions_per_model);
