@@ -5,8 +5,12 @@
 //! 2. saturation: the real server (HTTP on 127.0.0.1, in this process) with four clients each
 //!    posting four-camera frame sets of the 1280×966 sample JPEG to /frames as fast as answers
 //!    come back: frames/s, and its ratio to (1) — the target is ≥ 0.9.
-//! 3. one car: an open-loop offered load of 4 cameras × 10 frame sets/s for the duration:
-//!    p50 / p99 latency of a set, and the rate actually sustained.
+//! 3. one car: an open-loop offered load of 4 cameras × 10 frame sets/s (or 80 % of the
+//!    saturation rate, when the machine sustains less) for the duration: p50 / p99 latency of
+//!    a set, and the rate actually answered.
+//!
+//! Phases 2 and 3 run twice: with the defaults (one session using every core) and with one
+//! single-threaded session per core (throughput configuration).
 //!
 //! Run: `cargo bench --bench service` (FISHEYEDET_BENCH_SECONDS, default 10 per phase). For a
 //! graph with about the paper network's CPU cost, build the 4×-wide placeholder first:
@@ -74,39 +78,47 @@ fn main() {
     raw_ms.sort_by(f64::total_cmp);
     drop(model);
 
-    // 2 and 3 against the real server.
-    let dir = tempfile::tempdir().unwrap();
-    std::fs::copy(&model_path, dir.path().join("bench.onnx")).unwrap();
-    let config = ServeConfig {
-        models: dir.path().to_path_buf(),
-        http: "127.0.0.1:0".parse().unwrap(),
-        grpc: "127.0.0.1:0".parse().unwrap(),
-        max_batch: 4,
-        max_queue_delay: Duration::from_millis(5),
-        max_queue: 64,
-        intra_threads: 0,
-        sessions_per_model: 1,
-        preprocess_threads: cores,
-        max_body_bytes: 32 << 20,
-        max_pixels: DEFAULT_MAX_PIXELS,
-        shutdown_timeout: Duration::from_secs(30),
-        log_format: LogFormat::Pretty,
-    };
+    // 2 and 3 against the real server, in two configurations.
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
         .unwrap();
-    let (sat_fps, sat_ms, car) = rt.block_on(async move {
-        let srv = fisheyedet::serve::Running::start(config).await.unwrap();
-        while !srv.service.ready() {
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
-        let url = Arc::new(format!("http://{}/v1/models/bench/frames", srv.http));
-        let client = reqwest::Client::new();
-        let jpeg = Arc::new(jpeg);
-        let send = {
-            let (client, url, jpeg) = (client.clone(), url.clone(), jpeg.clone());
-            move || {
+    println!();
+    println!("| measurement | value |");
+    println!("|---|---|");
+    println!(
+        "| raw ONNX Runtime, batch 4, {cores} threads | {raw_fps:.1} frames/s (batch p50 {:.1} ms) |",
+        percentile(&raw_ms, 0.5)
+    );
+    let jpeg = Arc::new(jpeg);
+    for (intra, sessions) in [(0usize, 1usize), (1, cores)] {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::copy(&model_path, dir.path().join("bench.onnx")).unwrap();
+        let config = ServeConfig {
+            models: dir.path().to_path_buf(),
+            http: "127.0.0.1:0".parse().unwrap(),
+            grpc: "127.0.0.1:0".parse().unwrap(),
+            max_batch: 4,
+            max_queue_delay: Duration::from_millis(5),
+            max_queue: 64,
+            intra_threads: intra,
+            sessions_per_model: sessions,
+            preprocess_threads: cores,
+            max_body_bytes: 32 << 20,
+            max_pixels: DEFAULT_MAX_PIXELS,
+            shutdown_timeout: Duration::from_secs(30),
+            log_format: LogFormat::Pretty,
+        };
+        let label = format!("--intra-threads {intra} --sessions-per-model {sessions}");
+        let jpeg = jpeg.clone();
+        let (sat_fps, sat_ms, car_rate, car_ms, car_sent, car_s) = rt.block_on(async move {
+            let srv = fisheyedet::serve::Running::start(config).await.unwrap();
+            while !srv.service.ready() {
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+            let url = Arc::new(format!("http://{}/v1/models/bench/frames", srv.http));
+            let client = reqwest::Client::new();
+            let send = move || {
                 let (client, url, jpeg) = (client.clone(), url.clone(), jpeg.clone());
                 async move {
                     let mut form = reqwest::multipart::Form::new();
@@ -124,74 +136,71 @@ fn main() {
                     let _ = r.bytes().await;
                     (ok, t.elapsed().as_secs_f64() * 1000.0)
                 }
+            };
+            for _ in 0..3 {
+                send().await;
             }
-        };
-        for _ in 0..3 {
-            send().await;
-        }
-        // Saturation: 4 closed-loop clients.
-        let t0 = Instant::now();
-        let workers: Vec<_> = (0..4)
-            .map(|_| {
-                let send = send.clone();
-                tokio::spawn(async move {
-                    let mut lat = Vec::new();
-                    while t0.elapsed() < phase {
-                        let (ok, ms) = send().await;
-                        if ok {
-                            lat.push(ms);
+            // Saturation: 4 closed-loop clients.
+            let t0 = Instant::now();
+            let workers: Vec<_> = (0..4)
+                .map(|_| {
+                    let send = send.clone();
+                    tokio::spawn(async move {
+                        let mut lat = Vec::new();
+                        while t0.elapsed() < phase {
+                            let (ok, ms) = send().await;
+                            if ok {
+                                lat.push(ms);
+                            }
                         }
-                    }
-                    lat
+                        lat
+                    })
                 })
-            })
-            .collect();
-        let mut sat = Vec::new();
-        for w in workers {
-            sat.extend(w.await.unwrap());
-        }
-        let sat_fps = 4.0 * sat.len() as f64 / t0.elapsed().as_secs_f64();
-        sat.sort_by(f64::total_cmp);
-        // One car: a set every 100 ms, open loop.
-        let t0 = Instant::now();
-        let mut tick = tokio::time::interval(Duration::from_millis(100));
-        let mut pending = Vec::new();
-        while t0.elapsed() < phase {
-            tick.tick().await;
-            pending.push(tokio::spawn(send()));
-        }
-        let sent = pending.len();
-        let mut car = Vec::new();
-        for p in pending {
-            let (ok, ms) = p.await.unwrap();
-            if ok {
-                car.push(ms);
+                .collect();
+            let mut sat = Vec::new();
+            for w in workers {
+                sat.extend(w.await.unwrap());
             }
-        }
-        let elapsed = t0.elapsed().as_secs_f64();
-        car.sort_by(f64::total_cmp);
-        srv.shutdown().await;
-        (sat_fps, sat, (car, sent, elapsed))
-    });
-    let (car_ms, sent, elapsed) = car;
-    println!();
-    println!("| measurement | value |");
-    println!("|---|---|");
-    println!(
-        "| raw ONNX Runtime, batch 4 | {raw_fps:.1} frames/s (batch p50 {:.1} ms) |",
-        percentile(&raw_ms, 0.5)
-    );
-    println!(
-        "| service, 4 clients × 4-camera sets of 1280×966 JPEG | {sat_fps:.1} frames/s (set p50 {:.1} ms, p99 {:.1} ms) |",
-        percentile(&sat_ms, 0.5),
-        percentile(&sat_ms, 0.99)
-    );
-    println!("| ratio service / raw | **{:.2}** |", sat_fps / raw_fps);
-    println!(
-        "| one car, 4 cameras × 10 sets/s offered | {:.1} sets/s answered of {:.1} offered; p50 {:.1} ms, p99 {:.1} ms |",
-        car_ms.len() as f64 / elapsed,
-        sent as f64 / elapsed,
-        percentile(&car_ms, 0.5),
-        percentile(&car_ms, 0.99)
-    );
+            let sat_fps = 4.0 * sat.len() as f64 / t0.elapsed().as_secs_f64();
+            sat.sort_by(f64::total_cmp);
+            // One car, open loop: 10 sets/s, or 80 % of what saturation sustained if less.
+            let rate = (sat_fps / 4.0 * 0.8).min(10.0);
+            let t0 = Instant::now();
+            let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / rate));
+            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            let mut pending = Vec::new();
+            while t0.elapsed() < phase {
+                tick.tick().await;
+                pending.push(tokio::spawn(send()));
+            }
+            let sent = pending.len();
+            let mut car = Vec::new();
+            for p in pending {
+                let (ok, ms) = p.await.unwrap();
+                if ok {
+                    car.push(ms);
+                }
+            }
+            let elapsed = t0.elapsed().as_secs_f64();
+            car.sort_by(f64::total_cmp);
+            srv.shutdown().await;
+            (sat_fps, sat, rate, car, sent, elapsed)
+        });
+        println!(
+            "| service `{label}`: 4 clients × 4-camera sets of 1280×966 JPEG | {sat_fps:.1} frames/s (set p50 {:.1} ms, p99 {:.1} ms) |",
+            percentile(&sat_ms, 0.5),
+            percentile(&sat_ms, 0.99)
+        );
+        println!(
+            "| ratio service / raw, `{label}` | **{:.2}** |",
+            sat_fps / raw_fps
+        );
+        println!(
+            "| one car at {car_rate:.1} sets/s (4 cameras), `{label}` | {:.1} sets/s answered of {:.1} sent; p50 {:.1} ms, p99 {:.1} ms |",
+            car_ms.len() as f64 / car_s,
+            car_sent as f64 / car_s,
+            percentile(&car_ms, 0.5),
+            percentile(&car_ms, 0.99)
+        );
+    }
 }
