@@ -68,10 +68,13 @@ impl IntoResponse for ApiError {
 #[into_params(parameter_in = Query)]
 pub struct DetectQuery {
     /// Minimum objectness × class probability, 0..1 (default 0.25).
+    #[param(minimum = 0.0, maximum = 1.0)]
     pub score_threshold: Option<f32>,
     /// NMS IoU threshold, 0..1 (default 0.7).
+    #[param(minimum = 0.0, maximum = 1.0)]
     pub iou_threshold: Option<f64>,
     /// At most this many detections per image (default 300).
+    #[param(minimum = 1, maximum = 10000)]
     pub max_detections: Option<usize>,
     /// Instance masks: none (default), rle (COCO compressed RLE), polygon.
     pub masks: Option<MaskFormat>,
@@ -273,7 +276,8 @@ impl Finish<'_> {
 /// Detect objects in one image: the raw body (image/jpeg, image/png) or a multipart part `image`.
 #[utoipa::path(post, path = "/v1/models/{name}/detect",
     params(("name" = String, Path), DetectQuery,
-        ("x-request-timeout-ms" = Option<f64>, Header, description = "Deadline: dropped, not run, once passed")),
+        ("x-request-timeout-ms" = Option<f64>, Header, exclusive_minimum = 0.0, maximum = 3600000.0,
+            description = "Deadline in milliseconds: the work is dropped, not run, once it passes")),
     request_body(content = Vec<u8>, content_type = "image/jpeg", description = "A JPEG or PNG image (or multipart/form-data with a part named image)"),
     responses((status = 200, body = DetectResponse), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody),
         (status = 413, body = ErrorBody), (status = 422, body = ErrorBody), (status = 429, body = ErrorBody),
@@ -339,7 +343,8 @@ pub async fn detect(
 /// (FV, MVL, MVR, RV; any 1–8 unique names). The set goes through the model as one batch.
 #[utoipa::path(post, path = "/v1/models/{name}/frames",
     params(("name" = String, Path), DetectQuery,
-        ("x-request-timeout-ms" = Option<f64>, Header, description = "Deadline: dropped, not run, once passed")),
+        ("x-request-timeout-ms" = Option<f64>, Header, exclusive_minimum = 0.0, maximum = 3600000.0,
+            description = "Deadline in milliseconds: the work is dropped, not run, once it passes")),
     request_body(content_type = "multipart/form-data", description = "One part per camera, each a JPEG or PNG"),
     responses((status = 200, body = FrameSetResult), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody),
         (status = 413, body = ErrorBody), (status = 422, body = ErrorBody), (status = 429, body = ErrorBody),

@@ -619,3 +619,50 @@ async fn shutdown_finishes_accepted_work_and_refuses_new_work() {
             .is_err()
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_request_whose_client_went_away_is_dropped_before_inference() {
+    let (srv, _dir) = serve_fixtures(&["polygon.onnx"], |c| {
+        // Frames wait here long enough for the client to give up first.
+        c.max_queue_delay = std::time::Duration::from_millis(400);
+    })
+    .await;
+    let base = format!("http://{}", srv.http);
+    let c = reqwest::Client::new();
+    let url = format!("{base}/v1/models/polygon/detect");
+    let body = read(&fixture("white.png"));
+    let gone = tokio::spawn({
+        let (c, url, body) = (c.clone(), url.clone(), body.clone());
+        async move { c.post(url).body(body).send().await }
+    });
+    // Wait until its frame sits in the batch queue.
+    let t0 = std::time::Instant::now();
+    loop {
+        let text = reqwest::get(format!("{base}/metrics")).await.unwrap().text().await.unwrap();
+        if text.contains("fisheyedet_queue_depth{model=\"polygon\"} 1") {
+            break;
+        }
+        assert!(t0.elapsed().as_secs() < 10, "the frame never reached the queue");
+        tokio::time::sleep(std::time::Duration::from_millis(2)).await;
+    }
+    gone.abort(); // the client hangs up while its frame is queued
+    let _ = gone.await;
+    tokio::time::sleep(std::time::Duration::from_millis(600)).await;
+    let text = reqwest::get(format!("{base}/metrics"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(
+        text.contains("fisheyedet_rejected_total{model=\"polygon\",reason=\"client_gone\"} 1"),
+        "{text}"
+    );
+    assert!(
+        !text.contains("fisheyedet_batch_size_count{model=\"polygon\"} 1"),
+        "the abandoned frame must not run:\n{text}"
+    );
+    // The next client is served normally.
+    assert_eq!(c.post(url).body(body).send().await.unwrap().status(), 200);
+    srv.shutdown().await;
+}
