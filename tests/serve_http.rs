@@ -638,11 +638,19 @@ async fn a_request_whose_client_went_away_is_dropped_before_inference() {
     // Wait until its frame sits in the batch queue.
     let t0 = std::time::Instant::now();
     loop {
-        let text = reqwest::get(format!("{base}/metrics")).await.unwrap().text().await.unwrap();
+        let text = reqwest::get(format!("{base}/metrics"))
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
         if text.contains("fisheyedet_queue_depth{model=\"polygon\"} 1") {
             break;
         }
-        assert!(t0.elapsed().as_secs() < 10, "the frame never reached the queue");
+        assert!(
+            t0.elapsed().as_secs() < 10,
+            "the frame never reached the queue"
+        );
         tokio::time::sleep(std::time::Duration::from_millis(2)).await;
     }
     gone.abort(); // the client hangs up while its frame is queued

@@ -137,6 +137,19 @@ impl Service {
             .into_iter()
             .map(|(name, path)| {
                 metrics.model_ready.with_label_values(&[&name]).set(0);
+                metrics.queue_depth.with_label_values(&[&name]).set(0);
+                // Series exist from the start (at 0), so rates and alerts see them.
+                for reason in [
+                    "queue_full",
+                    "deadline_exceeded",
+                    "client_gone",
+                    "shutting_down",
+                ] {
+                    metrics
+                        .rejected
+                        .with_label_values(&[&name, reason])
+                        .inc_by(0);
+                }
                 let entry = Arc::new(ModelEntry {
                     name: name.clone(),
                     path,

@@ -1,0 +1,107 @@
+//! The deployment files agree with the service they deploy: every metric the Grafana dashboard
+//! queries is one the running server exports, and the probes, ports and paths in the
+//! Dockerfile, compose, Prometheus and Kubernetes files are the ones the server serves.
+
+#![allow(clippy::unwrap_used)] // test code: a panic is a failed test
+
+mod common;
+
+use std::collections::BTreeSet;
+
+fn file(path: &str) -> String {
+    std::fs::read_to_string(common::root().join(path)).unwrap_or_else(|e| panic!("{path}: {e}"))
+}
+
+/// `fisheyedet_…` names in a text, with histogram suffixes removed.
+fn metric_names(text: &str) -> BTreeSet<String> {
+    let mut out = BTreeSet::new();
+    let mut rest = text;
+    while let Some(i) = rest.find("fisheyedet_") {
+        let tail = &rest[i..];
+        let end = tail
+            .find(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
+            .unwrap_or(tail.len());
+        let name = &tail[..end];
+        let base = ["_bucket", "_sum", "_count"]
+            .iter()
+            .find_map(|s| name.strip_suffix(s))
+            .unwrap_or(name);
+        out.insert(base.to_string());
+        rest = &tail[end..];
+    }
+    out
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_dashboard_queries_only_metrics_the_server_exports() {
+    let (srv, _dir) = common::serve_fixtures(&["box.onnx"], |_| {}).await;
+    let base = format!("http://{}", srv.http);
+    // One request so every family has a sample.
+    reqwest::Client::new()
+        .post(format!("{base}/v1/models/box/detect"))
+        .body(common::read(&common::fixture("white.png")))
+        .send()
+        .await
+        .unwrap();
+    let exported = metric_names(
+        &reqwest::get(format!("{base}/metrics"))
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap(),
+    );
+    let queried = metric_names(&file("docker/grafana/dashboards/fisheyedet.json"));
+    assert!(queried.len() >= 8, "{queried:?}");
+    let missing: Vec<_> = queried.difference(&exported).collect();
+    assert!(
+        missing.is_empty(),
+        "the dashboard queries metrics the server does not export: {missing:?}"
+    );
+    let _: serde_json::Value =
+        serde_json::from_str(&file("docker/grafana/dashboards/fisheyedet.json")).unwrap();
+    srv.shutdown().await;
+}
+
+#[test]
+fn ports_probes_and_paths_match_the_server() {
+    let dockerfile = file("docker/Dockerfile");
+    assert!(dockerfile.contains("EXPOSE 8080 50051"));
+    assert!(dockerfile.contains("http://127.0.0.1:8080/health/live"));
+    assert!(dockerfile.contains("USER 10001:10001"));
+    // The image's library is the one install-ort.sh pins.
+    assert!(dockerfile.contains(fisheyedet::runtime::ORT_LIBRARY));
+    let k8s = file("docker/k8s/deployment.yaml");
+    for needle in [
+        "path: /health/ready",
+        "path: /health/live",
+        "containerPort: 8080",
+        "containerPort: 50051",
+        "runAsUser: 10001",
+    ] {
+        assert!(k8s.contains(needle), "deployment.yaml lacks {needle}");
+    }
+    assert!(file("docker/prometheus.yml").contains("metrics_path: /metrics"));
+    assert!(file("docker/compose.yaml").contains("\"8080:8080\""));
+    // The env variables the image and the deployment set are flags `serve` reads.
+    let help = std::process::Command::new(env!("CARGO_BIN_EXE_fisheyedet"))
+        .args(["serve", "--help"])
+        .output()
+        .unwrap();
+    let help = String::from_utf8_lossy(&help.stdout);
+    for text in [&dockerfile, &k8s, &file("docker/compose.yaml")] {
+        let mut rest = text.as_str();
+        while let Some(i) = rest.find("FISHEYEDET_") {
+            let tail = &rest[i..];
+            let end = tail
+                .find(|c: char| !(c.is_ascii_uppercase() || c == '_'))
+                .unwrap_or(tail.len());
+            let var = &tail[..end];
+            assert!(
+                help.contains(var),
+                "{var} is set in a deployment file but `serve` has no such variable"
+            );
+            rest = &tail[end..];
+        }
+    }
+}
