@@ -6,31 +6,15 @@
 mod common;
 
 use common::{fixture, read, serve_fixtures};
-use fisheyedet::detector::{DetectOptions, Detector};
 use fisheyedet::grpc::pb;
 use fisheyedet::grpc::pb::detector_client::DetectorClient;
-use fisheyedet::model::{Model, SessionOptions};
-use fisheyedet::preprocess::{DEFAULT_MAX_PIXELS, decode_image};
 use tonic::Code;
 use tonic_health::pb::health_check_response::ServingStatus;
 use tonic_health::pb::health_client::HealthClient;
 
 /// (class id, score, bbox) of what the library finds in a fixture image.
 fn library(graph: &str, image: &str) -> Vec<(u32, f32, Vec<f64>)> {
-    let model = Model::load(
-        fixture(graph),
-        &SessionOptions {
-            intra_threads: 1,
-            ..Default::default()
-        },
-    )
-    .unwrap();
-    let img = decode_image(&read(&fixture(image)), DEFAULT_MAX_PIXELS).unwrap();
-    let (res, _) = Detector::new(model)
-        .detect(&[img], &DetectOptions::default())
-        .unwrap();
-    res[0]
-        .detections
+    common::library_detections(graph, image)
         .iter()
         .map(|d| (d.class_id as u32, d.score, d.bbox.to_vec()))
         .collect()

@@ -8,29 +8,14 @@ mod common;
 use std::collections::BTreeMap;
 
 use common::{fixture, read, serve_fixtures};
-use fisheyedet::detector::{DetectOptions, Detector};
-use fisheyedet::model::{Model, SessionOptions};
-use fisheyedet::preprocess::{DEFAULT_MAX_PIXELS, decode_image};
 use reqwest::multipart::{Form, Part};
 use serde_json::Value;
 
-/// What the library itself finds in a fixture image with a fixture graph (the reference the
-/// server's answers must equal).
+/// The library's detections as the server sends them: through JSON text (f32 scores print
+/// shortest-first).
 fn library_detections(graph: &str, image: &str) -> Value {
-    let model = Model::load(
-        fixture(graph),
-        &SessionOptions {
-            intra_threads: 1,
-            ..Default::default()
-        },
-    )
-    .unwrap();
-    let img = decode_image(&read(&fixture(image)), DEFAULT_MAX_PIXELS).unwrap();
-    let (res, _) = Detector::new(model)
-        .detect(&[img], &DetectOptions::default())
-        .unwrap();
-    // Through JSON text, as the server sends it (f32 scores print shortest-first).
-    serde_json::from_str(&serde_json::to_string(&res[0].detections).unwrap()).unwrap()
+    let dets = common::library_detections(graph, image);
+    serde_json::from_str(&serde_json::to_string(&dets).unwrap()).unwrap()
 }
 
 fn part(image: &str) -> Part {

@@ -101,3 +101,21 @@ pub async fn serve_fixtures(
     }
     (running, dir)
 }
+
+/// What the library itself finds in a fixture image with a fixture graph, default options (the
+/// reference a server's answers must equal).
+pub fn library_detections(graph: &str, image: &str) -> Vec<fisheyedet::detection::Detection> {
+    use fisheyedet::detector::{DetectOptions, Detector};
+    use fisheyedet::model::{Model, SessionOptions};
+    use fisheyedet::preprocess::{DEFAULT_MAX_PIXELS, decode_image};
+    let opts = SessionOptions {
+        intra_threads: 1,
+        ..Default::default()
+    };
+    let model = Model::load(fixture(graph), &opts).unwrap();
+    let img = decode_image(&read(&fixture(image)), DEFAULT_MAX_PIXELS).unwrap();
+    let (mut res, _) = Detector::new(model)
+        .detect(&[img], &DetectOptions::default())
+        .unwrap();
+    res.remove(0).detections
+}
