@@ -7,6 +7,7 @@
 //! together; [`contract`] is the model contract; [`runtime`] finds ONNX Runtime.
 
 pub mod batcher;
+pub mod camera;
 pub mod clip;
 pub mod config;
 pub mod contract;
