@@ -29,5 +29,6 @@ pub mod runtime;
 pub mod serve;
 pub mod service;
 pub mod shape;
+pub mod synth;
 
 pub use error::{Error, Result};

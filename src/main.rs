@@ -35,6 +35,27 @@ enum Command {
     Detect(DetectArgs),
     /// Serve every graph of a models folder over HTTP and gRPC.
     Serve(fisheyedet::config::ServeArgs),
+    /// Render synthetic surround-view fisheye scenes with exact instance masks (COCO JSON).
+    Synth(SynthArgs),
+}
+
+#[derive(clap::Args)]
+struct SynthArgs {
+    /// Output folder (images/, masks/, calibration/, annotations.json).
+    #[arg(long)]
+    out: PathBuf,
+    /// Number of scenes (each seen by FV, MVL, MVR, RV).
+    #[arg(long, default_value_t = 10)]
+    scenes: u64,
+    /// Seed: the same seed gives the same dataset.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long, default_value_t = 1280)]
+    width: u32,
+    #[arg(long, default_value_t = 966)]
+    height: u32,
+    #[arg(long, value_enum, default_value_t = fisheyedet::synth::OutFormat::Jpeg)]
+    format: fisheyedet::synth::OutFormat,
 }
 
 #[derive(clap::Args)]
@@ -97,6 +118,10 @@ fn main() -> ExitCode {
             detect(&args)
         }
         Command::Serve(args) => serve(args),
+        Command::Synth(args) => {
+            init_quiet_logs();
+            synth(&args)
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -105,6 +130,25 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn synth(a: &SynthArgs) -> Result<()> {
+    let opts = fisheyedet::synth::SynthOptions {
+        out: a.out.clone(),
+        scenes: a.scenes,
+        seed: a.seed,
+        width: a.width,
+        height: a.height,
+        format: a.format,
+        progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+    };
+    let rate = fisheyedet::synth::synthesize(&opts).map_err(anyhow::Error::msg)?;
+    eprintln!(
+        "synth: {} scenes × 4 cameras in {} ({rate:.2} scenes/s)",
+        a.scenes,
+        a.out.display()
+    );
+    Ok(())
 }
 
 fn init_quiet_logs() {

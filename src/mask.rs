@@ -59,6 +59,30 @@ impl Rle {
         })
     }
 
+    /// The RLE of the pixels where `inside(x, y)` holds (walked column by column, as COCO's
+    /// order is).
+    pub fn from_fn(width: u32, height: u32, mut inside: impl FnMut(u32, u32) -> bool) -> Rle {
+        let mut counts = Vec::new();
+        let (mut value, mut run) = (false, 0u32);
+        for x in 0..width {
+            for y in 0..height {
+                let v = inside(x, y);
+                if v != value {
+                    counts.push(run);
+                    value = v;
+                    run = 0;
+                }
+                run += 1;
+            }
+        }
+        counts.push(run);
+        Rle {
+            height,
+            width,
+            counts,
+        }
+    }
+
     /// The mask as a row-major bitmap (for tests and drawing; the hot path never needs it).
     pub fn to_bitmap(&self) -> Vec<bool> {
         let (h, w) = (self.height as usize, self.width as usize);

@@ -1,0 +1,115 @@
+//! `fisheyedet synth`: deterministic for a seed, and its COCO annotations are exactly its
+//! instance masks (checked in Rust and with pycocotools, tests/crosscheck/synth_coco.py).
+
+#![allow(clippy::unwrap_used)] // test code: a panic is a failed test
+
+mod common;
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::process::Command;
+
+use fisheyedet::mask::{CocoRle, Rle};
+use serde_json::Value;
+
+fn synth(out: &std::path::Path, seed: &str) {
+    let o = Command::new(env!("CARGO_BIN_EXE_fisheyedet"))
+        .args([
+            "synth", "--scenes", "3", "--seed", seed, "--width", "640", "--height", "483",
+            "--format", "png", "--out",
+        ])
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
+fn synthetic_scenes_are_deterministic_and_annotated_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b, c) = (
+        dir.path().join("a"),
+        dir.path().join("b"),
+        dir.path().join("c"),
+    );
+    synth(&a, "7");
+    synth(&b, "7");
+    synth(&c, "8");
+    let read = |p: &std::path::Path| std::fs::read(p).unwrap();
+    assert_eq!(
+        read(&a.join("annotations.json")),
+        read(&b.join("annotations.json"))
+    );
+    assert_eq!(
+        read(&a.join("images/00002_MVR.png")),
+        read(&b.join("images/00002_MVR.png"))
+    );
+    assert_ne!(
+        read(&a.join("annotations.json")),
+        read(&c.join("annotations.json")),
+        "another seed, another set"
+    );
+
+    let coco: Value = serde_json::from_slice(&read(&a.join("annotations.json"))).unwrap();
+    let images = coco["images"].as_array().unwrap();
+    assert_eq!(images.len(), 3 * 4);
+    let cams: BTreeSet<&str> = images
+        .iter()
+        .map(|i| i["camera"].as_str().unwrap())
+        .collect();
+    assert_eq!(cams, ["FV", "MVL", "MVR", "RV"].into_iter().collect());
+    let by_id: BTreeMap<u64, &Value> = images
+        .iter()
+        .map(|i| (i["id"].as_u64().unwrap(), i))
+        .collect();
+    let mut cats = BTreeSet::new();
+    let mut seen_by: BTreeMap<(u64, u64), BTreeSet<String>> = BTreeMap::new();
+    let mut masks: BTreeMap<u64, image::ImageBuffer<image::Luma<u16>, Vec<u16>>> = BTreeMap::new();
+    for ann in coco["annotations"].as_array().unwrap() {
+        let img = by_id[&ann["image_id"].as_u64().unwrap()];
+        let mask = masks.entry(img["id"].as_u64().unwrap()).or_insert_with(|| {
+            image::open(a.join(img["mask_file"].as_str().unwrap()))
+                .unwrap()
+                .into_luma16()
+        });
+        let oid = ann["object_id"].as_u64().unwrap() as u16;
+        let rle: CocoRle = serde_json::from_value(ann["segmentation"].clone()).unwrap();
+        let bits = Rle::from_coco(&rle).unwrap().to_bitmap();
+        let want: Vec<bool> = mask.pixels().map(|p| p.0[0] == oid).collect();
+        assert_eq!(bits, want, "annotation {} is not its mask", ann["id"]);
+        assert_eq!(
+            ann["area"].as_u64().unwrap(),
+            want.iter().filter(|b| **b).count() as u64
+        );
+        cats.insert(ann["category_id"].as_u64().unwrap());
+        seen_by
+            .entry((img["scene"].as_u64().unwrap(), oid as u64))
+            .or_default()
+            .insert(img["camera"].as_str().unwrap().to_string());
+        let pose = &ann["pose"];
+        assert_eq!(pose["size"].as_array().unwrap().len(), 3);
+    }
+    assert_eq!(
+        cats,
+        [1, 2].into_iter().collect(),
+        "vehicles and pedestrians"
+    );
+    assert!(
+        seen_by.values().any(|c| c.len() >= 2),
+        "some object is seen by two cameras"
+    );
+    // Calibration files in WoodScape format, readable by the camera module.
+    for cam in ["FV", "MVL", "MVR", "RV"] {
+        let text = std::fs::read_to_string(a.join(format!("calibration/{cam}.json"))).unwrap();
+        let cal = fisheyedet::camera::Calibration::from_json(&text).unwrap();
+        assert_eq!(
+            (cal.name.as_str(), cal.intrinsic.width, cal.intrinsic.height),
+            (cam, 640, 483)
+        );
+    }
+    let out = common::run_python("synth_coco.py", &[&a]);
+    assert!(
+        out.contains("synth_coco: ") && out.contains(" annotations agree"),
+        "{out}"
+    );
+    eprintln!("{out}");
+}
