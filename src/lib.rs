@@ -16,6 +16,7 @@ pub mod detection;
 pub mod detector;
 pub mod draw;
 pub mod error;
+pub mod eval;
 pub mod grpc;
 pub mod http;
 pub mod iou;

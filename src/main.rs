@@ -37,6 +37,24 @@ enum Command {
     Serve(fisheyedet::config::ServeArgs),
     /// Render synthetic surround-view fisheye scenes with exact instance masks (COCO JSON).
     Synth(SynthArgs),
+    /// The paper's evaluations on a COCO-format instance dataset.
+    Eval {
+        #[command(subcommand)]
+        which: EvalCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum EvalCommand {
+    /// Paper Table I: mean IoU of each representation fitted to each instance mask.
+    UpperBound {
+        /// Dataset folder with annotations.json (COCO, RLE masks), e.g. from `fisheyedet synth`.
+        #[arg(long)]
+        data: PathBuf,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(clap::Args)]
@@ -122,6 +140,12 @@ fn main() -> ExitCode {
             init_quiet_logs();
             synth(&args)
         }
+        Command::Eval {
+            which: EvalCommand::UpperBound { data, json },
+        } => {
+            init_quiet_logs();
+            upper_bound(&data, json)
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -148,6 +172,49 @@ fn synth(a: &SynthArgs) -> Result<()> {
         a.scenes,
         a.out.display()
     );
+    Ok(())
+}
+
+fn upper_bound(data: &Path, as_json: bool) -> Result<()> {
+    let r = fisheyedet::eval::upper_bound(data).map_err(anyhow::Error::msg)?;
+    if as_json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    let cats: Vec<&String> = r.by_category.keys().collect();
+    print!("| representation | mean IoU ({} instances) |", r.instances);
+    for c in &cats {
+        print!(" {c} |");
+    }
+    println!(" paper (Table I) |");
+    println!("|---|---|{}---|", "---|".repeat(cats.len()));
+    let mut names: Vec<&String> = r.mean_iou.keys().collect();
+    let order = |n: &str| match n {
+        "box" => 0,
+        "rotated_box" => 1,
+        "ellipse" => 2,
+        p => {
+            3 + p
+                .trim_start_matches("polygon_")
+                .parse::<usize>()
+                .unwrap_or(0)
+        }
+    };
+    names.sort_by_key(|n| order(n));
+    for n in names {
+        print!("| {n} | {:.3} |", r.mean_iou[n]);
+        for c in &cats {
+            print!(
+                " {:.3} |",
+                r.by_category[*c].get(n).copied().unwrap_or(f64::NAN)
+            );
+        }
+        let paper = fisheyedet::eval::PAPER_UPPER_BOUND
+            .iter()
+            .find(|(k, _)| k == n)
+            .map_or("–".to_string(), |(_, v)| format!("{v:.3}"));
+        println!(" {paper} |");
+    }
     Ok(())
 }
 

@@ -106,6 +106,33 @@ fn synthetic_scenes_are_deterministic_and_annotated_exactly() {
             (cam, 640, 483)
         );
     }
+    // Paper Table I on this set: every representation in the table, in the paper's order of
+    // quality (polygons improve with rays; the box is the worst).
+    let o = Command::new(env!("CARGO_BIN_EXE_fisheyedet"))
+        .args(["eval", "upper-bound", "--json", "--data"])
+        .arg(&a)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let ub: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let m = |k: &str| {
+        ub["mean_iou"][k]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{k} missing: {ub}"))
+    };
+    assert_eq!(
+        ub["instances"].as_u64().unwrap() as usize,
+        coco["annotations"].as_array().unwrap().len()
+    );
+    assert!(
+        m("box") < m("rotated_box") && m("box") < m("polygon_24"),
+        "{ub}"
+    );
+    assert!(
+        m("polygon_12") < m("polygon_24") && m("polygon_24") < m("polygon_120"),
+        "{ub}"
+    );
+    assert!(m("polygon_120") > 0.9 && m("polygon_120") <= 1.0, "{ub}");
     let out = common::run_python("synth_coco.py", &[&a]);
     assert!(
         out.contains("synth_coco: ") && out.contains(" annotations agree"),
