@@ -93,11 +93,28 @@ impl Instance {
 
     /// IoU of a shape (rasterised by pixel centres) with the mask.
     fn iou(&self, shape: &Shape) -> f64 {
-        let r = rasterize(&shape.outline(), self.w, self.h).to_bitmap();
+        // Only the region covering the mask's box and the shape's envelope can differ from 0:
+        // rasterise there (outline shifted to the region's origin) instead of the whole image.
+        let outline = shape.outline();
+        let env = crate::shape::envelope_of(&outline);
+        let rx0 = (env[0].floor().max(0.0) as u32).min(self.x0);
+        let ry0 = (env[1].floor().max(0.0) as u32).min(self.y0);
+        let rx1 = ((env[2].ceil().max(0.0) as u32).min(self.w)).max(self.x1 + 1);
+        let ry1 = ((env[3].ceil().max(0.0) as u32).min(self.h)).max(self.y1 + 1);
+        let (rw, rh) = (rx1 - rx0, ry1 - ry0);
+        let shifted: Vec<Point> = outline
+            .iter()
+            .map(|p| [p[0] - rx0 as f64, p[1] - ry0 as f64])
+            .collect();
+        let r = rasterize(&shifted, rw, rh).to_bitmap();
         let (mut inter, mut union) = (0u64, 0u64);
-        for (a, b) in r.iter().zip(&self.bits) {
-            inter += (*a && *b) as u64;
-            union += (*a || *b) as u64;
+        for y in 0..rh {
+            let row = ((ry0 + y) * self.w + rx0) as usize;
+            for x in 0..rw {
+                let (a, b) = (r[(y * rw + x) as usize], self.bits[row + x as usize]);
+                inter += (a && b) as u64;
+                union += (a || b) as u64;
+            }
         }
         if union == 0 {
             0.0
