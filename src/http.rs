@@ -206,9 +206,9 @@ fn is_multipart(headers: &HeaderMap) -> bool {
         .is_some_and(|v| v.to_ascii_lowercase().starts_with("multipart/form-data"))
 }
 
-fn body_error(e: impl std::fmt::Display, limit: usize) -> ApiError {
-    let text = e.to_string();
-    if text.contains("length limit") || text.contains("too large") {
+/// A body that could not be read: over the limit (the rejection's own 413) or malformed.
+fn body_error(status: StatusCode, text: String, limit: usize) -> ApiError {
+    if status == StatusCode::PAYLOAD_TOO_LARGE {
         ApiError::new(
             ErrorKind::PayloadTooLarge,
             format!("the request body is over the {limit}-byte limit"),
@@ -232,7 +232,7 @@ async fn parts(req: Request, limit: usize) -> Result<Vec<(String, Bytes)>, ApiEr
             Ok(Some(f)) => f,
             Ok(None) => break,
             // multer rejects a body that is only the closing boundary.
-            Err(e) if out.is_empty() && !e.to_string().contains("limit") => {
+            Err(e) if out.is_empty() && e.status() != StatusCode::PAYLOAD_TOO_LARGE => {
                 return Err(ApiError::new(
                     ErrorKind::InvalidRequest,
                     format!(
@@ -241,10 +241,13 @@ async fn parts(req: Request, limit: usize) -> Result<Vec<(String, Bytes)>, ApiEr
                     ),
                 ));
             }
-            Err(e) => return Err(body_error(e, limit)),
+            Err(e) => return Err(body_error(e.status(), e.body_text(), limit)),
         };
         let name = field.name().unwrap_or_default().to_string();
-        let bytes = field.bytes().await.map_err(|e| body_error(e, limit))?;
+        let bytes = field
+            .bytes()
+            .await
+            .map_err(|e| body_error(e.status(), e.body_text(), limit))?;
         out.push((name, bytes));
     }
     Ok(out)
@@ -311,7 +314,7 @@ pub async fn detect(
         } else {
             Bytes::from_request(req, &())
                 .await
-                .map_err(|e| body_error(e.body_text(), limit))?
+                .map_err(|e| body_error(e.status(), e.body_text(), limit))?
         };
         if bytes.is_empty() {
             return Err(ApiError::new(
