@@ -36,6 +36,26 @@ impl Default for DetectOptions {
 pub const MAX_DETECTIONS_LIMIT: usize = 10_000;
 
 impl DetectOptions {
+    /// The defaults with whatever a request set (the HTTP query and the gRPC `Options` both
+    /// come through here).
+    pub fn with_overrides(
+        score_threshold: Option<f32>,
+        iou_threshold: Option<f64>,
+        max_detections: Option<usize>,
+        masks: Option<MaskFormat>,
+    ) -> Self {
+        let d = DetectOptions::default();
+        DetectOptions {
+            score_threshold: score_threshold.unwrap_or(d.score_threshold),
+            nms: NmsOptions {
+                iou_threshold: iou_threshold.unwrap_or(d.nms.iou_threshold),
+                max_detections: max_detections.unwrap_or(d.nms.max_detections),
+                ..d.nms
+            },
+            masks: masks.unwrap_or(d.masks),
+        }
+    }
+
     pub fn validate(&self) -> Result<()> {
         if !(0.0..=1.0).contains(&self.score_threshold) {
             return Err(Error::InvalidParameter(format!(

@@ -11,9 +11,8 @@ use tonic::{Code, Request, Response, Status, Streaming};
 
 use crate::detection::{Detection, MaskFormat, Segmentation};
 use crate::detector::DetectOptions;
-use crate::nms::NmsOptions;
 use crate::service::error::{ApiError, ErrorKind};
-use crate::service::{FrameInput, FrameSetResult, ModelState, Service, StageTimings};
+use crate::service::{FrameInput, FrameSetResult, Service, StageTimings};
 
 #[allow(clippy::all, clippy::pedantic, missing_docs)]
 pub mod pb {
@@ -40,12 +39,14 @@ fn status(e: ApiError) -> Status {
 }
 
 fn options(o: Option<pb::Options>) -> Result<DetectOptions, ApiError> {
-    let d = DetectOptions::default();
-    let Some(o) = o else { return Ok(d) };
+    let Some(o) = o else {
+        return Ok(DetectOptions::default());
+    };
     let masks = match pb::MaskFormat::try_from(o.masks) {
-        Ok(pb::MaskFormat::Unspecified | pb::MaskFormat::None) => MaskFormat::None,
-        Ok(pb::MaskFormat::Rle) => MaskFormat::Rle,
-        Ok(pb::MaskFormat::Polygon) => MaskFormat::Polygon,
+        Ok(pb::MaskFormat::Unspecified) => None,
+        Ok(pb::MaskFormat::None) => Some(MaskFormat::None),
+        Ok(pb::MaskFormat::Rle) => Some(MaskFormat::Rle),
+        Ok(pb::MaskFormat::Polygon) => Some(MaskFormat::Polygon),
         Err(_) => {
             return Err(ApiError::new(
                 ErrorKind::InvalidParameter,
@@ -53,17 +54,12 @@ fn options(o: Option<pb::Options>) -> Result<DetectOptions, ApiError> {
             ));
         }
     };
-    Ok(DetectOptions {
-        score_threshold: o.score_threshold.unwrap_or(d.score_threshold),
-        nms: NmsOptions {
-            iou_threshold: o.iou_threshold.unwrap_or(d.nms.iou_threshold),
-            max_detections: o
-                .max_detections
-                .map_or(d.nms.max_detections, |m| m as usize),
-            ..d.nms
-        },
+    Ok(DetectOptions::with_overrides(
+        o.score_threshold,
+        o.iou_threshold,
+        o.max_detections.map(|m| m as usize),
         masks,
-    })
+    ))
 }
 
 /// The gRPC deadline from the `grpc-timeout` header ("<digits><H|M|S|m|u|n>").
@@ -174,20 +170,20 @@ pub struct GrpcDetector {
     svc: Arc<Service>,
 }
 
-impl GrpcDetector {
-    fn record(&self, model: &str, endpoint: &str, t0: Instant, r: &Result<impl Sized, ApiError>) {
-        let code = match r {
-            Ok(_) => "OK".to_string(),
-            Err(e) => format!("{:?}", Code::from(e.kind.grpc_code())),
-        };
-        let m = &self.svc.metrics;
-        m.requests
-            .with_label_values(&[model, endpoint, &code])
-            .inc();
-        m.request_duration
-            .with_label_values(&[model, endpoint])
-            .observe(t0.elapsed().as_secs_f64());
-    }
+/// Counts a finished call by its gRPC code and records its duration.
+fn record(
+    svc: &Service,
+    model: &str,
+    endpoint: &str,
+    t0: Instant,
+    r: &Result<impl Sized, ApiError>,
+) {
+    let code = match r {
+        Ok(_) => "OK".to_string(),
+        Err(e) => format!("{:?}", Code::from(e.kind.grpc_code())),
+    };
+    svc.metrics
+        .observe_request(model, endpoint, &code, t0.elapsed().as_secs_f64());
 }
 
 async fn run_frames(
@@ -219,26 +215,19 @@ impl Detector for GrpcDetector {
             .svc
             .models()
             .map(|m| {
-                let spec = m.spec();
-                let (state, reason) = match m.state() {
-                    ModelState::Loading => ("loading", String::new()),
-                    ModelState::Ready => ("ready", String::new()),
-                    ModelState::Failed(r) => ("failed", r),
-                };
+                let i = m.info();
+                let [input_width, input_height] = i.input_size.unwrap_or_default();
                 pb::Model {
-                    name: m.name.clone(),
-                    state: state.into(),
-                    reason,
-                    ready: state == "ready",
-                    representation: spec
-                        .as_ref()
-                        .map(|s| s.representation.as_str().to_string())
-                        .unwrap_or_default(),
-                    classes: spec.as_ref().map(|s| s.classes.clone()).unwrap_or_default(),
-                    input_width: spec.as_ref().map_or(0, |s| s.input.width),
-                    input_height: spec.as_ref().map_or(0, |s| s.input.height),
-                    rays: spec.as_ref().map_or(0, |s| s.rays),
-                    graph_name: spec.as_ref().map(|s| s.name.clone()).unwrap_or_default(),
+                    name: i.name,
+                    state: i.state,
+                    reason: i.reason.unwrap_or_default(),
+                    ready: i.ready,
+                    representation: i.representation.unwrap_or_default(),
+                    classes: i.classes.unwrap_or_default(),
+                    input_width,
+                    input_height,
+                    rays: i.rays.unwrap_or_default(),
+                    graph_name: i.graph_name.unwrap_or_default(),
                 }
             })
             .collect();
@@ -274,7 +263,7 @@ impl Detector for GrpcDetector {
             })
         }
         .await;
-        self.record(&model, "grpc_detect", t0, &r);
+        record(&self.svc, &model, "grpc_detect", t0, &r);
         r.map(Response::new).map_err(status)
     }
 
@@ -287,7 +276,7 @@ impl Detector for GrpcDetector {
         let req = req.into_inner();
         let (model, seq) = (req.model.clone(), req.sequence);
         let r = run_frames(&self.svc, req, deadline).await;
-        self.record(&model, "grpc_detect_frames", t0, &r);
+        record(&self.svc, &model, "grpc_detect_frames", t0, &r);
         r.map(|r| Response::new(frames_response(r, seq)))
             .map_err(status)
     }
@@ -309,8 +298,7 @@ impl Detector for GrpcDetector {
                     let t0 = Instant::now();
                     let (model, seq) = (set.model.clone(), set.sequence);
                     let r = run_frames(&svc, set, None).await;
-                    let g = GrpcDetector { svc: svc.clone() };
-                    g.record(&model, "grpc_stream_frames", t0, &r);
+                    record(&svc, &model, "grpc_stream_frames", t0, &r);
                     Ok(match r {
                         Ok(r) => frames_response(r, seq),
                         Err(e) => pb::DetectFramesResponse {

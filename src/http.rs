@@ -17,9 +17,8 @@ use tower_http::trace::TraceLayer;
 
 use crate::detection::{Detection, MaskFormat};
 use crate::detector::DetectOptions;
-use crate::nms::NmsOptions;
 use crate::service::error::{ApiError, ErrorKind};
-use crate::service::{FrameInput, FrameSetResult, ModelState, Service, StageTimings};
+use crate::service::{FrameInput, FrameSetResult, ModelInfo, Service, StageTimings};
 
 pub const REQUEST_ID: HeaderName = HeaderName::from_static("x-request-id");
 /// Relative deadline in milliseconds: past it, the request is dropped, not run.
@@ -82,16 +81,12 @@ pub struct DetectQuery {
 
 impl DetectQuery {
     fn options(&self) -> DetectOptions {
-        let d = DetectOptions::default();
-        DetectOptions {
-            score_threshold: self.score_threshold.unwrap_or(d.score_threshold),
-            nms: NmsOptions {
-                iou_threshold: self.iou_threshold.unwrap_or(d.nms.iou_threshold),
-                max_detections: self.max_detections.unwrap_or(d.nms.max_detections),
-                ..d.nms
-            },
-            masks: self.masks.unwrap_or(d.masks),
-        }
+        DetectOptions::with_overrides(
+            self.score_threshold,
+            self.iou_threshold,
+            self.max_detections,
+            self.masks,
+        )
     }
 }
 
@@ -121,51 +116,6 @@ fn deadline(headers: &HeaderMap) -> Result<Option<tokio::time::Instant>, ApiErro
 }
 
 #[derive(Serialize, utoipa::ToSchema)]
-pub struct ModelInfo {
-    /// The name requests use (the graph's file stem).
-    pub name: String,
-    /// loading | ready | failed
-    pub state: String,
-    /// Why it failed, when it did.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub reason: Option<String>,
-    pub ready: bool,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub representation: Option<String>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub classes: Option<Vec<String>>,
-    /// [width, height] of the model input.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub input_size: Option<[u32; 2]>,
-    /// Polygon rays (polygon models).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub rays: Option<u32>,
-    /// The graph's own name from its metadata.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub graph_name: Option<String>,
-}
-
-fn model_info(m: &crate::service::ModelEntry) -> ModelInfo {
-    let spec = m.spec();
-    let (state, reason) = match m.state() {
-        ModelState::Loading => ("loading", None),
-        ModelState::Ready => ("ready", None),
-        ModelState::Failed(r) => ("failed", Some(r)),
-    };
-    ModelInfo {
-        name: m.name.clone(),
-        state: state.into(),
-        reason,
-        ready: state == "ready",
-        representation: spec.as_ref().map(|s| s.representation.as_str().to_string()),
-        classes: spec.as_ref().map(|s| s.classes.clone()),
-        input_size: spec.as_ref().map(|s| [s.input.width, s.input.height]),
-        rays: spec.as_ref().filter(|s| s.rays > 0).map(|s| s.rays),
-        graph_name: spec.as_ref().map(|s| s.name.clone()),
-    }
-}
-
-#[derive(Serialize, utoipa::ToSchema)]
 pub struct ModelList {
     pub models: Vec<ModelInfo>,
 }
@@ -174,7 +124,7 @@ pub struct ModelList {
 #[utoipa::path(get, path = "/v1/models", responses((status = 200, body = ModelList)))]
 pub async fn list_models(State(svc): State<Arc<Service>>) -> Json<ModelList> {
     Json(ModelList {
-        models: svc.models().map(|m| model_info(m)).collect(),
+        models: svc.models().map(|m| m.info()).collect(),
     })
 }
 
@@ -185,7 +135,7 @@ pub async fn get_model(
     State(svc): State<Arc<Service>>,
     Path(name): Path<String>,
 ) -> Result<Json<ModelInfo>, ApiError> {
-    Ok(Json(model_info(svc.model(&name)?)))
+    Ok(Json(svc.model(&name)?.info()))
 }
 
 /// Detections for one image.
@@ -266,13 +216,12 @@ impl Finish<'_> {
             Ok(_) => StatusCode::OK,
             Err(e) => e.kind.http_status(),
         };
-        let m = &self.svc.metrics;
-        m.requests
-            .with_label_values(&[&self.model, self.endpoint, status.as_str()])
-            .inc();
-        m.request_duration
-            .with_label_values(&[&self.model, self.endpoint])
-            .observe(self.t0.elapsed().as_secs_f64());
+        self.svc.metrics.observe_request(
+            &self.model,
+            self.endpoint,
+            status.as_str(),
+            self.t0.elapsed().as_secs_f64(),
+        );
     }
 }
 
@@ -405,7 +354,7 @@ pub async fn live() -> Json<Health> {
 /// Readiness: 200 once every loaded model is warm; 503 before, and while shutting down.
 #[utoipa::path(get, path = "/health/ready", responses((status = 200, body = Health), (status = 503, body = Health)))]
 pub async fn ready(State(svc): State<Arc<Service>>) -> (StatusCode, Json<Health>) {
-    let models = svc.models().map(|m| model_info(m)).collect();
+    let models = svc.models().map(|m| m.info()).collect();
     let (code, status) = if svc.is_shutting_down() {
         (StatusCode::SERVICE_UNAVAILABLE, "shutting_down")
     } else if svc.ready() {

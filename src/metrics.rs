@@ -127,6 +127,16 @@ impl Metrics {
         m
     }
 
+    /// One finished request: its count by status, and its duration.
+    pub fn observe_request(&self, model: &str, endpoint: &str, status: &str, seconds: f64) {
+        self.requests
+            .with_label_values(&[model, endpoint, status])
+            .inc();
+        self.request_duration
+            .with_label_values(&[model, endpoint])
+            .observe(seconds);
+    }
+
     /// The Prometheus text exposition.
     pub fn render(&self) -> String {
         let mut buf = Vec::new();

@@ -4,9 +4,9 @@
 use utoipa::OpenApi;
 
 use crate::detection::{Detection, EllipseParams, MaskFormat, OrientedBox, Segmentation};
-use crate::http::{DetectResponse, ErrorBody, ErrorDetail, Health, ModelInfo, ModelList};
+use crate::http::{DetectResponse, ErrorBody, ErrorDetail, Health, ModelList};
 use crate::mask::CocoRle;
-use crate::service::{CameraResult, FrameSetResult, StageTimings};
+use crate::service::{CameraResult, FrameSetResult, ModelInfo, StageTimings};
 
 #[derive(OpenApi)]
 #[openapi(

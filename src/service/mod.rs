@@ -53,6 +53,27 @@ pub struct ModelEntry {
 }
 
 impl ModelEntry {
+    /// What clients see of this model (HTTP and gRPC).
+    pub fn info(&self) -> ModelInfo {
+        let spec = self.spec();
+        let (state, reason) = match self.state() {
+            ModelState::Loading => ("loading", None),
+            ModelState::Ready => ("ready", None),
+            ModelState::Failed(r) => ("failed", Some(r)),
+        };
+        ModelInfo {
+            name: self.name.clone(),
+            state: state.into(),
+            reason,
+            ready: state == "ready",
+            representation: spec.as_ref().map(|s| s.representation.as_str().to_string()),
+            classes: spec.as_ref().map(|s| s.classes.clone()),
+            input_size: spec.as_ref().map(|s| [s.input.width, s.input.height]),
+            rays: spec.as_ref().filter(|s| s.rays > 0).map(|s| s.rays),
+            graph_name: spec.as_ref().map(|s| s.name.clone()),
+        }
+    }
+
     pub fn state(&self) -> ModelState {
         read(&self.state).clone()
     }
@@ -61,12 +82,37 @@ impl ModelEntry {
     }
 }
 
-fn read<T: Clone>(l: &RwLock<T>) -> std::sync::RwLockReadGuard<'_, T> {
+fn read<T>(l: &RwLock<T>) -> std::sync::RwLockReadGuard<'_, T> {
     l.read().unwrap_or_else(|p| p.into_inner())
 }
 
 fn write<T>(l: &RwLock<T>) -> std::sync::RwLockWriteGuard<'_, T> {
     l.write().unwrap_or_else(|p| p.into_inner())
+}
+
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+pub struct ModelInfo {
+    /// The name requests use (the graph's file stem).
+    pub name: String,
+    /// loading | ready | failed
+    pub state: String,
+    /// Why it failed, when it did.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    pub ready: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub representation: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub classes: Option<Vec<String>>,
+    /// [width, height] of the model input.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub input_size: Option<[u32; 2]>,
+    /// Polygon rays (polygon models).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rays: Option<u32>,
+    /// The graph's own name from its metadata.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub graph_name: Option<String>,
 }
 
 /// One camera image of a frame set, still encoded.
