@@ -504,25 +504,20 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, String> {
             let img = image::RgbImage::from_raw(w, h, rgb).ok_or("image buffer size")?;
             img.save(opts.out.join(&file))
                 .map_err(|e| format!("{file}: {e}"))?;
-            let mask =
-                image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w, h, ids.clone())
-                    .ok_or("mask buffer size")?;
-            mask.save(opts.out.join(format!("masks/{stem}.png")))
-                .map_err(|e| format!("mask {stem}: {e}"))?;
             let image_id = images.len() as u64 + 1;
             images.push(
                 json!({"id": image_id, "file_name": file, "mask_file": format!("masks/{stem}.png"),
                 "width": w, "height": h, "camera": cam.name, "scene": scene}),
             );
+            // Box and area of every instance in one pass over the mask.
+            let mut stats = vec![(u32::MAX, u32::MAX, 0u32, 0u32, 0u64); objects.len() + 1];
+            for (k, &v) in ids.iter().enumerate() {
+                let (x, y) = ((k as u32) % w, (k as u32) / w);
+                let st = &mut stats[v as usize];
+                *st = (st.0.min(x), st.1.min(y), st.2.max(x), st.3.max(y), st.4 + 1);
+            }
             for obj in &objects {
-                let (mut x0, mut y0, mut x1, mut y1, mut area) = (u32::MAX, u32::MAX, 0, 0, 0u64);
-                for (k, &v) in ids.iter().enumerate() {
-                    if v == obj.id {
-                        let (x, y) = ((k as u32) % w, (k as u32) / w);
-                        (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
-                        area += 1;
-                    }
-                }
+                let (x0, y0, x1, y1, area) = stats[obj.id as usize];
                 if area == 0 {
                     continue;
                 }
@@ -535,6 +530,10 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, String> {
                     "pose": {"centre": obj.centre, "size": obj.size, "yaw_deg": obj.yaw.to_degrees()},
                 }));
             }
+            let mask = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w, h, ids)
+                .ok_or("mask buffer size")?;
+            mask.save(opts.out.join(format!("masks/{stem}.png")))
+                .map_err(|e| format!("mask {stem}: {e}"))?;
         }
         bar.inc(1);
     }
