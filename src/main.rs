@@ -111,9 +111,10 @@ struct DetectArgs {
     max_pixels: u64,
 }
 
-fn init_logs(json: bool) {
+/// Logs to stderr; `RUST_LOG` overrides `default_filter`.
+fn init_logs(default_filter: &str, json: bool) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,ort=warn"));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter));
     let b = tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_env_filter(filter);
@@ -218,19 +219,17 @@ fn upper_bound(data: &Path, as_json: bool) -> Result<()> {
     Ok(())
 }
 
+/// The one-shot commands log only warnings unless `RUST_LOG` says otherwise.
 fn init_quiet_logs() {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,ort=warn")),
-        )
-        .init();
+    init_logs("warn,ort=warn", false);
 }
 
 fn serve(args: fisheyedet::config::ServeArgs) -> Result<()> {
     let config = args.validate().map_err(anyhow::Error::msg)?;
-    init_logs(config.log_format == fisheyedet::config::LogFormat::Json);
+    init_logs(
+        "info,ort=warn",
+        config.log_format == fisheyedet::config::LogFormat::Json,
+    );
     // Fail fast, with the one-line message, when ONNX Runtime is missing.
     fisheyedet::runtime::environment()?;
     let rt = tokio::runtime::Builder::new_multi_thread()
