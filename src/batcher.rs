@@ -135,12 +135,6 @@ impl<T: Pending> BatchQueue<T> {
         }
         out
     }
-
-    /// Everything still queued (at shutdown, to answer it).
-    pub fn drain(&mut self) -> Vec<T> {
-        self.frames = 0;
-        self.sets.drain(..).flat_map(|s| s.frames).collect()
-    }
 }
 
 /// What the actor needs from the rest of the service.
