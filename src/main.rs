@@ -1,5 +1,6 @@
 //! The `fisheyedet` command line.
 
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -55,6 +56,66 @@ enum EvalCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Paper Table II: AP@0.5 per class and mAP of a model's (or a results file's) predictions,
+    /// representation vs representation, vs instance masks, and by boxes.
+    Detections(DetectionsArgs),
+    /// Fit every representation to every instance mask and write them as JSON (the ground
+    /// truth of "representation vs representation", and the training targets).
+    Fits {
+        /// Dataset folder with annotations.json.
+        #[arg(long)]
+        data: PathBuf,
+        /// Fit in a model's stretched input frame WIDTHxHEIGHT (e.g. 272x144) instead of image pixels.
+        #[arg(long, value_parser = parse_size)]
+        input: Option<(u32, u32)>,
+        /// Polygon ray counts.
+        #[arg(long, value_delimiter = ',', default_value = "24")]
+        rays: Vec<usize>,
+        /// Output file.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+#[derive(clap::Args)]
+#[command(group(clap::ArgGroup::new("source").required(true).args(["model", "predictions"])))]
+struct DetectionsArgs {
+    /// Dataset folder with annotations.json and the images it names.
+    #[arg(long)]
+    data: PathBuf,
+    /// Run this graph over every image of the dataset.
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Score a COCO results JSON instead (image_id, category_id, score, bbox and/or
+    /// segmentation; optional fisheyedet shape fields oriented_box, ellipse, polygon).
+    #[arg(long)]
+    predictions: Option<PathBuf>,
+    /// With --model: also write its predictions as COCO results JSON.
+    #[arg(long)]
+    save_predictions: Option<PathBuf>,
+    /// With --model: the score threshold (low, as evaluations use).
+    #[arg(long, default_value_t = 0.001)]
+    score_threshold: f32,
+    /// With --model: the NMS IoU threshold.
+    #[arg(long, default_value_t = 0.7)]
+    iou_threshold: f64,
+    /// With --model: detections kept per image (COCOeval's maxDets).
+    #[arg(long, default_value_t = 100)]
+    max_detections: usize,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once('x')
+        .ok_or("expected WIDTHxHEIGHT, e.g. 272x144")?;
+    let (w, h) = (w.parse::<u32>(), h.parse::<u32>());
+    match (w, h) {
+        (Ok(w), Ok(h)) if w > 0 && h > 0 => Ok((w, h)),
+        _ => Err("expected WIDTHxHEIGHT with positive integers, e.g. 272x144".into()),
+    }
 }
 
 #[derive(clap::Args)]
@@ -147,6 +208,24 @@ fn main() -> ExitCode {
             init_quiet_logs();
             upper_bound(&data, json)
         }
+        Command::Eval {
+            which: EvalCommand::Detections(args),
+        } => {
+            init_quiet_logs();
+            eval_detections(&args)
+        }
+        Command::Eval {
+            which:
+                EvalCommand::Fits {
+                    data,
+                    input,
+                    rays,
+                    out,
+                },
+        } => {
+            init_quiet_logs();
+            write_fits(&data, input, &rays, &out)
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -173,6 +252,85 @@ fn synth(a: &SynthArgs) -> Result<()> {
         a.scenes,
         a.out.display()
     );
+    Ok(())
+}
+
+fn write_fits(data: &Path, input: Option<(u32, u32)>, rays: &[usize], out: &Path) -> Result<()> {
+    let fits = fisheyedet::eval::fits(data, input, rays).map_err(anyhow::Error::msg)?;
+    std::fs::write(out, serde_json::to_vec(&fits)?)
+        .with_context(|| format!("cannot write {}", out.display()))?;
+    eprintln!("{}: {} instances", out.display(), fits.annotations.len());
+    Ok(())
+}
+
+fn eval_detections(args: &DetectionsArgs) -> Result<()> {
+    use fisheyedet::eval::detections as det;
+    let ds = fisheyedet::dataset::Dataset::load(&args.data).map_err(anyhow::Error::msg)?;
+    let preds = match (&args.model, &args.predictions) {
+        (Some(m), _) => {
+            let p = det::predict(
+                &ds,
+                m,
+                args.score_threshold,
+                args.iou_threshold,
+                args.max_detections,
+                std::io::stderr().is_terminal(),
+            )
+            .map_err(anyhow::Error::msg)?;
+            if let Some(out) = &args.save_predictions {
+                std::fs::write(out, serde_json::to_vec(&det::to_results(&p))?)
+                    .with_context(|| format!("cannot write {}", out.display()))?;
+            }
+            p
+        }
+        (None, Some(p)) => det::load_predictions(p, &ds).map_err(anyhow::Error::msg)?,
+        (None, None) => bail!("give --model or --predictions"),
+    };
+    let r = det::evaluate(&ds, &preds).map_err(anyhow::Error::msg)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    let cats: Vec<&String> = ds.categories.values().collect();
+    println!(
+        "{}: {} images, {} instances, {} predictions; AP at IoU {}",
+        r.representation, r.images, r.instances, r.predictions, r.iou_threshold
+    );
+    print!("| metric | AP |");
+    for c in &cats {
+        print!(" {c} |");
+    }
+    println!(" mAP |");
+    println!("|---|---|{}---|", "---|".repeat(cats.len()));
+    for (metric, label) in [
+        ("rep_vs_rep", "representation vs representation"),
+        ("rep_vs_instance", "representation vs instance"),
+        ("bbox", "axis box vs instance box"),
+    ] {
+        for (interp, ilabel) in [
+            ("voc_all_point", "VOC all-point"),
+            ("coco_101_point", "COCO 101-point"),
+        ] {
+            let row = &r.ap[metric][interp];
+            print!("| {label} | {ilabel} |");
+            for c in &cats {
+                match row.per_category.get(*c) {
+                    Some(v) => print!(" {v:.4} |"),
+                    None => print!(" – |"),
+                }
+            }
+            println!(" {:.4} |", row.mean);
+        }
+    }
+    if let Some((_, rr, ri)) = det::PAPER_TABLE_II
+        .iter()
+        .find(|(k, _, _)| *k == r.representation)
+    {
+        println!(
+            "paper Table II ({}; its data, interpolation unstated): rep vs rep {:.4}/{:.4}/{:.4}, rep vs instance {:.4}/{:.4}/{:.4} (vehicle/pedestrian/mAP)",
+            r.representation, rr[0], rr[1], rr[2], ri[0], ri[1], ri[2]
+        );
+    }
     Ok(())
 }
 

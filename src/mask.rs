@@ -83,6 +83,39 @@ impl Rle {
         }
     }
 
+    /// Pixels set in both masks (of the same size), from the runs: pycocotools' `rleIou`
+    /// without decoding either mask.
+    pub fn intersection_area(&self, other: &Rle) -> u64 {
+        let mut n = 0u64;
+        merge_runs(&self.counts, &other.counts, |a, b, len| {
+            if a && b {
+                n += len as u64;
+            }
+        });
+        n
+    }
+
+    /// The union of two masks of the same size.
+    pub fn union(&self, other: &Rle) -> Rle {
+        let mut counts = Vec::new();
+        let (mut value, mut run) = (false, 0u32);
+        merge_runs(&self.counts, &other.counts, |a, b, len| {
+            let v = a || b;
+            if v != value {
+                counts.push(run);
+                value = v;
+                run = 0;
+            }
+            run += len;
+        });
+        counts.push(run);
+        Rle {
+            height: self.height,
+            width: self.width,
+            counts,
+        }
+    }
+
     /// The mask as a row-major bitmap (for tests and drawing; the hot path never needs it).
     pub fn to_bitmap(&self) -> Vec<bool> {
         let (h, w) = (self.height as usize, self.width as usize);
@@ -98,6 +131,33 @@ impl Rle {
             pos += *c as usize;
         }
         out
+    }
+}
+
+/// Walks two run-length lists together, calling `f(a, b, len)` for each stretch where both
+/// values are constant.
+fn merge_runs(a: &[u32], b: &[u32], mut f: impl FnMut(bool, bool, u32)) {
+    let (mut i, mut j) = (0usize, 0usize);
+    let (mut ra, mut rb) = (
+        a.first().copied().unwrap_or(0),
+        b.first().copied().unwrap_or(0),
+    );
+    loop {
+        while ra == 0 && i < a.len() {
+            i += 1;
+            ra = a.get(i).copied().unwrap_or(0);
+        }
+        while rb == 0 && j < b.len() {
+            j += 1;
+            rb = b.get(j).copied().unwrap_or(0);
+        }
+        if i >= a.len() || j >= b.len() {
+            return;
+        }
+        let len = ra.min(rb);
+        f(i % 2 == 1, j % 2 == 1, len);
+        ra -= len;
+        rb -= len;
     }
 }
 
@@ -268,6 +328,19 @@ pub fn decode_counts(s: &str) -> Result<Vec<u32>, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn run_intersection_and_union_match_the_bitmaps() {
+        let a = Rle::from_fn(13, 7, |x, y| (x * 3 + y * 5) % 7 < 3);
+        let b = Rle::from_fn(13, 7, |x, y| x > 4 && y < 5);
+        let (ba, bb) = (a.to_bitmap(), b.to_bitmap());
+        let inter = ba.iter().zip(&bb).filter(|(p, q)| **p && **q).count() as u64;
+        assert_eq!(a.intersection_area(&b), inter);
+        let u = a.union(&b);
+        let want: Vec<bool> = ba.iter().zip(&bb).map(|(p, q)| *p || *q).collect();
+        assert_eq!(u.to_bitmap(), want);
+        assert_eq!(u, Rle::from_fn(13, 7, |x, y| want[(y * 13 + x) as usize]));
+    }
 
     #[test]
     fn known_pycocotools_string() {

@@ -1,0 +1,127 @@
+"""The paper's losses (equations 1–12) for one representation's three raw heads.
+
+Assignment as YOLOv3: each ground truth goes to the anchor (of all nine) whose shape has the
+best IoU with its (w, h), at the cell holding its centre; anchors of other cells whose decoded
+box overlaps a ground truth by more than 0.5 are neither positive nor negative.
+
+- L_xy  = λ_coord Σ_pos (σ(tx) − x*)² + (σ(ty) − y*)², x*, y* the centre's offset in its cell (eq. 1);
+- L_wh  = λ_coord Σ_pos (√ŵ − √w)² + (√ĥ − √h)², w, h as fractions of the input size (eq. 2);
+- L_obj = binary cross-entropy of the objectness over all non-ignored anchors (eq. 3);
+- L_cls = categorical cross-entropy of the classes over positives (eq. 4);
+- L_orn = Σ_pos (tanh(e₀) − θ/π)²: the angle −180°…180° normalised to −1…1 (eq. 10; the
+  contract decodes θ = π·tanh(e₀));
+- L_poly = λ_poly Σ_pos mean_k (e_k − ln(2 r_k / √(a_w a_h)))²: eq. 12's squared error, taken on
+  the radius parameter the network outputs (the contract decodes r_k = exp(e_k)·√(a_w a_h)/2),
+  i.e. on log radii, averaged over the R rays so R does not change the balance of the terms.
+
+All terms are summed over anchors and divided by the batch size.
+"""
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+from model import rep_kind
+
+LAMBDA_COORD = 5.0
+LAMBDA_POLY = 5.0
+IGNORE_IOU = 0.5
+
+
+def wh_iou(wh, anchors):
+    """IoU of boxes sharing a centre: [G, 2] × [K, 2] → [G, K]."""
+    inter = torch.min(wh[:, None, 0], anchors[None, :, 0]) * torch.min(wh[:, None, 1], anchors[None, :, 1])
+    return inter / (wh[:, None].prod(2) + anchors[None].prod(2) - inter)
+
+
+def box_iou(a, b):
+    """[P, 4] × [G, 4] (cx, cy, w, h) → [P, G]."""
+    a1, a2 = a[:, None, :2] - a[:, None, 2:] / 2, a[:, None, :2] + a[:, None, 2:] / 2
+    b1, b2 = b[None, :, :2] - b[None, :, 2:] / 2, b[None, :, :2] + b[None, :, 2:] / 2
+    inter = (torch.min(a2, b2) - torch.max(a1, b1)).clamp(min=0).prod(2)
+    return inter / (a[:, None, 2:].prod(2) + b[None, :, 2:].prod(2) - inter + 1e-9)
+
+
+def rep_loss(rep, heads, targets, anchors, strides, classes, size):
+    """heads: [N, A·cpa, Hg, Wg] ×3; targets: per image [G, 5 + K] rows (cls, cx, cy, w, h, extra);
+    anchors: [[[w, h]] ×3] ×3 in input pixels; size: (W, H). Returns (total, parts)."""
+    kind, rays = rep_kind(rep)
+    width, height = size
+    dev = heads[0].device
+    n = heads[0].shape[0]
+    na = len(anchors[0])
+    all_anchors = torch.tensor([a for s in anchors for a in s], dtype=torch.float32, device=dev)
+    parts = {k: torch.zeros((), device=dev) for k in ("xy", "wh", "obj", "cls", "extra")}
+    # Positives: (scale, image, anchor, gy, gx) → target row.
+    pos = [dict() for _ in heads]
+    for i, rows in enumerate(targets):
+        if len(rows) == 0:
+            continue
+        rows_t = torch.as_tensor(rows, device=dev)
+        best = wh_iou(rows_t[:, 3:5].clamp(min=1e-3), all_anchors).argmax(1)
+        for g in range(len(rows)):
+            s, a = divmod(int(best[g]), na)
+            hg, wg = heads[s].shape[-2:]
+            gx = min(max(int(rows[g][1] // strides[s]), 0), wg - 1)
+            gy = min(max(int(rows[g][2] // strides[s]), 0), hg - 1)
+            pos[s][(i, a, gy, gx)] = g
+    for s, head in enumerate(heads):
+        hg, wg = head.shape[-2:]
+        p = head.view(n, na, -1, hg, wg).permute(0, 1, 3, 4, 2)  # [N, A, Hg, Wg, cpa]
+        anc = torch.tensor(anchors[s], dtype=torch.float32, device=dev)
+        gy, gx = torch.meshgrid(torch.arange(hg, device=dev), torch.arange(wg, device=dev), indexing="ij")
+        stride = strides[s]
+        with torch.no_grad():
+            px = (torch.sigmoid(p[..., 0]) + gx) * stride
+            py = (torch.sigmoid(p[..., 1]) + gy) * stride
+            pw = anc[:, 0].view(1, na, 1, 1) * torch.exp(p[..., 2].clamp(max=6))
+            ph = anc[:, 1].view(1, na, 1, 1) * torch.exp(p[..., 3].clamp(max=6))
+            pred_boxes = torch.stack([px, py, pw, ph], -1)
+            obj_weight = torch.ones(p.shape[:4], device=dev)
+            for i, rows in enumerate(targets):
+                if len(rows):
+                    gt = torch.as_tensor(rows[:, 1:5], device=dev)
+                    over = box_iou(pred_boxes[i].reshape(-1, 4), gt).max(1).values > IGNORE_IOU
+                    obj_weight[i].view(-1)[over] = 0.0
+        obj_target = torch.zeros(p.shape[:4], device=dev)
+        if pos[s]:
+            keys = list(pos[s].keys())
+            idx = torch.tensor(keys, device=dev)
+            ii, aa, yy, xx = idx.unbind(1)
+            rows = torch.stack([torch.as_tensor(targets[i][g], device=dev) for (i, _, _, _), g in pos[s].items()])
+            obj_target[ii, aa, yy, xx] = 1.0
+            obj_weight[ii, aa, yy, xx] = 1.0
+            q = p[ii, aa, yy, xx]  # [P, cpa]
+            tx = rows[:, 1] / stride - xx.float()
+            ty = rows[:, 2] / stride - yy.float()
+            parts["xy"] = parts["xy"] + LAMBDA_COORD * ((torch.sigmoid(q[:, 0]) - tx) ** 2 + (torch.sigmoid(q[:, 1]) - ty) ** 2).sum()
+            aw, ah = anc[aa, 0], anc[aa, 1]
+            w_hat = aw * torch.exp(q[:, 2].clamp(max=6)) / width
+            h_hat = ah * torch.exp(q[:, 3].clamp(max=6)) / height
+            w_t, h_t = rows[:, 3].clamp(min=0) / width, rows[:, 4].clamp(min=0) / height
+            parts["wh"] = parts["wh"] + LAMBDA_COORD * ((w_hat.sqrt() - w_t.sqrt()) ** 2 + (h_hat.sqrt() - h_t.sqrt()) ** 2).sum()
+            parts["cls"] = parts["cls"] + F.cross_entropy(q[:, 5:5 + classes], rows[:, 0].long(), reduction="sum")
+            if kind in ("oriented_box", "ellipse"):
+                parts["extra"] = parts["extra"] + ((torch.tanh(q[:, 5 + classes]) - rows[:, 5]) ** 2).sum()
+            elif kind == "polygon":
+                scale = (aw * ah).sqrt()[:, None] / 2
+                target_e = torch.log(rows[:, 5:5 + rays].clamp(min=0.25) / scale)
+                parts["extra"] = parts["extra"] + LAMBDA_POLY * ((q[:, 5 + classes:5 + classes + rays] - target_e) ** 2).mean(1).sum()
+        parts["obj"] = parts["obj"] + (F.binary_cross_entropy_with_logits(p[..., 4], obj_target, reduction="none") * obj_weight).sum()
+    parts = {k: v / n for k, v in parts.items()}
+    return sum(parts.values()), parts
+
+
+def decode_rows(rep, head_vals, anchor, stride, gx, gy, classes):
+    """The contract's decoding of one anchor's raw channels to a target-style row (for tests)."""
+    kind, rays = rep_kind(rep)
+    sig = lambda v: 1 / (1 + math.exp(-v))
+    cx, cy = (sig(head_vals[0]) + gx) * stride, (sig(head_vals[1]) + gy) * stride
+    w, h = anchor[0] * math.exp(head_vals[2]), anchor[1] * math.exp(head_vals[3])
+    extra = list(head_vals[5 + classes:])
+    if kind in ("oriented_box", "ellipse"):
+        extra = [math.tanh(extra[0])]
+    elif kind == "polygon":
+        extra = [math.exp(e) * math.sqrt(anchor[0] * anchor[1]) / 2 for e in extra]
+    return [cx, cy, w, h, *extra]

@@ -1,0 +1,234 @@
+//! The paper's evaluations on a COCO-format instance dataset (e.g. `fisheyedet synth`).
+//!
+//! Upper bound (paper Table I): fit each representation to each instance mask, rasterise it at
+//! the image's resolution with the same rule as the service's masks (pixel centres), and take
+//! the IoU with the mask; report the mean over instances. The fits are [`crate::fit`]'s.
+
+pub mod ap;
+pub mod detections;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::Serialize;
+
+use crate::fit::{Fits, Instance};
+use crate::mask::{CocoRle, Rle};
+
+/// The paper's Table I on its fisheye data.
+pub const PAPER_UPPER_BOUND: [(&str, f64); 7] = [
+    ("box", 0.552),
+    ("rotated_box", 0.643),
+    ("polygon_12", 0.853),
+    ("polygon_24", 0.897),
+    ("polygon_36", 0.918),
+    ("polygon_60", 0.942),
+    ("polygon_120", 0.984),
+];
+
+pub const RAYS: [usize; 5] = [12, 24, 36, 60, 120];
+
+#[derive(Debug, Clone, Serialize)]
+pub struct UpperBound {
+    pub instances: usize,
+    /// Representation → mean IoU with the instance masks.
+    pub mean_iou: BTreeMap<String, f64>,
+    /// The same per category name.
+    pub by_category: BTreeMap<String, BTreeMap<String, f64>>,
+}
+
+/// The IoU of every representation fitted to one instance.
+fn fit_all(m: &Instance) -> Vec<(String, f64)> {
+    let f = m.fit(1.0, 1.0, &RAYS);
+    let mut out = vec![
+        ("box".to_string(), m.iou(&f.box_shape())),
+        ("rotated_box".to_string(), m.iou(&f.oriented_box_shape())),
+        ("ellipse".to_string(), m.iou(&f.ellipse_shape())),
+    ];
+    for (rays, p) in RAYS.iter().zip(&f.polygons) {
+        out.push((format!("polygon_{rays}"), m.iou(&Fits::polygon_shape(p))));
+    }
+    out
+}
+
+/// One annotation's fits ([`fits`]).
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+pub struct AnnotationFits {
+    pub id: u64,
+    pub image_id: u64,
+    pub category_id: u64,
+    pub fits: Fits,
+}
+
+/// Every instance's fits, in image pixels or in a stretched model-input frame.
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+pub struct DatasetFits {
+    /// `null` for image pixels, else the model input [width, height] each image was stretched to.
+    pub input: Option<[u32; 2]>,
+    pub rays: Vec<usize>,
+    pub annotations: Vec<AnnotationFits>,
+}
+
+/// Fits every representation to every instance of `DIR/annotations.json`.
+pub fn fits(dir: &Path, input: Option<(u32, u32)>, rays: &[usize]) -> Result<DatasetFits, String> {
+    let coco = read_coco(dir)?;
+    let sizes: BTreeMap<u64, (f64, f64)> = coco["images"]
+        .as_array()
+        .ok_or("annotations.json has no images")?
+        .iter()
+        .filter_map(|i| {
+            Some((
+                i["id"].as_u64()?,
+                (i["width"].as_f64()?, i["height"].as_f64()?),
+            ))
+        })
+        .collect();
+    let anns = coco["annotations"]
+        .as_array()
+        .ok_or("annotations.json has no annotations")?;
+    use rayon::prelude::*;
+    let annotations = anns
+        .par_iter()
+        .map(|a| -> Result<Option<AnnotationFits>, String> {
+            let id = a["id"].as_u64().ok_or("an annotation has no id")?;
+            let image_id = a["image_id"]
+                .as_u64()
+                .ok_or(format!("annotation {id} has no image_id"))?;
+            let rle: CocoRle = serde_json::from_value(a["segmentation"].clone())
+                .map_err(|e| format!("annotation {id}: segmentation: {e}"))?;
+            let Some(inst) = Instance::from_rle(&Rle::from_coco(&rle)?) else {
+                return Ok(None);
+            };
+            let (sx, sy) = match input {
+                None => (1.0, 1.0),
+                Some((w, h)) => {
+                    let (iw, ih) = sizes.get(&image_id).ok_or(format!(
+                        "annotation {id}: image {image_id} is not in images"
+                    ))?;
+                    (w as f64 / iw, h as f64 / ih)
+                }
+            };
+            Ok(Some(AnnotationFits {
+                id,
+                image_id,
+                category_id: a["category_id"].as_u64().unwrap_or(0),
+                fits: inst.fit(sx, sy, rays),
+            }))
+        })
+        .collect::<Result<Vec<_>, String>>()?
+        .into_iter()
+        .flatten()
+        .collect();
+    Ok(DatasetFits {
+        input: input.map(|(w, h)| [w, h]),
+        rays: rays.to_vec(),
+        annotations,
+    })
+}
+
+fn read_coco(dir: &Path) -> Result<serde_json::Value, String> {
+    let path = dir.join("annotations.json");
+    let text = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    serde_json::from_slice(&text).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// Table I over every instance of a COCO file (`DIR/annotations.json`).
+pub fn upper_bound(dir: &Path) -> Result<UpperBound, String> {
+    let coco = read_coco(dir)?;
+    let cats: BTreeMap<u64, String> = coco["categories"]
+        .as_array()
+        .ok_or("annotations.json has no categories")?
+        .iter()
+        .filter_map(|c| Some((c["id"].as_u64()?, c["name"].as_str()?.to_string())))
+        .collect();
+    let anns = coco["annotations"]
+        .as_array()
+        .ok_or("annotations.json has no annotations")?;
+    let per: Vec<(String, Vec<(String, f64)>)> = {
+        use rayon::prelude::*;
+        anns.par_iter()
+            .filter_map(|a| {
+                let rle: CocoRle = serde_json::from_value(a["segmentation"].clone()).ok()?;
+                let inst = Instance::from_rle(&Rle::from_coco(&rle).ok()?)?;
+                let cat = cats
+                    .get(&a["category_id"].as_u64()?)
+                    .cloned()
+                    .unwrap_or_default();
+                Some((cat, fit_all(&inst)))
+            })
+            .collect()
+    };
+    let mean = |rows: &mut dyn Iterator<Item = &Vec<(String, f64)>>| {
+        let mut sums: BTreeMap<String, (f64, usize)> = BTreeMap::new();
+        for r in rows {
+            for (k, v) in r {
+                let e = sums.entry(k.clone()).or_default();
+                e.0 += v;
+                e.1 += 1;
+            }
+        }
+        sums.into_iter()
+            .map(|(k, (s, n))| (k, s / n as f64))
+            .collect::<BTreeMap<_, _>>()
+    };
+    let mut by_category = BTreeMap::new();
+    for cat in cats.values() {
+        by_category.insert(
+            cat.clone(),
+            mean(&mut per.iter().filter(|(c, _)| c == cat).map(|(_, r)| r)),
+        );
+    }
+    Ok(UpperBound {
+        instances: per.len(),
+        mean_iou: mean(&mut per.iter().map(|(_, r)| r)),
+        by_category,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn instance(w: u32, h: u32, inside: impl Fn(f64, f64) -> bool) -> Instance {
+        let rle = Rle::from_fn(w, h, |x, y| inside(x as f64 + 0.5, y as f64 + 0.5));
+        Instance::from_rle(&rle).unwrap()
+    }
+
+    fn get(v: &[(String, f64)], k: &str) -> f64 {
+        v.iter().find(|(n, _)| n == k).unwrap().1
+    }
+
+    #[test]
+    fn each_representation_fits_its_own_shape() {
+        // An axis rectangle: box and rotated box are exact.
+        let r = fit_all(&instance(64, 48, |x, y| {
+            (10.0..40.0).contains(&x) && (5.0..30.0).contains(&y)
+        }));
+        assert!(
+            (get(&r, "box") - 1.0).abs() < 1e-12 && (get(&r, "rotated_box") - 1.0).abs() < 1e-12,
+            "{r:?}"
+        );
+        // A 30° rotated rectangle: the axis box is poor, the rotated box near exact.
+        let (s, c) = (30f64.to_radians().sin(), 30f64.to_radians().cos());
+        let r = fit_all(&instance(120, 100, |x, y| {
+            let (u, v) = (
+                (x - 60.0) * c + (y - 50.0) * s,
+                -(x - 60.0) * s + (y - 50.0) * c,
+            );
+            u.abs() < 40.0 && v.abs() < 10.0
+        }));
+        assert!(
+            get(&r, "rotated_box") > 0.93 && get(&r, "box") < 0.5,
+            "{r:?}"
+        );
+        // An ellipse: the moment ellipse is near exact; polygons improve with rays.
+        let r = fit_all(&instance(120, 100, |x, y| {
+            ((x - 60.0) / 45.0).powi(2) + ((y - 50.0) / 20.0).powi(2) < 1.0
+        }));
+        assert!(get(&r, "ellipse") > 0.97, "{r:?}");
+        assert!(
+            get(&r, "polygon_120") > get(&r, "polygon_12") && get(&r, "polygon_120") > 0.97,
+            "{r:?}"
+        );
+    }
+}
