@@ -33,5 +33,6 @@ pub mod serve;
 pub mod service;
 pub mod shape;
 pub mod synth;
+pub mod woodscape;
 
 pub use error::{Error, Result};

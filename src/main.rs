@@ -38,6 +38,16 @@ enum Command {
     Serve(fisheyedet::config::ServeArgs),
     /// Render synthetic surround-view fisheye scenes with exact instance masks (COCO JSON).
     Synth(SynthArgs),
+    /// Convert a WoodScape folder (rgb_images/, instance_annotations/, calibration/) into a
+    /// COCO dataset folder (vehicle / pedestrian instance masks) that eval and training read.
+    ImportWoodscape {
+        /// WoodScape folder.
+        #[arg(long)]
+        root: PathBuf,
+        /// Output folder (annotations.json, calibration/).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// The paper's evaluations on a COCO-format instance dataset.
     Eval {
         #[command(subcommand)]
@@ -208,6 +218,10 @@ fn main() -> ExitCode {
             init_quiet_logs();
             upper_bound(&data, json)
         }
+        Command::ImportWoodscape { root, out } => {
+            init_quiet_logs();
+            import_woodscape(&root, &out)
+        }
         Command::Eval {
             which: EvalCommand::Detections(args),
         } => {
@@ -260,6 +274,22 @@ fn write_fits(data: &Path, input: Option<(u32, u32)>, rays: &[usize], out: &Path
     std::fs::write(out, serde_json::to_vec(&fits)?)
         .with_context(|| format!("cannot write {}", out.display()))?;
     eprintln!("{}: {} instances", out.display(), fits.annotations.len());
+    Ok(())
+}
+
+fn import_woodscape(root: &Path, out: &Path) -> Result<()> {
+    let imported = fisheyedet::woodscape::import(root).map_err(anyhow::Error::msg)?;
+    fisheyedet::woodscape::write(&imported, out).map_err(anyhow::Error::msg)?;
+    let ds = &imported.dataset;
+    let count = |c: u64| ds.annotations.iter().filter(|a| a.category_id == c).count();
+    eprintln!(
+        "{}: {} images, {} vehicles, {} pedestrians, {} calibrations",
+        out.display(),
+        ds.images.len(),
+        count(1),
+        count(2),
+        imported.calibrations.len()
+    );
     Ok(())
 }
 

@@ -97,10 +97,20 @@ impl Rle {
 
     /// The union of two masks of the same size.
     pub fn union(&self, other: &Rle) -> Rle {
+        self.combine(other, |a, b| a || b)
+    }
+
+    /// The pixels of `self` not in `other` (same size).
+    pub fn minus(&self, other: &Rle) -> Rle {
+        self.combine(other, |a, b| a && !b)
+    }
+
+    /// The mask of `op(a, b)` per pixel, from the runs.
+    fn combine(&self, other: &Rle, op: impl Fn(bool, bool) -> bool) -> Rle {
         let mut counts = Vec::new();
         let (mut value, mut run) = (false, 0u32);
         merge_runs(&self.counts, &other.counts, |a, b, len| {
-            let v = a || b;
+            let v = op(a, b);
             if v != value {
                 counts.push(run);
                 value = v;

@@ -23,7 +23,7 @@ import subprocess
 import numpy as np
 from PIL import Image
 
-from model import rep_kind
+from reps import rep_kind
 
 MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 STD = np.array([0.229, 0.224, 0.225], np.float32)

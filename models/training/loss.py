@@ -22,7 +22,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-from model import rep_kind
+from reps import rep_kind
 
 LAMBDA_COORD = 5.0
 LAMBDA_POLY = 5.0

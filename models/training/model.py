@@ -16,23 +16,7 @@ from torch import nn
 from torchvision.models import resnet18
 from torchvision.models.resnet import BasicBlock
 
-# Extra channels K per representation kind.
-EXTRA = {"box": 0, "oriented_box": 1, "ellipse": 1}
-
-
-def rep_kind(rep: str) -> tuple[str, int]:
-    """('polygon', 24) for 'polygon24'; (rep, 0) otherwise."""
-    if rep.startswith("polygon"):
-        return "polygon", int(rep[len("polygon"):] or 24)
-    if rep not in EXTRA:
-        raise ValueError(f"unknown representation {rep!r}")
-    return rep, 0
-
-
-def extra_channels(rep: str) -> int:
-    kind, rays = rep_kind(rep)
-    return rays if kind == "polygon" else EXTRA[kind]
-
+from reps import extra_channels
 
 def cbl(cin, cout, k=1, s=1):
     """Conv + BatchNorm + LeakyReLU(0.1), YOLOv3's unit."""

@@ -2,7 +2,7 @@
 """Trains FisheyeDetNet on a `fisheyedet synth` dataset (or a WoodScape import in the same format).
 
     .venv-train/bin/python models/training/train.py --data out/synth-train --val out/synth-val \
-        --out out/train-half --width 0.5 --input 272x144 --epochs 30
+        --out out/train --width 0.3125 --input 272x144 --epochs 36
 
 Seeded and resumable: every epoch writes `OUT/last.pt` (model, optimiser, schedule, RNG, epoch)
 and appends a line of losses to `OUT/log.jsonl`; `OUT/best.pt` keeps the epoch with the lowest
@@ -91,7 +91,7 @@ def main():
     ap.add_argument("--val")
     ap.add_argument("--out", required=True)
     ap.add_argument("--reps", default="box,oriented_box,ellipse,polygon24")
-    ap.add_argument("--width", type=float, default=0.5, help="channel width multiplier (1.0 = ResNet18)")
+    ap.add_argument("--width", type=float, default=0.3125, help="channel width multiplier (1.0 = ResNet18)")
     ap.add_argument("--input", type=parse_size, default=(272, 144), help="WIDTHxHEIGHT")
     ap.add_argument("--epochs", type=int, default=30)
     ap.add_argument("--batch", type=int, default=16)
