@@ -190,7 +190,7 @@ pub fn segmentation_mask(seg: &Value, w: u32, h: u32) -> Result<Rle, String> {
                     .map(Value::as_f64)
                     .collect::<Option<_>>()
                     .ok_or("a segmentation polygon has a non-number")?;
-                if xs.len() < 6 || xs.len() % 2 != 0 {
+                if xs.len() < 6 || !xs.len().is_multiple_of(2) {
                     return Err("a segmentation polygon needs ≥ 3 [x, y] pairs".into());
                 }
                 outlines.push(xs.chunks_exact(2).map(|c| [c[0], c[1]]).collect::<Vec<_>>());

@@ -40,7 +40,7 @@ fn inspect_prints_the_metadata_and_graph_io() {
     assert_eq!(doc["inputs"][0]["name"], "images");
     assert_eq!(
         doc["inputs"][0]["shape"],
-        serde_json::json!([-1, 3, 288, 544])
+        serde_json::json!([-1, 3, 144, 272])
     );
     assert_eq!(doc["outputs"].as_array().unwrap().len(), 3);
 }
@@ -49,7 +49,8 @@ fn inspect_prints_the_metadata_and_graph_io() {
 fn detect_prints_json_with_masks_and_draws_each_image() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("drawn.png");
-    let sample = fixture("sample_1280x966.jpg").display().to_string();
+    // A held-out synthetic frame (synth seed 4242, scene 3, FV): the trained graph finds objects.
+    let sample = fixture("synth_fv_1280x966.jpg").display().to_string();
     let white = fixture("white.png").display().to_string();
     let o = fisheyedet(&[
         "detect",

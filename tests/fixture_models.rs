@@ -318,7 +318,8 @@ fn outputs_whose_runtime_shape_breaks_the_contract_fail_the_run_not_the_process(
 
 #[test]
 fn bundled_models_load_and_run() {
-    let img = decode_image(&read(&fixture("sample_1280x966.jpg")), DEFAULT_MAX_PIXELS).unwrap();
+    // A held-out synthetic frame (synth seed 4242, scene 3, FV), never seen in training.
+    let img = decode_image(&read(&fixture("synth_fv_1280x966.jpg")), DEFAULT_MAX_PIXELS).unwrap();
     for (file, rep) in [
         ("box.onnx", Representation::Box),
         ("oriented_box.onnx", Representation::OrientedBox),
@@ -333,7 +334,7 @@ fn bundled_models_load_and_run() {
         assert_eq!(model.spec.representation, rep);
         assert_eq!(
             (model.spec.input.width, model.spec.input.height),
-            (544, 288)
+            (272, 144)
         );
         let mut det = Detector::new(model);
         let (res, _) = det
@@ -345,7 +346,7 @@ fn bundled_models_load_and_run() {
         );
         assert!(
             !res[0].detections.is_empty(),
-            "{file}: the placeholder is calibrated to detect something"
+            "{file}: the trained graph finds the objects of a synthetic frame"
         );
     }
 }

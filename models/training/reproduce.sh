@@ -10,8 +10,9 @@ BIN=target/release/fisheyedet
 [ -f out/synth-val/annotations.json ] || $BIN synth --out out/synth-val --scenes 100 --seed 9001
 [ -f out/synth-test/annotations.json ] || $BIN synth --out out/synth-test --scenes 100 --seed 4242
 (cd models/training && ../../.venv-train/bin/python train.py --data ../../out/synth-train --val ../../out/synth-val \
-    --out ../../out/train --width 0.3125 --input 272x144 --epochs 36 --batch 16)
+    --out ../../out/train --width 0.3125 --input 272x144 --epochs 28 --batch 16)
 .venv-train/bin/python models/training/export.py --checkpoint out/train/best.pt --out models/ --frames out/synth-test/images
 for m in box oriented_box ellipse polygon24; do
-  $BIN eval detections --data out/synth-test --model models/$m.onnx
+  $BIN eval detections --data out/synth-test --model models/$m.onnx --json > out/table2-$m.json
 done
+python3 models/training/table2.py out/table2-{box,oriented_box,ellipse,polygon24}.json

@@ -2,7 +2,7 @@
 """Trains FisheyeDetNet on a `fisheyedet synth` dataset (or a WoodScape import in the same format).
 
     .venv-train/bin/python models/training/train.py --data out/synth-train --val out/synth-val \
-        --out out/train --width 0.3125 --input 272x144 --epochs 36
+        --out out/train --width 0.3125 --input 272x144 --epochs 28
 
 Seeded and resumable: every epoch writes `OUT/last.pt` (model, optimiser, schedule, RNG, epoch)
 and appends a line of losses to `OUT/log.jsonl`; `OUT/best.pt` keeps the epoch with the lowest
@@ -17,6 +17,7 @@ import json
 import os
 import sys
 import time
+import warnings
 
 import numpy as np
 import torch
@@ -101,6 +102,7 @@ def main():
     ap.add_argument("--max-steps", type=int, default=0, help="stop after this many steps (smoke runs)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    warnings.filterwarnings("ignore", message="Detected call of `lr_scheduler.step()` before `optimizer.step()`")
     torch.manual_seed(args.seed)
     reps = args.reps.split(",")
     os.makedirs(args.out, exist_ok=True)
@@ -125,8 +127,14 @@ def main():
         ck = torch.load(last, weights_only=False)
         net.load_state_dict(ck["model"])
         opt.load_state_dict(ck["opt"])
-        sched.load_state_dict(ck["sched"])
         start_epoch, best = ck["epoch"] + 1, ck["best"]
+        if ck["sched"]["total_steps"] == sched.total_steps:
+            sched.load_state_dict(ck["sched"])
+        else:
+            # Resumed with another --epochs: the one-cycle curve for the new length, at this step.
+            print(f"one-cycle schedule re-planned for {args.epochs} epochs", flush=True)
+            for _ in range(start_epoch * steps_per_epoch):
+                sched.step()
         torch.set_rng_state(ck["torch_rng"])
         print(f"resumed after epoch {ck['epoch']}", flush=True)
     config = {k: v for k, v in vars(args).items()}
@@ -149,7 +157,7 @@ def main():
                 lr_, parts = rep_loss(r, out[r], t[r], anchors[r], STRIDES, len(CLASSES), (w, h))
                 loss = loss + lr_
                 for k, v in parts.items():
-                    sums[f"{r}.{k}"] = sums.get(f"{r}.{k}", 0.0) + float(v)
+                    sums[f"{r}.{k}"] = sums.get(f"{r}.{k}", 0.0) + float(v.detach())
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)

@@ -25,6 +25,7 @@ use crate::shape::{Shape, rotated_rect_corners};
 
 /// The paper's Table II (mAP@0.5; its own data): (representation, rep-vs-rep [vehicle,
 /// pedestrian, mean], rep-vs-instance [vehicle, pedestrian, mean]).
+#[allow(clippy::approx_constant)] // 0.3010 is the paper's AP, not log10(2)
 pub const PAPER_TABLE_II: [(&str, [f64; 3], [f64; 3]); 4] = [
     ("box", [0.6627, 0.3157, 0.4892], [0.5132, 0.3150, 0.4141]),
     (

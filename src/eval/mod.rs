@@ -12,8 +12,8 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use crate::dataset::Dataset;
 use crate::fit::{Fits, Instance};
-use crate::mask::{CocoRle, Rle};
 
 /// The paper's Table I on its fisheye data.
 pub const PAPER_UPPER_BOUND: [(&str, f64); 7] = [
@@ -71,53 +71,36 @@ pub struct DatasetFits {
 
 /// Fits every representation to every instance of `DIR/annotations.json`.
 pub fn fits(dir: &Path, input: Option<(u32, u32)>, rays: &[usize]) -> Result<DatasetFits, String> {
-    let coco = read_coco(dir)?;
-    let sizes: BTreeMap<u64, (f64, f64)> = coco["images"]
-        .as_array()
-        .ok_or("annotations.json has no images")?
+    let ds = Dataset::load(dir)?;
+    let sizes: BTreeMap<u64, (f64, f64)> = ds
+        .images
         .iter()
-        .filter_map(|i| {
-            Some((
-                i["id"].as_u64()?,
-                (i["width"].as_f64()?, i["height"].as_f64()?),
-            ))
-        })
+        .map(|i| (i.id, (i.width as f64, i.height as f64)))
         .collect();
-    let anns = coco["annotations"]
-        .as_array()
-        .ok_or("annotations.json has no annotations")?;
     use rayon::prelude::*;
-    let annotations = anns
+    let annotations = ds
+        .annotations
         .par_iter()
-        .map(|a| -> Result<Option<AnnotationFits>, String> {
-            let id = a["id"].as_u64().ok_or("an annotation has no id")?;
-            let image_id = a["image_id"]
-                .as_u64()
-                .ok_or(format!("annotation {id} has no image_id"))?;
-            let rle: CocoRle = serde_json::from_value(a["segmentation"].clone())
-                .map_err(|e| format!("annotation {id}: segmentation: {e}"))?;
-            let Some(inst) = Instance::from_rle(&Rle::from_coco(&rle)?) else {
-                return Ok(None);
-            };
+        .filter_map(|a| {
+            let inst = Instance::from_rle(&a.mask)?;
             let (sx, sy) = match input {
                 None => (1.0, 1.0),
                 Some((w, h)) => {
-                    let (iw, ih) = sizes.get(&image_id).ok_or(format!(
-                        "annotation {id}: image {image_id} is not in images"
-                    ))?;
+                    // Dataset::load checked that every annotation's image exists.
+                    let (iw, ih) = sizes
+                        .get(&a.image_id)
+                        .copied()
+                        .unwrap_or((w as f64, h as f64));
                     (w as f64 / iw, h as f64 / ih)
                 }
             };
-            Ok(Some(AnnotationFits {
-                id,
-                image_id,
-                category_id: a["category_id"].as_u64().unwrap_or(0),
+            Some(AnnotationFits {
+                id: a.id,
+                image_id: a.image_id,
+                category_id: a.category_id,
                 fits: inst.fit(sx, sy, rays),
-            }))
+            })
         })
-        .collect::<Result<Vec<_>, String>>()?
-        .into_iter()
-        .flatten()
         .collect();
     Ok(DatasetFits {
         input: input.map(|(w, h)| [w, h]),
@@ -126,34 +109,17 @@ pub fn fits(dir: &Path, input: Option<(u32, u32)>, rays: &[usize]) -> Result<Dat
     })
 }
 
-fn read_coco(dir: &Path) -> Result<serde_json::Value, String> {
-    let path = dir.join("annotations.json");
-    let text = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-    serde_json::from_slice(&text).map_err(|e| format!("{}: {e}", path.display()))
-}
-
 /// Table I over every instance of a COCO file (`DIR/annotations.json`).
 pub fn upper_bound(dir: &Path) -> Result<UpperBound, String> {
-    let coco = read_coco(dir)?;
-    let cats: BTreeMap<u64, String> = coco["categories"]
-        .as_array()
-        .ok_or("annotations.json has no categories")?
-        .iter()
-        .filter_map(|c| Some((c["id"].as_u64()?, c["name"].as_str()?.to_string())))
-        .collect();
-    let anns = coco["annotations"]
-        .as_array()
-        .ok_or("annotations.json has no annotations")?;
+    let ds = Dataset::load(dir)?;
+    let cats = &ds.categories;
     let per: Vec<(String, Vec<(String, f64)>)> = {
         use rayon::prelude::*;
-        anns.par_iter()
+        ds.annotations
+            .par_iter()
             .filter_map(|a| {
-                let rle: CocoRle = serde_json::from_value(a["segmentation"].clone()).ok()?;
-                let inst = Instance::from_rle(&Rle::from_coco(&rle).ok()?)?;
-                let cat = cats
-                    .get(&a["category_id"].as_u64()?)
-                    .cloned()
-                    .unwrap_or_default();
+                let inst = Instance::from_rle(&a.mask)?;
+                let cat = cats.get(&a.category_id).cloned().unwrap_or_default();
                 Some((cat, fit_all(&inst)))
             })
             .collect()
@@ -188,6 +154,7 @@ pub fn upper_bound(dir: &Path) -> Result<UpperBound, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::mask::Rle;
 
     fn instance(w: u32, h: u32, inside: impl Fn(f64, f64) -> bool) -> Instance {
         let rle = Rle::from_fn(w, h, |x, y| inside(x as f64 + 0.5, y as f64 + 0.5));
