@@ -94,16 +94,18 @@ def main():
     os.makedirs(args.out, exist_ok=True)
     torch.manual_seed(0)
     if args.paper_size:
-        net = FisheyeDetNet(["polygon24"], classes=len(CLASSES), width=1.0).eval()
+        # ResNet18 (width 1.0) with the decoder at 0.3125 of YOLOv3's: 13.2 M parameters, the
+        # paper's ~13 M (YOLOv3's full decoder would make it 32 M).
+        net = FisheyeDetNet(["polygon24"], classes=len(CLASSES), width=1.0, head_width=0.3125).eval()
         params = sum(p.numel() for p in SingleRepresentation(net, "polygon24").parameters())
         export_one(net, "polygon24", YOLOV3_ANCHORS, (544, 288), os.path.join(args.out, "polygon24-paper.onnx"),
                    "polygon24-paper-untrained",
-                   f"UNTRAINED paper-size FisheyeDetNet (ResNet18 width 1.0, YOLOv3 head, polygon 24 rays, 544x288, "
+                   f"UNTRAINED paper-size FisheyeDetNet (ResNet18 width 1.0, YOLOv3-style decoder at width 0.3125, polygon 24 rays, 544x288, "
                    f"{params / 1e6:.1f} M parameters, seeded init): for benchmarks of the real network's cost only.",
                    args.frames)
         return
     ck = torch.load(args.checkpoint, weights_only=False)
-    net = FisheyeDetNet(ck["reps"], classes=len(ck["classes"]), width=ck["width"])
+    net = FisheyeDetNet(ck["reps"], classes=len(ck["classes"]), width=ck["width"], head_width=ck.get("head_width"))
     net.load_state_dict(ck["model"])
     net.eval()
     for rep in ck["reps"]:

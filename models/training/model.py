@@ -1,7 +1,9 @@
 """FisheyeDetNet: a ResNet18 encoder, a YOLOv3-style decoder at strides 8/16/32, and one
 representation block per representation (paper Fig. 3).
 
-`width` scales every channel count (1.0 is the paper's ResNet18: 64-128-256-512); at width 1.0
+`width` scales every channel count (1.0 is the paper's ResNet18: 64-128-256-512; `head_width`
+can set the decoder's apart: YOLOv3's full 512-256-128 decoder on ResNet18 is 32 M parameters,
+while the paper's whole network is ~13 M, which a decoder at 0.3125 gives); at width 1.0
 the encoder is torchvision's own `resnet18(weights=None)` (no pretrained weights can be downloaded
 here). Several representation blocks can share one encoder and decoder: `reps` names them, and
 `export.py` writes one ONNX graph per block (encoder + decoder + that block), which is exactly
@@ -121,11 +123,12 @@ class RepresentationBlock(nn.Module):
 
 
 class FisheyeDetNet(nn.Module):
-    def __init__(self, reps, classes=2, anchors_per_scale=3, width=1.0):
+    def __init__(self, reps, classes=2, anchors_per_scale=3, width=1.0, head_width=None):
         super().__init__()
         self.reps = list(reps)
         self.encoder = Encoder(width)
-        self.decoder = Decoder(self.encoder.channels, width)
+        # The decoder's own width (YOLOv3's 512-256-128 × head_width); the encoder's by default.
+        self.decoder = Decoder(self.encoder.channels, width if head_width is None else head_width)
         self.blocks = nn.ModuleDict({r: RepresentationBlock(self.decoder.channels, anchors_per_scale, classes, extra_channels(r)) for r in self.reps})
 
     def forward(self, x):

@@ -93,6 +93,7 @@ def main():
     ap.add_argument("--out", required=True)
     ap.add_argument("--reps", default="box,oriented_box,ellipse,polygon24")
     ap.add_argument("--width", type=float, default=0.3125, help="channel width multiplier (1.0 = ResNet18)")
+    ap.add_argument("--head-width", type=float, default=None, help="decoder width multiplier (default: --width)")
     ap.add_argument("--input", type=parse_size, default=(272, 144), help="WIDTHxHEIGHT")
     ap.add_argument("--epochs", type=int, default=30)
     ap.add_argument("--batch", type=int, default=16)
@@ -117,7 +118,7 @@ def main():
         anchors = {r: kmeans_anchors(np.concatenate([t[:, 3:5] for t in ds.targets[r] if len(t)]), seed=args.seed) for r in reps}
         with open(anchors_path, "w") as f:
             json.dump(anchors, f)
-    net = FisheyeDetNet(reps, classes=len(CLASSES), width=args.width)
+    net = FisheyeDetNet(reps, classes=len(CLASSES), width=args.width, head_width=args.head_width)
     opt = Lookahead(torch.optim.RAdam(net.parameters(), lr=args.lr, weight_decay=1e-4, decoupled_weight_decay=True))
     steps_per_epoch = len(ds) // args.batch
     sched = torch.optim.lr_scheduler.OneCycleLR(opt.inner, max_lr=args.lr, epochs=args.epochs, steps_per_epoch=steps_per_epoch, pct_start=0.2)
@@ -185,7 +186,7 @@ def main():
                 p.copy_(f)
         ck = {"model": model_state, "opt": opt.state_dict(), "sched": sched.state_dict(), "epoch": epoch,
               "best": min(best, score), "torch_rng": torch.get_rng_state(), "anchors": anchors, "reps": reps,
-              "width": args.width, "input": [w, h], "classes": CLASSES}
+              "width": args.width, "head_width": args.head_width, "input": [w, h], "classes": CLASSES}
         if score < best:
             best = score
             torch.save(ck, os.path.join(args.out, "best.pt"))
