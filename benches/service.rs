@@ -12,10 +12,12 @@
 //! Phases 2 and 3 run twice: with the defaults (one session using every core) and with one
 //! single-threaded session per core (throughput configuration).
 //!
-//! Run: `cargo bench --bench service` (FISHEYEDET_BENCH_SECONDS, default 10 per phase). For a
-//! graph with about the paper network's CPU cost, build the 4×-wide placeholder first:
-//! `FISHEYEDET_WIDTH_MULT=4 FISHEYEDET_ONLY=polygon24 .venv/bin/python models/make_placeholders.py /tmp/wide`
-//! then `FISHEYEDET_BENCH_MODEL=/tmp/wide/polygon24.onnx cargo bench --bench service`.
+//! Run: `cargo bench --bench service` (FISHEYEDET_BENCH_SECONDS, default 10 per phase). For the
+//! paper-size network (ResNet18 at 544×288, 13.3 M parameters, untrained weights), export it
+//! first: `.venv-train/bin/python models/training/export.py --paper-size --out out/paper`, then
+//! `FISHEYEDET_BENCH_MODEL=out/paper/polygon24-paper.onnx cargo bench --bench service`. Without
+//! PyTorch, a placeholder of similar cost: `FISHEYEDET_WIDTH_MULT=6 FISHEYEDET_ONLY=polygon24
+//! .venv/bin/python models/make_placeholders.py /tmp/wide6`.
 //! Prints a table; nothing here asserts a time (the machine is shared and noisy).
 
 #![allow(clippy::unwrap_used)] // a benchmark: a panic is a failed run
