@@ -89,6 +89,30 @@ pub struct Detection {
     pub segmentation: Option<Segmentation>,
 }
 
+impl Detection {
+    /// The detection's own shape in image pixels (its representation's parameters; the box
+    /// for box models). Polygons and oriented boxes are exact; the ellipse is rebuilt from its
+    /// rounded parameters.
+    pub fn shape(&self) -> Shape {
+        if let Some(p) = &self.polygon {
+            Shape::Polygon(p.clone())
+        } else if let Some(o) = &self.oriented_box {
+            Shape::Quad(o.corners)
+        } else if let Some(e) = &self.ellipse {
+            Shape::Ellipse {
+                cx: e.cx,
+                cy: e.cy,
+                a: e.a,
+                b: e.b,
+                angle: e.angle_deg.to_radians(),
+            }
+        } else {
+            let [x1, y1, x2, y2] = self.bbox;
+            Shape::Box { x1, y1, x2, y2 }
+        }
+    }
+}
+
 /// Output coordinates are rounded to 1/1000 pixel: well below any model's precision, and it
 /// keeps the JSON short and stable.
 fn r3(v: f64) -> f64 {

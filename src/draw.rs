@@ -20,24 +20,7 @@ const PALETTE: [[u8; 3]; 6] = [
 
 /// The outline a detection is drawn with (its own representation's shape).
 pub fn outline(d: &Detection) -> Vec<[f64; 2]> {
-    if let Some(p) = &d.polygon {
-        return p.clone();
-    }
-    if let Some(o) = &d.oriented_box {
-        return o.corners.to_vec();
-    }
-    if let Some(e) = &d.ellipse {
-        let shape = crate::shape::Shape::Ellipse {
-            cx: e.cx,
-            cy: e.cy,
-            a: e.a,
-            b: e.b,
-            angle: e.angle_deg.to_radians(),
-        };
-        return shape.outline();
-    }
-    let [x1, y1, x2, y2] = d.bbox;
-    vec![[x1, y1], [x2, y1], [x2, y2], [x1, y2]]
+    d.shape().outline()
 }
 
 fn text(img: &mut RgbImage, x: i32, y: i32, s: &str, color: Rgb<u8>) {

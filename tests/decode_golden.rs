@@ -10,36 +10,12 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 
-use fisheyedet::detection::Detection;
 use fisheyedet::detector::{DetectOptions, postprocess};
 use fisheyedet::model::{HeadOutput, Model, SessionOptions};
 use fisheyedet::shape::Shape;
 use serde_json::Value;
 
 const SCORE: f32 = 0.05;
-
-fn shape_of(d: &Detection) -> Shape {
-    if let Some(p) = &d.polygon {
-        Shape::Polygon(p.clone())
-    } else if let Some(o) = &d.oriented_box {
-        Shape::Quad(o.corners)
-    } else if let Some(e) = &d.ellipse {
-        Shape::Ellipse {
-            cx: e.cx,
-            cy: e.cy,
-            a: e.a,
-            b: e.b,
-            angle: e.angle_deg.to_radians(),
-        }
-    } else {
-        Shape::Box {
-            x1: d.bbox[0],
-            y1: d.bbox[1],
-            x2: d.bbox[2],
-            y2: d.bbox[3],
-        }
-    }
-}
 
 fn assert_close(name: &str, k: usize, ours: &[[f64; 2]], theirs: &[[f64; 2]]) {
     assert_eq!(ours.len(), theirs.len(), "{name} #{k}");
@@ -136,7 +112,7 @@ fn rust_and_python_reference_decoders_agree_on_the_bundled_graphs() {
                 (_, Some(o)) => assert_close(name, k, &o.corners, &outline),
                 _ => {
                     // Ellipses: the exact ellipse against the reference's 512-gon.
-                    let iou = fisheyedet::iou::shape_iou(&shape_of(a), &Shape::Polygon(outline));
+                    let iou = fisheyedet::iou::shape_iou(&a.shape(), &Shape::Polygon(outline));
                     assert!(
                         iou > 0.999,
                         "{name} #{k}: IoU {iou} with the reference ellipse"

@@ -187,14 +187,14 @@ pub fn evaluate(ds: &Dataset, preds: &[Prediction]) -> Result<DetectionReport, S
             .or_default()
             .push(p);
     }
-    let iou = |metric: usize, p: &Prediction, g: &Gt| -> f64 {
+    // `pa`: the prediction's mask area, counted once per prediction rather than per pair.
+    let iou = |metric: usize, p: &Prediction, pa: f64, g: &Gt| -> f64 {
         match metric {
             0 if overlaps(&p.shape.envelope(), &g.shape.envelope()) => {
                 crate::iou::shape_iou(&p.shape, &g.shape)
             }
             1 if overlaps(&p.bbox, &g.bbox) => {
                 let inter = p.mask.intersection_area(g.mask) as f64;
-                let pa = p.mask.area() as f64;
                 // COCO: a crowd region's IoU is inter / area(det).
                 let union = if g.crowd {
                     pa
@@ -225,7 +225,10 @@ pub fn evaluate(ds: &Dataset, preds: &[Prediction]) -> Result<DetectionReport, S
                             crowd: g.iter().map(|g| g.crowd).collect(),
                             ious: d
                                 .iter()
-                                .map(|p| g.iter().map(|g| iou(mi, p, g)).collect())
+                                .map(|p| {
+                                    let pa = p.mask.area() as f64;
+                                    g.iter().map(|g| iou(mi, p, pa, g)).collect()
+                                })
                                 .collect(),
                         }
                     })
@@ -481,26 +484,7 @@ pub fn predict(
                 let Some(Some(category_id)) = class_to_category.get(d.class_id) else {
                     continue;
                 };
-                let shape = if let Some(p) = &d.polygon {
-                    Shape::Polygon(p.clone())
-                } else if let Some(e) = &d.ellipse {
-                    Shape::Ellipse {
-                        cx: e.cx,
-                        cy: e.cy,
-                        a: e.a,
-                        b: e.b,
-                        angle: e.angle_deg.to_radians(),
-                    }
-                } else if let Some(o) = &d.oriented_box {
-                    Shape::Quad(o.corners)
-                } else {
-                    Shape::Box {
-                        x1: d.bbox[0],
-                        y1: d.bbox[1],
-                        x2: d.bbox[2],
-                        y2: d.bbox[3],
-                    }
-                };
+                let shape = d.shape();
                 let mask = match &d.segmentation {
                     Some(crate::detection::Segmentation::Rle(r)) => Rle::from_coco(r)?,
                     _ => rasterize(&shape.outline(), info.width, info.height),
