@@ -47,7 +47,7 @@ pub fn category_of(tag: &str) -> Option<u64> {
     }
 }
 
-/// One imported image: its dataset entry and calibration.
+/// An imported WoodScape folder: the dataset and each image's calibration.
 pub struct Imported {
     pub dataset: Dataset,
     /// Image id → calibration.
@@ -218,29 +218,22 @@ pub fn write(imported: &Imported, out: &Path) -> Result<(), String> {
         img.file_name = root.join(&img.file_name).to_string_lossy().into_owned();
     }
     let mut coco = ds.to_coco();
-    if let Some(images) = coco["images"].as_array_mut() {
-        for img in images {
-            let id = img["id"].as_u64().unwrap_or(0);
-            if imported.calibrations.contains_key(&id) {
-                let stem = Path::new(img["file_name"].as_str().unwrap_or(""))
-                    .file_stem()
-                    .map(|s| s.to_string_lossy().into_owned())
-                    .unwrap_or_default();
-                img["calibration_file"] = Value::String(format!("calibration/{stem}.json"));
-            }
+    // `to_coco` lists the images in the dataset's order.
+    if let Some(entries) = coco["images"].as_array_mut() {
+        for (img, entry) in ds.images.iter().zip(entries) {
+            let Some(cal) = imported.calibrations.get(&img.id) else {
+                continue;
+            };
+            let stem = Path::new(&img.file_name)
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let rel = format!("calibration/{stem}.json");
+            let p = out.join(&rel);
+            let text = serde_json::to_string_pretty(cal).map_err(|e| e.to_string())?;
+            std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))?;
+            entry["calibration_file"] = Value::String(rel);
         }
-    }
-    for (id, cal) in &imported.calibrations {
-        let Some(img) = ds.images.iter().find(|i| i.id == *id) else {
-            continue;
-        };
-        let stem = Path::new(&img.file_name)
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let p = out.join("calibration").join(format!("{stem}.json"));
-        let text = serde_json::to_string_pretty(cal).map_err(|e| e.to_string())?;
-        std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))?;
     }
     let p = out.join("annotations.json");
     std::fs::write(&p, coco.to_string()).map_err(|e| format!("{}: {e}", p.display()))
