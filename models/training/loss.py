@@ -17,8 +17,6 @@ box overlaps a ground truth by more than 0.5 are neither positive nor negative.
 All terms are summed over anchors and divided by the batch size.
 """
 
-import math
-
 import torch
 import torch.nn.functional as F
 
@@ -112,16 +110,3 @@ def rep_loss(rep, heads, targets, anchors, strides, classes, size):
     parts = {k: v / n for k, v in parts.items()}
     return sum(parts.values()), parts
 
-
-def decode_rows(rep, head_vals, anchor, stride, gx, gy, classes):
-    """The contract's decoding of one anchor's raw channels to a target-style row (for tests)."""
-    kind, rays = rep_kind(rep)
-    sig = lambda v: 1 / (1 + math.exp(-v))
-    cx, cy = (sig(head_vals[0]) + gx) * stride, (sig(head_vals[1]) + gy) * stride
-    w, h = anchor[0] * math.exp(head_vals[2]), anchor[1] * math.exp(head_vals[3])
-    extra = list(head_vals[5 + classes:])
-    if kind in ("oriented_box", "ellipse"):
-        extra = [math.tanh(extra[0])]
-    elif kind == "polygon":
-        extra = [math.exp(e) * math.sqrt(anchor[0] * anchor[1]) / 2 for e in extra]
-    return [cx, cy, w, h, *extra]

@@ -138,7 +138,7 @@ def main():
                 sched.step()
         torch.set_rng_state(ck["torch_rng"])
         print(f"resumed after epoch {ck['epoch']}", flush=True)
-    config = {k: v for k, v in vars(args).items()}
+    config = dict(vars(args))
     config["params"] = sum(p.numel() for p in net.parameters())
     with open(os.path.join(args.out, "config.json"), "w") as f:
         json.dump(config, f, indent=1)
