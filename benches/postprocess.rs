@@ -17,12 +17,13 @@
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 
-use fisheyedet::contract::ModelSpec;
-use fisheyedet::decode::decode;
-use fisheyedet::detection::MaskFormat;
-use fisheyedet::detector::{DetectOptions, postprocess};
-use fisheyedet::model::HeadOutput;
-use fisheyedet::preprocess::placement;
+use fisheyedet::engine::contract::ModelSpec;
+use fisheyedet::engine::decode::decode;
+use fisheyedet::engine::detection::MaskFormat;
+use fisheyedet::engine::model::HeadOutput;
+use fisheyedet::engine::options::DetectOptions;
+use fisheyedet::engine::pipeline::postprocess;
+use fisheyedet::engine::preprocess::placement;
 
 fn spec(representation: &str, rays: u32) -> ModelSpec {
     ModelSpec::from_json(&format!(
@@ -124,7 +125,7 @@ fn realistic(spec: &ModelSpec) -> Vec<HeadOutput> {
             set(5 + (i % 2), 2.0);
             set(5 + (1 - i % 2), -1.0);
             match spec.representation {
-                fisheyedet::contract::Representation::Polygon => {
+                fisheyedet::engine::contract::Representation::Polygon => {
                     let unit = (anchor[0] * anchor[1]).sqrt() / 2.0;
                     let rays = spec.rays as usize;
                     for k in 0..rays {
@@ -134,7 +135,7 @@ fn realistic(spec: &ModelSpec) -> Vec<HeadOutput> {
                         set(5 + nc + k, (r / unit).ln());
                     }
                 }
-                fisheyedet::contract::Representation::Box => {}
+                fisheyedet::engine::contract::Representation::Box => {}
                 _ => set(5 + nc, (angle + 0.02 * (rng.f() - 0.5)).atanh()),
             }
         }

@@ -8,8 +8,8 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 
-use fisheyedet::contract::{InputSpec, ResizeMode};
-use fisheyedet::preprocess::{DEFAULT_MAX_PIXELS, Preprocessor, decode_image};
+use fisheyedet::engine::contract::{InputSpec, ResizeMode};
+use fisheyedet::engine::preprocess::{DEFAULT_MAX_PIXELS, Preprocessor, decode_image};
 
 fn bench(c: &mut Criterion) {
     let path = concat!(

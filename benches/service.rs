@@ -26,9 +26,9 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use fisheyedet::config::{LogFormat, ServeConfig};
-use fisheyedet::model::{Model, SessionOptions};
-use fisheyedet::preprocess::{DEFAULT_MAX_PIXELS, Preprocessor, decode_image};
+use fisheyedet::engine::model::{Model, SessionOptions};
+use fisheyedet::engine::preprocess::{DEFAULT_MAX_PIXELS, Preprocessor, decode_image};
+use fisheyedet::server::config::{LogFormat, ServeConfig};
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     if sorted.is_empty() {
@@ -114,7 +114,7 @@ fn main() {
         let label = format!("--intra-threads {intra} --sessions-per-model {sessions}");
         let jpeg = jpeg.clone();
         let (sat_fps, sat_ms, car_rate, car_ms, car_sent, car_s) = rt.block_on(async move {
-            let srv = fisheyedet::serve::Running::start(config).await.unwrap();
+            let srv = fisheyedet::server::Running::start(config).await.unwrap();
             while !srv.service.ready() {
                 tokio::time::sleep(Duration::from_millis(20)).await;
             }

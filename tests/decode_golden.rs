@@ -10,9 +10,10 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 
-use fisheyedet::detector::{DetectOptions, postprocess};
-use fisheyedet::model::{HeadOutput, Model, SessionOptions};
-use fisheyedet::shape::Shape;
+use fisheyedet::engine::model::{HeadOutput, Model, SessionOptions};
+use fisheyedet::engine::options::DetectOptions;
+use fisheyedet::engine::pipeline::postprocess;
+use fisheyedet::geometry::shape::Shape;
 use serde_json::Value;
 
 const SCORE: f32 = 0.05;
@@ -63,7 +64,7 @@ fn rust_and_python_reference_decoders_agree_on_the_bundled_graphs() {
             reference["width"].as_u64().unwrap() as u32,
             reference["height"].as_u64().unwrap() as u32,
         );
-        let placement = fisheyedet::preprocess::placement(&spec.input, w, h);
+        let placement = fisheyedet::engine::preprocess::placement(&spec.input, w, h);
         let opts = DetectOptions {
             score_threshold: SCORE,
             ..DetectOptions::default()
@@ -90,7 +91,7 @@ fn rust_and_python_reference_decoders_agree_on_the_bundled_graphs() {
             let outline: Vec<[f64; 2]> = serde_json::from_value(b["outline"].clone()).unwrap();
             if name == "box" {
                 // fisheyedet clips boxes to the image.
-                let env = fisheyedet::shape::envelope_of(&outline);
+                let env = fisheyedet::geometry::shape::envelope_of(&outline);
                 let want = [
                     env[0].clamp(0.0, w as f64),
                     env[1].clamp(0.0, h as f64),
@@ -112,7 +113,8 @@ fn rust_and_python_reference_decoders_agree_on_the_bundled_graphs() {
                 (_, Some(o)) => assert_close(name, k, &o.corners, &outline),
                 _ => {
                     // Ellipses: the exact ellipse against the reference's 512-gon.
-                    let iou = fisheyedet::iou::shape_iou(&a.shape(), &Shape::Polygon(outline));
+                    let iou =
+                        fisheyedet::geometry::iou::shape_iou(&a.shape(), &Shape::Polygon(outline));
                     assert!(
                         iou > 0.999,
                         "{name} #{k}: IoU {iou} with the reference ellipse"

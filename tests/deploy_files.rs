@@ -70,7 +70,7 @@ fn ports_probes_and_paths_match_the_server() {
     assert!(dockerfile.contains("http://127.0.0.1:8080/health/live"));
     assert!(dockerfile.contains("USER 10001:10001"));
     // The image's library is the one install-ort.sh pins.
-    assert!(dockerfile.contains(fisheyedet::runtime::ORT_LIBRARY));
+    assert!(dockerfile.contains(fisheyedet::engine::runtime::ORT_LIBRARY));
     let k8s = file("docker/k8s/deployment.yaml");
     for needle in [
         "path: /health/ready",

@@ -10,7 +10,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use fisheyedet::shape::{polar_polygon, rotated_rect_corners};
+use fisheyedet::geometry::shape::{polar_polygon, rotated_rect_corners};
 use serde_json::{Value, json};
 
 fn fisheyedet(args: &[&str], extra: &[&Path]) -> String {

@@ -7,17 +7,18 @@
 mod common;
 
 use common::{fixture, read};
-use fisheyedet::contract::Representation;
-use fisheyedet::detection::{Detection, MaskFormat, Segmentation};
-use fisheyedet::detector::{DetectOptions, Detector};
-use fisheyedet::mask::Rle;
-use fisheyedet::model::{Model, SessionOptions};
-use fisheyedet::preprocess::{DEFAULT_MAX_PIXELS, decode_image};
+use fisheyedet::engine::contract::Representation;
+use fisheyedet::engine::detection::{Detection, MaskFormat, Segmentation};
+use fisheyedet::engine::model::{Model, SessionOptions};
+use fisheyedet::engine::options::DetectOptions;
+use fisheyedet::engine::pipeline::Pipeline;
+use fisheyedet::engine::preprocess::{DEFAULT_MAX_PIXELS, decode_image};
+use fisheyedet::geometry::mask::Rle;
 use serde_json::Value;
 
 const REPS: [&str; 4] = ["box", "oriented_box", "ellipse", "polygon"];
 
-fn detector(rep: &str) -> Detector {
+fn detector(rep: &str) -> Pipeline {
     let model = Model::load(
         fixture(&format!("{rep}.onnx")),
         &SessionOptions {
@@ -26,7 +27,7 @@ fn detector(rep: &str) -> Detector {
         },
     )
     .unwrap_or_else(|e| panic!("{rep}: {e}"));
-    Detector::new(model)
+    Pipeline::new(model)
 }
 
 fn images() -> Vec<image::RgbImage> {
@@ -304,7 +305,7 @@ fn outputs_whose_runtime_shape_breaks_the_contract_fail_the_run_not_the_process(
         &SessionOptions::default(),
     )
     .unwrap();
-    let mut det = Detector::new(model);
+    let mut det = Pipeline::new(model);
     let err = det
         .detect(&images(), &DetectOptions::default())
         .unwrap_err();
@@ -336,7 +337,7 @@ fn bundled_models_load_and_run() {
             (model.spec.input.width, model.spec.input.height),
             (272, 144)
         );
-        let mut det = Detector::new(model);
+        let mut det = Pipeline::new(model);
         let (res, _) = det
             .detect(&[img.clone(), img.clone()], &DetectOptions::default())
             .unwrap();

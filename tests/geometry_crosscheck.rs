@@ -6,8 +6,8 @@
 mod common;
 
 use common::Rng;
-use fisheyedet::iou::{Prepared, iou};
-use fisheyedet::shape::{Shape, Transform, polar_polygon, rotated_rect_corners};
+use fisheyedet::geometry::iou::{Prepared, iou};
+use fisheyedet::geometry::shape::{Shape, Transform, polar_polygon, rotated_rect_corners};
 use serde_json::{Value, json};
 
 fn random_shape(kind: &str, rng: &mut Rng, near: [f64; 2]) -> (Shape, Value) {

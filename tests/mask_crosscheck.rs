@@ -7,8 +7,8 @@
 mod common;
 
 use common::Rng;
-use fisheyedet::mask::{Rle, rasterize};
-use fisheyedet::shape::{Shape, polar_polygon, rotated_rect_corners};
+use fisheyedet::geometry::mask::{Rle, rasterize};
+use fisheyedet::geometry::shape::{Shape, polar_polygon, rotated_rect_corners};
 use serde_json::json;
 
 #[test]

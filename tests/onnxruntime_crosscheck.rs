@@ -10,8 +10,8 @@ mod common;
 use std::path::Path;
 
 use common::{Rng, fixture, read};
-use fisheyedet::model::{Model, SessionOptions};
-use fisheyedet::preprocess::{DEFAULT_MAX_PIXELS, Preprocessor, decode_image};
+use fisheyedet::engine::model::{Model, SessionOptions};
+use fisheyedet::engine::preprocess::{DEFAULT_MAX_PIXELS, Preprocessor, decode_image};
 use serde_json::json;
 
 fn write_f32(path: &Path, data: &[f32]) {

@@ -6,8 +6,8 @@
 mod common;
 
 use common::{fixture, read, serve_fixtures};
-use fisheyedet::grpc::pb;
-use fisheyedet::grpc::pb::detector_client::DetectorClient;
+use fisheyedet::server::grpc::pb;
+use fisheyedet::server::grpc::pb::detector_client::DetectorClient;
 use tonic::Code;
 use tonic_health::pb::health_check_response::ServingStatus;
 use tonic_health::pb::health_client::HealthClient;

@@ -8,8 +8,8 @@ mod common;
 
 use std::process::Command;
 
-use fisheyedet::dataset::{Dataset, rle_bbox};
-use fisheyedet::woodscape::{category_of, import};
+use fisheyedet::data::dataset::{Dataset, rle_bbox};
+use fisheyedet::data::woodscape::{category_of, import};
 
 #[test]
 fn instances_follow_classes_groups_and_z_order() {
@@ -81,7 +81,7 @@ fn malformed_files_are_refused_with_the_file_named() {
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path();
     std::fs::create_dir_all(root.join("instance_annotations")).unwrap();
-    let err = import(root).err().unwrap();
+    let err = import(root).err().unwrap().to_string();
     assert!(err.contains("no instance annotation files"), "{err}");
     let f = root.join("instance_annotations").join("00000_FV.json");
     for (body, want) in [
@@ -100,7 +100,7 @@ fn malformed_files_are_refused_with_the_file_named() {
         ("[1, 2]", "not a JSON object"),
     ] {
         std::fs::write(&f, body).unwrap();
-        let err = import(root).err().unwrap();
+        let err = import(root).err().unwrap().to_string();
         assert!(
             err.contains(want) && err.contains("00000_FV.json"),
             "{body}: {err}"

@@ -2,7 +2,7 @@
 RLE masks; images/) plus the fits that `fisheyedet eval fits --input WxH` makes from its masks.
 
 Targets come from the instance masks through the same Rust fitting code that the evaluation
-scores against (src/fit.rs), in the model's stretched input frame:
+scores against (src/eval/fit.rs), in the model's stretched input frame:
 
 | representation | centre | w, h | extra |
 |---|---|---|---|

@@ -11,6 +11,7 @@
 //! the pixel-centre rule at (x + 0.5, y + 0.5) in image coordinates whose origin is the
 //! top-left corner, so a projected point p maps to image coordinates p + 0.5.
 
+use crate::data::DataError;
 use std::f64::consts::PI;
 
 use serde::{Deserialize, Serialize};
@@ -55,20 +56,21 @@ pub struct Calibration {
 pub const MAX_THETA: f64 = PI;
 
 impl Calibration {
-    pub fn from_json(text: &str) -> Result<Calibration, String> {
+    pub fn from_json(text: &str) -> Result<Calibration, DataError> {
         let c: Calibration =
             serde_json::from_str(text).map_err(|e| format!("calibration JSON: {e}"))?;
         c.validate()?;
         Ok(c)
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), DataError> {
         let i = &self.intrinsic;
         if i.model != "radial_poly" || i.poly_order != 4 {
             return Err(format!(
                 "camera {}: only model radial_poly with poly_order 4 is supported, not {} / {}",
                 self.name, i.model, i.poly_order
-            ));
+            )
+            .into());
         }
         let q = self.extrinsic.quaternion;
         let norm = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
@@ -76,7 +78,8 @@ impl Calibration {
             return Err(format!(
                 "camera {}: quaternion {q:?} is not a unit quaternion",
                 self.name
-            ));
+            )
+            .into());
         }
         // ρ must rise monotonically for the inverse to be unique.
         let mut last = 0.0;
@@ -87,7 +90,8 @@ impl Calibration {
                     "camera {}: rho(theta) stops rising at theta = {:.3} rad",
                     self.name,
                     MAX_THETA * k as f64 / 1000.0
-                ));
+                )
+                .into());
             }
             last = r;
         }
@@ -423,6 +427,7 @@ mod tests {
         assert!(
             Calibration::from_json(&bad)
                 .unwrap_err()
+                .to_string()
                 .contains("radial_poly")
         );
     }

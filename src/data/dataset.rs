@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 
 use serde_json::{Value, json};
 
-use crate::mask::{CocoRle, Rle, rasterize};
+use crate::data::DataError;
+use crate::geometry::mask::{CocoRle, Rle, rasterize};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct ImageInfo {
@@ -41,7 +42,7 @@ pub struct Dataset {
 impl Dataset {
     /// Reads `DIR/annotations.json`. Segmentations may be RLE (compressed or not) or polygons;
     /// polygons are rasterised with the service's rule (pixel centres, even-odd).
-    pub fn load(dir: &Path) -> Result<Dataset, String> {
+    pub fn load(dir: &Path) -> Result<Dataset, DataError> {
         let path = dir.join("annotations.json");
         let text = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
         let coco: Value =
@@ -51,7 +52,7 @@ impl Dataset {
         Ok(ds)
     }
 
-    pub fn from_coco(coco: &Value) -> Result<Dataset, String> {
+    pub fn from_coco(coco: &Value) -> Result<Dataset, DataError> {
         let list = |key: &str| {
             coco[key]
                 .as_array()
@@ -143,21 +144,21 @@ impl Dataset {
 }
 
 /// A COCO segmentation (compressed RLE, uncompressed RLE, or polygons) as an RLE of w×h.
-pub fn segmentation_mask(seg: &Value, w: u32, h: u32) -> Result<Rle, String> {
+pub fn segmentation_mask(seg: &Value, w: u32, h: u32) -> Result<Rle, DataError> {
     match seg {
         Value::Object(o) => {
             let size: [u32; 2] = serde_json::from_value(o.get("size").cloned().unwrap_or_default())
                 .map_err(|_| "segmentation RLE has no [height, width] size")?;
             if size != [h, w] {
-                return Err(format!(
-                    "segmentation size {size:?} is not the image's [{h}, {w}]"
-                ));
+                return Err(
+                    format!("segmentation size {size:?} is not the image's [{h}, {w}]").into(),
+                );
             }
             match o.get("counts") {
-                Some(Value::String(s)) => Rle::from_coco(&CocoRle {
+                Some(Value::String(s)) => Ok(Rle::from_coco(&CocoRle {
                     size,
                     counts: s.clone(),
-                }),
+                })?),
                 Some(Value::Array(c)) => {
                     let counts: Vec<u32> = c
                         .iter()
@@ -169,7 +170,8 @@ pub fn segmentation_mask(seg: &Value, w: u32, h: u32) -> Result<Rle, String> {
                         return Err(format!(
                             "RLE counts cover {total} pixels, not {}",
                             w as u64 * h as u64
-                        ));
+                        )
+                        .into());
                     }
                     Ok(Rle {
                         height: h,

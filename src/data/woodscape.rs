@@ -20,9 +20,10 @@ use std::path::{Path, PathBuf};
 
 use serde_json::Value;
 
-use crate::camera::Calibration;
-use crate::dataset::{Annotation, Dataset, ImageInfo};
-use crate::mask::{Rle, rasterize};
+use crate::data::DataError;
+use crate::data::camera::Calibration;
+use crate::data::dataset::{Annotation, Dataset, ImageInfo};
+use crate::geometry::mask::{Rle, rasterize};
 
 pub const VEHICLE_TAGS: [&str; 7] = [
     "car",
@@ -62,7 +63,7 @@ struct Part {
 }
 
 /// The instances of one WoodScape instance file (for an image of `w`×`h`).
-pub fn instances_of(entry: &Value, w: u32, h: u32) -> Result<Vec<(u64, Rle)>, String> {
+pub fn instances_of(entry: &Value, w: u32, h: u32) -> Result<Vec<(u64, Rle)>, DataError> {
     let anns = entry["annotation"]
         .as_array()
         .ok_or("no `annotation` list")?;
@@ -128,7 +129,7 @@ pub fn instances_of(entry: &Value, w: u32, h: u32) -> Result<Vec<(u64, Rle)>, St
 }
 
 /// Reads a WoodScape folder (`rgb_images/`, `instance_annotations/`, `calibration/`).
-pub fn import(root: &Path) -> Result<Imported, String> {
+pub fn import(root: &Path) -> Result<Imported, DataError> {
     let ann_dir = root.join("instance_annotations");
     let mut files: Vec<PathBuf> = std::fs::read_dir(&ann_dir)
         .map_err(|e| format!("{}: {e}", ann_dir.display()))?
@@ -140,7 +141,8 @@ pub fn import(root: &Path) -> Result<Imported, String> {
         return Err(format!(
             "{}: no instance annotation files (*.json)",
             ann_dir.display()
-        ));
+        )
+        .into());
     }
     let mut ds = Dataset {
         root: root.to_path_buf(),
@@ -205,7 +207,7 @@ pub fn import(root: &Path) -> Result<Imported, String> {
 
 /// Writes an imported dataset as a COCO folder: `OUT/annotations.json` (image paths made
 /// absolute, so the images stay where they are) and `OUT/calibration/NNNNN_CAM.json`.
-pub fn write(imported: &Imported, out: &Path) -> Result<(), String> {
+pub fn write(imported: &Imported, out: &Path) -> Result<(), DataError> {
     std::fs::create_dir_all(out.join("calibration"))
         .map_err(|e| format!("{}: {e}", out.display()))?;
     let root = imported
@@ -236,5 +238,5 @@ pub fn write(imported: &Imported, out: &Path) -> Result<(), String> {
         }
     }
     let p = out.join("annotations.json");
-    std::fs::write(&p, coco.to_string()).map_err(|e| format!("{}: {e}", p.display()))
+    std::fs::write(&p, coco.to_string()).map_err(|source| DataError::Io { path: p, source })
 }

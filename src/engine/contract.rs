@@ -23,6 +23,13 @@ pub enum Representation {
 }
 
 impl Representation {
+    pub const ALL: [Representation; 4] = [
+        Representation::Box,
+        Representation::OrientedBox,
+        Representation::Ellipse,
+        Representation::Polygon,
+    ];
+
     pub fn as_str(self) -> &'static str {
         match self {
             Representation::Box => "box",

@@ -17,8 +17,8 @@
 
 use std::f64::consts::PI;
 
-use crate::contract::{ModelSpec, Representation};
-use crate::shape::{Shape, polar_polygon, rotated_rect_corners};
+use crate::engine::contract::{ModelSpec, Representation};
+use crate::geometry::shape::{Shape, polar_polygon, rotated_rect_corners};
 
 /// One head's output for one image: [channels, h, w] row-major.
 #[derive(Debug, Clone, Copy)]

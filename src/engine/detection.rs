@@ -3,24 +3,13 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::contract::ModelSpec;
-use crate::decode::Candidate;
-use crate::mask::{CocoRle, rasterize};
-use crate::shape::{Shape, Transform, signed_area};
+use crate::engine::contract::ModelSpec;
+use crate::engine::decode::Candidate;
+use crate::geometry::mask::{CocoRle, rasterize};
+use crate::geometry::shape::{Shape, Transform, signed_area};
 
 /// How (and whether) to attach an instance mask to each detection.
-#[derive(
-    Debug,
-    Clone,
-    Copy,
-    PartialEq,
-    Eq,
-    Default,
-    Serialize,
-    Deserialize,
-    clap::ValueEnum,
-    utoipa::ToSchema,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum MaskFormat {
     /// No mask.
@@ -32,11 +21,41 @@ pub enum MaskFormat {
     Polygon,
 }
 
+impl MaskFormat {
+    pub const ALL: [MaskFormat; 3] = [MaskFormat::None, MaskFormat::Rle, MaskFormat::Polygon];
+
+    /// The name requests and the CLI use.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            MaskFormat::None => "none",
+            MaskFormat::Rle => "rle",
+            MaskFormat::Polygon => "polygon",
+        }
+    }
+}
+
+impl std::str::FromStr for MaskFormat {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        MaskFormat::ALL
+            .into_iter()
+            .find(|m| m.as_str() == s)
+            .ok_or_else(|| format!("mask format must be none, rle or polygon, not {s:?}"))
+    }
+}
+
+impl std::fmt::Display for MaskFormat {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 /// An oriented box in original-image pixels. `corners` are exact; `w` is the length of the
 /// first side (corner 0 → 1), `angle_deg` its direction, `h` = area / w. Under a letterbox
 /// resize the corners form a rectangle and (cx, cy, w, h, angle) describe it exactly; under an
 /// anisotropic stretch the model's rectangle maps to a parallelogram, which the corners give.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OrientedBox {
     pub cx: f64,
     pub cy: f64,
@@ -47,7 +66,7 @@ pub struct OrientedBox {
 }
 
 /// An ellipse in original-image pixels: semi-axis `a` along `angle_deg`, `b` across it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EllipseParams {
     pub cx: f64,
     pub cy: f64,
@@ -57,20 +76,14 @@ pub struct EllipseParams {
 }
 
 /// A COCO `segmentation`: RLE or polygons.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum Segmentation {
     Rle(CocoRle),
     Polygon(Vec<Vec<f64>>),
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
-#[schema(example = json!({
-    "class": "vehicle", "class_id": 0, "score": 0.91,
-    "bbox": [412.5, 300.25, 598.0, 455.75],
-    "ellipse": {"cx": 505.25, "cy": 378.0, "a": 96.5, "b": 71.25, "angle_deg": -12.5},
-    "segmentation": {"size": [966, 1280], "counts": "Pjac05Rm0T1_Oa0J5K6J5K"}
-}))]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Detection {
     pub class: String,
     pub class_id: usize,
@@ -179,7 +192,7 @@ pub fn to_detection(
                 cy: r3(*cy),
                 a: r3(*a),
                 b: r3(*b),
-                angle_deg: r3(crate::shape::wrap_angle(*angle).to_degrees()),
+                angle_deg: r3(crate::geometry::shape::wrap_angle(*angle).to_degrees()),
             });
         }
         Shape::Polygon(p) => det.polygon = Some(p.iter().map(|v| r3p(*v)).collect()),

@@ -7,7 +7,7 @@ use image::{Rgb, RgbImage};
 use imageproc::drawing::{draw_filled_rect_mut, draw_line_segment_mut};
 use imageproc::rect::Rect;
 
-use crate::detection::Detection;
+use crate::engine::detection::Detection;
 
 const PALETTE: [[u8; 3]; 6] = [
     [255, 64, 64],

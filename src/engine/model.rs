@@ -6,8 +6,8 @@ use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::value::{Tensor, TensorElementType, ValueType};
 
-use crate::contract::{METADATA_KEY, ModelSpec};
-use crate::error::{Error, Result};
+use crate::engine::contract::{METADATA_KEY, ModelSpec};
+use crate::engine::error::{Error, Result};
 
 /// Session settings.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -36,9 +36,9 @@ pub struct HeadOutput {
 
 impl HeadOutput {
     /// The slab of batch element `i` as a decoder view.
-    pub fn view(&self, i: usize) -> crate::decode::HeadView<'_> {
+    pub fn view(&self, i: usize) -> crate::engine::decode::HeadView<'_> {
         let per = self.shape[1] * self.shape[2] * self.shape[3];
-        crate::decode::HeadView {
+        crate::engine::decode::HeadView {
             data: &self.data[i * per..(i + 1) * per],
             height: self.shape[2],
             width: self.shape[3],
@@ -70,7 +70,7 @@ fn tensor_info(name: &str, t: &ValueType) -> TensorInfo {
 }
 
 fn build_session(path: &Path, opts: &SessionOptions) -> ort::Result<Session> {
-    let env = crate::runtime::environment().map_err(|e| ort::Error::new(e.to_string()))?;
+    let env = crate::engine::runtime::environment().map_err(|e| ort::Error::new(e.to_string()))?;
     let mut b = Session::builder(env)?.with_optimization_level(GraphOptimizationLevel::Level3)?;
     if opts.intra_threads > 0 {
         b = b.with_intra_threads(opts.intra_threads)?;
@@ -84,7 +84,7 @@ impl Model {
     /// declared input and outputs present with compatible types and shapes.
     pub fn load(path: impl AsRef<Path>, opts: &SessionOptions) -> Result<Model> {
         let path = path.as_ref().to_path_buf();
-        crate::runtime::environment()?;
+        crate::engine::runtime::environment()?;
         if !path.is_file() {
             return Err(Error::invalid_model(&path, "no such file"));
         }

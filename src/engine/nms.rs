@@ -1,31 +1,12 @@
 //! Class-aware greedy non-maximum suppression, one code path for every representation.
 //!
 //! Candidates are taken best score first; one is kept when its IoU with every kept candidate
-//! of the same class is ≤ the threshold. The envelope pre-check inside [`crate::iou::iou`]
+//! of the same class is ≤ the threshold. The envelope pre-check inside [`crate::geometry::iou::iou`]
 //! makes the usual case (far-apart objects) four comparisons.
 
-use crate::decode::Candidate;
-use crate::iou::{Prepared, iou_exceeds};
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct NmsOptions {
-    pub iou_threshold: f64,
-    /// At most this many candidates (the best-scoring) go into NMS.
-    pub max_candidates: usize,
-    /// At most this many detections come out.
-    pub max_detections: usize,
-}
-
-impl Default for NmsOptions {
-    /// Ultralytics' defaults: IoU 0.7, 30000 boxes into NMS, 300 out.
-    fn default() -> Self {
-        NmsOptions {
-            iou_threshold: 0.7,
-            max_candidates: 30_000,
-            max_detections: 300,
-        }
-    }
-}
+use crate::engine::decode::Candidate;
+pub use crate::engine::options::NmsOptions;
+use crate::geometry::iou::{Prepared, iou_exceeds};
 
 /// Returns the kept candidates, best score first.
 pub fn nms(mut candidates: Vec<Candidate>, opts: &NmsOptions) -> Vec<Candidate> {
@@ -62,7 +43,7 @@ pub fn nms(mut candidates: Vec<Candidate>, opts: &NmsOptions) -> Vec<Candidate> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::shape::Shape;
+    use crate::geometry::shape::Shape;
 
     fn cand(class_id: usize, score: f32, x: f64) -> Candidate {
         Candidate {

@@ -1,95 +1,80 @@
-//! The whole path for a batch of images: preprocess → ONNX Runtime → decode → NMS →
-//! detections. The service reuses the stages separately; the CLI calls [`Detector::detect`].
+//! THE path of a batch of frames through the engine: prepare (decode, resize, normalise) →
+//! infer (ONNX Runtime) → postprocess (decode heads, NMS, detections in original pixels).
+//! The CLI and the evaluation call [`Pipeline::detect`]; the server runs the same stages
+//! apart ([`prepare_encoded`] in its CPU pool, [`Pipeline::infer`] and
+//! [`Pipeline::postprocess`] on its inference workers), so every caller gets the same answers.
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use image::RgbImage;
 use serde::{Deserialize, Serialize};
 
-use crate::contract::ModelSpec;
-use crate::decode::decode;
-use crate::detection::{Detection, MaskFormat, to_detection};
-use crate::error::{Error, Result};
-use crate::model::{HeadOutput, Model};
-use crate::nms::{NmsOptions, nms};
-use crate::preprocess::{Placement, Preprocessor};
+use crate::engine::contract::{InputSpec, ModelSpec};
+use crate::engine::decode::decode;
+use crate::engine::detection::{Detection, to_detection};
+use crate::engine::error::Result;
+use crate::engine::model::{HeadOutput, Model};
+use crate::engine::nms::nms;
+use crate::engine::options::DetectOptions;
+use crate::engine::preprocess::{Placement, Preprocessor, decode_image};
 
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct DetectOptions {
-    /// Minimum objectness × class probability (Ultralytics' default 0.25).
-    pub score_threshold: f32,
-    pub nms: NmsOptions,
-    pub masks: MaskFormat,
+/// One frame ready for the model: its slot of the batch tensor (3·H·W floats) and how the
+/// model's pixels map back to the original image.
+#[derive(Debug, Clone)]
+pub struct PreparedFrame {
+    pub tensor: Vec<f32>,
+    pub placement: Placement,
+    pub width: u32,
+    pub height: u32,
 }
 
-impl Default for DetectOptions {
-    fn default() -> Self {
-        DetectOptions {
-            score_threshold: 0.25,
-            nms: NmsOptions::default(),
-            masks: MaskFormat::None,
-        }
-    }
+/// Resizes and normalises one decoded image for a model input.
+pub fn prepare(pre: &mut Preprocessor, img: &RgbImage) -> Result<PreparedFrame> {
+    let mut tensor = vec![0.0f32; pre.slot_len()];
+    let placement = pre.run(img, &mut tensor)?;
+    Ok(PreparedFrame {
+        tensor,
+        placement,
+        width: img.width(),
+        height: img.height(),
+    })
 }
 
-/// Upper bound on `max_detections` a caller may ask for.
-pub const MAX_DETECTIONS_LIMIT: usize = 10_000;
-
-impl DetectOptions {
-    /// The defaults with whatever a request set (the HTTP query and the gRPC `Options` both
-    /// come through here).
-    pub fn with_overrides(
-        score_threshold: Option<f32>,
-        iou_threshold: Option<f64>,
-        max_detections: Option<usize>,
-        masks: Option<MaskFormat>,
-    ) -> Self {
-        let d = DetectOptions::default();
-        DetectOptions {
-            score_threshold: score_threshold.unwrap_or(d.score_threshold),
-            nms: NmsOptions {
-                iou_threshold: iou_threshold.unwrap_or(d.nms.iou_threshold),
-                max_detections: max_detections.unwrap_or(d.nms.max_detections),
-                ..d.nms
-            },
-            masks: masks.unwrap_or(d.masks),
-        }
-    }
-
-    pub fn validate(&self) -> Result<()> {
-        if !(0.0..=1.0).contains(&self.score_threshold) {
-            return Err(Error::InvalidParameter(format!(
-                "score_threshold must be in [0, 1], not {}",
-                self.score_threshold
-            )));
-        }
-        if !(0.0..=1.0).contains(&self.nms.iou_threshold) {
-            return Err(Error::InvalidParameter(format!(
-                "iou_threshold must be in [0, 1], not {}",
-                self.nms.iou_threshold
-            )));
-        }
-        if self.nms.max_detections == 0 || self.nms.max_detections > MAX_DETECTIONS_LIMIT {
-            return Err(Error::InvalidParameter(format!(
-                "max_detections must be in 1..={MAX_DETECTIONS_LIMIT}, not {}",
-                self.nms.max_detections
-            )));
-        }
-        if self.nms.max_candidates == 0 {
-            return Err(Error::InvalidParameter(
-                "max_candidates must be at least 1".into(),
-            ));
-        }
-        Ok(())
-    }
+/// Decodes a JPEG or PNG (refusing more than `max_pixels` from its header) and prepares it.
+pub fn prepare_encoded(input: &InputSpec, bytes: &[u8], max_pixels: u64) -> Result<PreparedFrame> {
+    let img = decode_image(bytes, max_pixels)?;
+    prepare(&mut Preprocessor::new(input), &img)
 }
 
-/// Stage timings of one call, in milliseconds.
+/// Where the time of one frame (or one call) went, in milliseconds. The server reports the
+/// slowest frame's stages for a frame set; the CLI reports its one batch.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Timings {
+    /// Waiting in the server's batch queue (0 outside the server).
+    pub queue_ms: f64,
     pub preprocess_ms: f64,
     pub inference_ms: f64,
     pub postprocess_ms: f64,
+    /// Frames in the (largest) batch the frames ran in.
+    pub batch_size: usize,
+}
+
+impl Timings {
+    /// Each stage the slower of the two (a frame set's timings from its frames').
+    pub fn max(self, o: Timings) -> Timings {
+        Timings {
+            queue_ms: self.queue_ms.max(o.queue_ms),
+            preprocess_ms: self.preprocess_ms.max(o.preprocess_ms),
+            inference_ms: self.inference_ms.max(o.inference_ms),
+            postprocess_ms: self.postprocess_ms.max(o.postprocess_ms),
+            batch_size: self.batch_size.max(o.batch_size),
+        }
+    }
+}
+
+/// Milliseconds of a duration, as [`Timings`] holds them.
+pub fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1000.0
 }
 
 /// Detections for one image.
@@ -100,7 +85,94 @@ pub struct ImageDetections {
     pub detections: Vec<Detection>,
 }
 
-/// Decode + NMS + mapping for batch element `i` of a model run.
+/// A model and what it takes to run it end to end.
+pub struct Pipeline {
+    pub model: Model,
+    pre: Preprocessor,
+}
+
+impl Pipeline {
+    pub fn new(model: Model) -> Self {
+        let pre = Preprocessor::new(&model.spec.input);
+        Pipeline { model, pre }
+    }
+
+    pub fn spec(&self) -> &ModelSpec {
+        &self.model.spec
+    }
+
+    /// Runs `frames` through ONNX Runtime as one batch.
+    pub fn infer<'a>(
+        &mut self,
+        frames: impl ExactSizeIterator<Item = &'a PreparedFrame>,
+    ) -> Result<Vec<HeadOutput>> {
+        let n = frames.len();
+        let mut input = Vec::with_capacity(n * self.pre.slot_len());
+        for f in frames {
+            input.extend_from_slice(&f.tensor);
+        }
+        self.model.run(input, n)
+    }
+
+    /// Decode + NMS + mapping to the original image for frame `i` of a batch's heads.
+    pub fn postprocess(
+        &self,
+        heads: &[HeadOutput],
+        i: usize,
+        frame: &PreparedFrame,
+        opts: &DetectOptions,
+    ) -> ImageDetections {
+        ImageDetections {
+            width: frame.width,
+            height: frame.height,
+            detections: postprocess(
+                &self.model.spec,
+                heads,
+                i,
+                &frame.placement,
+                frame.width,
+                frame.height,
+                opts,
+            ),
+        }
+    }
+
+    /// Runs `images` through the model as one batch: every stage, in this thread.
+    pub fn detect(
+        &mut self,
+        images: &[RgbImage],
+        opts: &DetectOptions,
+    ) -> Result<(Vec<ImageDetections>, Timings)> {
+        opts.validate()?;
+        if images.is_empty() {
+            return Ok((Vec::new(), Timings::default()));
+        }
+        let t0 = Instant::now();
+        let frames = images
+            .iter()
+            .map(|img| prepare(&mut self.pre, img))
+            .collect::<Result<Vec<_>>>()?;
+        let t1 = Instant::now();
+        let heads = self.infer(frames.iter())?;
+        let t2 = Instant::now();
+        let results = frames
+            .iter()
+            .enumerate()
+            .map(|(i, f)| self.postprocess(&heads, i, f, opts))
+            .collect();
+        let timings = Timings {
+            queue_ms: 0.0,
+            preprocess_ms: ms(t1 - t0),
+            inference_ms: ms(t2 - t1),
+            postprocess_ms: ms(t2.elapsed()),
+            batch_size: images.len(),
+        };
+        Ok((results, timings))
+    }
+}
+
+/// Decode + NMS + mapping for batch element `i` of a model run (the postprocessing stage on
+/// its own: the benchmarks and the golden test feed it raw heads).
 pub fn postprocess(
     spec: &ModelSpec,
     heads: &[HeadOutput],
@@ -116,66 +188,4 @@ pub fn postprocess(
         .iter()
         .map(|c| to_detection(spec, c, &placement.to_original, width, height, opts.masks))
         .collect()
-}
-
-pub struct Detector {
-    pub model: Model,
-    pre: Preprocessor,
-}
-
-impl Detector {
-    pub fn new(model: Model) -> Self {
-        let pre = Preprocessor::new(&model.spec.input);
-        Detector { model, pre }
-    }
-
-    /// Runs `images` through the model as one batch.
-    pub fn detect(
-        &mut self,
-        images: &[RgbImage],
-        opts: &DetectOptions,
-    ) -> Result<(Vec<ImageDetections>, Timings)> {
-        opts.validate()?;
-        if images.is_empty() {
-            return Ok((Vec::new(), Timings::default()));
-        }
-        let t0 = Instant::now();
-        let slot = self.pre.slot_len();
-        let mut batch = vec![0.0f32; slot * images.len()];
-        let mut placements = Vec::with_capacity(images.len());
-        for (img, out) in images.iter().zip(batch.chunks_exact_mut(slot)) {
-            placements.push(self.pre.run(img, out)?);
-        }
-        let t1 = Instant::now();
-        let heads = self.model.run(batch, images.len())?;
-        let t2 = Instant::now();
-        let results = images
-            .iter()
-            .zip(&placements)
-            .enumerate()
-            .map(|(i, (img, p))| ImageDetections {
-                width: img.width(),
-                height: img.height(),
-                detections: postprocess(
-                    &self.model.spec,
-                    &heads,
-                    i,
-                    p,
-                    img.width(),
-                    img.height(),
-                    opts,
-                ),
-            })
-            .collect();
-        let t3 = Instant::now();
-        let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1000.0;
-        Ok((
-            results,
-            Timings {
-                preprocess_ms: ms(t0, t1),
-                inference_ms: ms(t1, t2),
-                postprocess_ms: ms(t2, t3),
-            },
-        ))
-    }
 }

@@ -11,9 +11,9 @@ use fast_image_resize::images::{Image, ImageRef};
 use fast_image_resize::{FilterType, PixelType, ResizeAlg, ResizeOptions, Resizer};
 use image::{ImageFormat, ImageReader, RgbImage};
 
-use crate::contract::{InputSpec, ResizeMode};
-use crate::error::{Error, Result};
-use crate::shape::Transform;
+use crate::engine::contract::{InputSpec, ResizeMode};
+use crate::engine::error::{Error, Result};
+use crate::geometry::shape::Transform;
 
 /// Default pixel limit: 64 MP, far above any automotive camera, far below a decompression bomb.
 pub const DEFAULT_MAX_PIXELS: u64 = 64 * 1024 * 1024;

@@ -10,7 +10,7 @@ use std::sync::OnceLock;
 
 use ort::environment::Environment;
 
-use crate::error::{Error, Result};
+use crate::engine::error::{Error, Result};
 
 /// File name of the pinned ONNX Runtime library.
 pub const ORT_LIBRARY: &str = "libonnxruntime.so.1.31.1";

@@ -18,8 +18,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::mask::Rle;
-use crate::shape::{Point, Shape, polar_polygon, rotated_rect_corners};
+use crate::geometry::mask::Rle;
+use crate::geometry::shape::{Point, Shape, polar_polygon, rotated_rect_corners};
 
 /// One instance's mask as a bitmap of the image, with its pixel bounding box.
 pub struct Instance {
@@ -143,7 +143,7 @@ impl Instance {
         // Only the region covering the mask's box and the shape's envelope can differ from 0:
         // rasterise there (outline shifted to the region's origin) instead of the whole image.
         let outline = shape.outline();
-        let env = crate::shape::envelope_of(&outline);
+        let env = crate::geometry::shape::envelope_of(&outline);
         let rx0 = (env[0].floor().max(0.0) as u32).min(self.x0);
         let ry0 = (env[1].floor().max(0.0) as u32).min(self.y0);
         let rx1 = ((env[2].ceil().max(0.0) as u32).min(self.w)).max(self.x1 + 1);
@@ -153,7 +153,7 @@ impl Instance {
             .iter()
             .map(|p| [p[0] - rx0 as f64, p[1] - ry0 as f64])
             .collect();
-        let r = crate::mask::rasterize(&shifted, rw, rh).to_bitmap();
+        let r = crate::geometry::mask::rasterize(&shifted, rw, rh).to_bitmap();
         let (mut inter, mut union) = (0u64, 0u64);
         for y in 0..rh {
             let row = ((ry0 + y) * self.w + rx0) as usize;

@@ -2,18 +2,22 @@
 //!
 //! Upper bound (paper Table I): fit each representation to each instance mask, rasterise it at
 //! the image's resolution with the same rule as the service's masks (pixel centres), and take
-//! the IoU with the mask; report the mean over instances. The fits are [`crate::fit`]'s.
+//! the IoU with the mask; report the mean over instances. The fits are [`crate::eval::fit`]'s.
 
 pub mod ap;
 pub mod detections;
+pub mod fit;
+pub mod predictions;
+pub mod report;
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::Serialize;
 
-use crate::dataset::Dataset;
-use crate::fit::{Fits, Instance};
+use crate::data::DataError;
+use crate::data::dataset::Dataset;
+use crate::eval::fit::{Fits, Instance};
 
 /// The paper's Table I on its fisheye data.
 pub const PAPER_UPPER_BOUND: [(&str, f64); 7] = [
@@ -70,7 +74,11 @@ pub struct DatasetFits {
 }
 
 /// Fits every representation to every instance of `DIR/annotations.json`.
-pub fn fits(dir: &Path, input: Option<(u32, u32)>, rays: &[usize]) -> Result<DatasetFits, String> {
+pub fn fits(
+    dir: &Path,
+    input: Option<(u32, u32)>,
+    rays: &[usize],
+) -> Result<DatasetFits, DataError> {
     let ds = Dataset::load(dir)?;
     let sizes: BTreeMap<u64, (f64, f64)> = ds
         .images
@@ -110,7 +118,7 @@ pub fn fits(dir: &Path, input: Option<(u32, u32)>, rays: &[usize]) -> Result<Dat
 }
 
 /// Table I over every instance of a COCO file (`DIR/annotations.json`).
-pub fn upper_bound(dir: &Path) -> Result<UpperBound, String> {
+pub fn upper_bound(dir: &Path) -> Result<UpperBound, DataError> {
     let ds = Dataset::load(dir)?;
     let cats = &ds.categories;
     let per: Vec<(String, Vec<(String, f64)>)> = {
@@ -154,7 +162,7 @@ pub fn upper_bound(dir: &Path) -> Result<UpperBound, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mask::Rle;
+    use crate::geometry::mask::Rle;
 
     fn instance(w: u32, h: u32, inside: impl Fn(f64, f64) -> bool) -> Instance {
         let rle = Rle::from_fn(w, h, |x, y| inside(x as f64 + 0.5, y as f64 + 0.5));

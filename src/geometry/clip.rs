@@ -11,7 +11,7 @@
 //! handles general position: an exact touch (a vertex on the other's edge, collinear edges,
 //! identical vertices) returns `None` and the caller uses the general clipper instead.
 
-use crate::shape::{Envelope, Point};
+use crate::geometry::shape::{Envelope, Point};
 
 fn orient(a: Point, b: Point, c: Point) -> f64 {
     (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
@@ -135,7 +135,7 @@ pub fn intersection_area(a: &[Point], b: &[Point]) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::shape::{polar_polygon, signed_area};
+    use crate::geometry::shape::{polar_polygon, signed_area};
 
     fn square(x: f64, y: f64, s: f64) -> Vec<Point> {
         vec![[x, y], [x + s, y], [x + s, y + s], [x, y + s]]

@@ -18,7 +18,7 @@ use i_overlay::core::fill_rule::FillRule;
 use i_overlay::core::overlay_rule::OverlayRule;
 use i_overlay::float::single::SingleFloatOverlay;
 
-use crate::shape::{ELLIPSE_VERTICES, Envelope, Point, Shape, is_simple, signed_area};
+use crate::geometry::shape::{ELLIPSE_VERTICES, Envelope, Point, Shape, is_simple, signed_area};
 
 /// A shape with what IoU needs computed once (NMS compares each candidate many times).
 #[derive(Debug, Clone)]
@@ -95,7 +95,7 @@ impl Prepared {
             // The envelope of the outline (not of the true ellipse) keeps the pre-check exact
             // for what is actually clipped.
             _ => (
-                crate::shape::envelope_of(&outline),
+                crate::geometry::shape::envelope_of(&outline),
                 polygon_area(&outline, kind),
             ),
         };
@@ -158,7 +158,7 @@ pub fn intersection_area(a: &Prepared, b: &Prepared) -> f64 {
         }
         (Kind::General, _) | (_, Kind::General) => general_intersection_area(a, b),
         (Kind::Simple, _) | (_, Kind::Simple) => {
-            crate::clip::intersection_area(&a.outline, &b.outline)
+            crate::geometry::clip::intersection_area(&a.outline, &b.outline)
                 .unwrap_or_else(|| general_intersection_area(a, b))
         }
         _ => convex_clip_area(&a.outline, &b.outline),
@@ -266,7 +266,7 @@ fn convex_clip_area(subject: &[Point], clip: &[Point]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::shape::{polar_polygon, rotated_rect_corners};
+    use crate::geometry::shape::{polar_polygon, rotated_rect_corners};
 
     fn bx(x1: f64, y1: f64, x2: f64, y2: f64) -> Shape {
         Shape::Box { x1, y1, x2, y2 }
@@ -345,7 +345,7 @@ mod tests {
             };
             let (a, b) = (star(&mut u), star(&mut u));
             assert_eq!(a.kind, Kind::Simple);
-            let fast = crate::clip::intersection_area(&a.outline, &b.outline).unwrap();
+            let fast = crate::geometry::clip::intersection_area(&a.outline, &b.outline).unwrap();
             let general = general_intersection_area(&a, &b);
             // i_overlay snaps to an integer grid, so it is the less precise of the two (the
             // shapely cross-check holds this path to 2e-10 and the tests to 1e-6).
@@ -440,7 +440,7 @@ mod tests {
 
     #[test]
     fn simple_and_self_intersecting_polygons() {
-        use crate::shape::is_simple;
+        use crate::geometry::shape::is_simple;
         let star: Vec<f64> = (0..24)
             .map(|k| if k % 2 == 0 { 10.0 } else { 4.0 })
             .collect();

@@ -9,15 +9,20 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::shape::Point;
+use crate::geometry::shape::Point;
 
 /// COCO RLE with the counts in pycocotools' compressed string form.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct CocoRle {
     /// [height, width]
     pub size: [u32; 2],
     pub counts: String,
 }
+
+/// A COCO RLE whose counts do not decode or do not cover its size (says which).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct InvalidRle(pub String);
 
 /// Uncompressed run lengths (column-major, zeros first).
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -45,12 +50,14 @@ impl Rle {
         }
     }
 
-    pub fn from_coco(rle: &CocoRle) -> Result<Self, String> {
-        let counts = decode_counts(&rle.counts)?;
+    pub fn from_coco(rle: &CocoRle) -> Result<Self, InvalidRle> {
+        let counts = decode_counts(&rle.counts).map_err(InvalidRle)?;
         let total: u64 = counts.iter().map(|c| *c as u64).sum();
         let want = rle.size[0] as u64 * rle.size[1] as u64;
         if total != want {
-            return Err(format!("RLE counts cover {total} pixels, size says {want}"));
+            return Err(InvalidRle(format!(
+                "RLE counts cover {total} pixels, size says {want}"
+            )));
         }
         Ok(Rle {
             height: rle.size[0],
@@ -197,7 +204,7 @@ pub fn rasterize(outline: &[Point], width: u32, height: u32) -> Rle {
             counts: vec![(w * h) as u32],
         };
     }
-    let env = crate::shape::envelope_of(outline);
+    let env = crate::geometry::shape::envelope_of(outline);
     // Columns whose centre can fall inside: ceil(x1 − 0.5) ..= ceil(x2 − 0.5) − 1.
     let x_first = ((env[0] - 0.5).ceil() as i64).clamp(0, w);
     let x_end = ((env[2] - 0.5).ceil() as i64).clamp(0, w);

@@ -137,16 +137,17 @@ impl<T: Pending> BatchQueue<T> {
     }
 }
 
-/// What the actor needs from the rest of the service.
-pub struct Hooks<T> {
-    /// Runs a batch on an idle worker (the caller has taken a worker permit).
-    pub dispatch: Box<dyn Fn(Vec<T>) + Send + Sync>,
-    /// Answers frames that expired in the queue.
-    pub expire: Box<dyn Fn(Vec<T>) + Send + Sync>,
+/// Where the actor's batches and dropped frames go: the model's inference workers
+/// (`worker::Workers`) in the server, a recorder in the tests.
+pub trait Downstream<T>: Send + 'static {
+    /// Runs a batch on an idle worker (the actor has taken a worker permit for it).
+    fn dispatch(&self, batch: Vec<T>);
+    /// Answers frames whose deadline passed while they were queued.
+    fn expired(&self, frames: Vec<T>);
+    /// Counts frames dropped because their client went away.
+    fn cancelled(&self, frames: usize);
     /// Reports the queue depth after each change.
-    pub depth: Box<dyn Fn(usize) + Send + Sync>,
-    /// Reports frames dropped because their client went away.
-    pub cancelled: Box<dyn Fn(usize) + Send + Sync>,
+    fn depth(&self, frames: usize);
 }
 
 /// The batching actor: receives frame sets, and whenever a worker is idle (`idle` has a
@@ -158,7 +159,7 @@ pub async fn run<T: Pending + Send + 'static>(
     idle: Arc<Semaphore>,
     max_batch: usize,
     max_delay: Duration,
-    hooks: Hooks<T>,
+    downstream: impl Downstream<T>,
 ) {
     let mut queue = BatchQueue::new(max_batch, max_delay);
     let mut open = true;
@@ -171,7 +172,7 @@ pub async fn run<T: Pending + Send + 'static>(
                 Some(set) => queue.push(set, Instant::now()),
                 None => open = false,
             }
-            (hooks.depth)(queue.len());
+            downstream.depth(queue.len());
             continue;
         }
         // Wait for an idle worker, still taking new frames.
@@ -185,7 +186,7 @@ pub async fn run<T: Pending + Send + 'static>(
                     Some(set) => queue.push(set, Instant::now()),
                     None => open = false,
                 }
-                (hooks.depth)(queue.len());
+                downstream.depth(queue.len());
                 continue;
             }
         };
@@ -199,22 +200,22 @@ pub async fn run<T: Pending + Send + 'static>(
                     None => open = false,
                 },
             }
-            (hooks.depth)(queue.len());
+            downstream.depth(queue.len());
         }
         let taken = queue.take(Instant::now());
-        (hooks.depth)(queue.len());
+        downstream.depth(queue.len());
         if taken.cancelled > 0 {
-            (hooks.cancelled)(taken.cancelled);
+            downstream.cancelled(taken.cancelled);
         }
         if !taken.expired.is_empty() {
-            (hooks.expire)(taken.expired);
+            downstream.expired(taken.expired);
         }
         if taken.batch.is_empty() {
             continue; // the permit goes back when dropped
         }
         // The worker gives the permit back when it is done.
         permit.forget();
-        (hooks.dispatch)(taken.batch);
+        downstream.dispatch(taken.batch);
     }
 }
 
@@ -332,14 +333,16 @@ mod tests {
         let (tx, rx) = mpsc::channel(64);
         let idle = Arc::new(Semaphore::new(1));
         let batches: Arc<Mutex<Vec<Vec<u32>>>> = Arc::default();
-        let b2 = batches.clone();
-        let hooks = Hooks {
-            dispatch: Box::new(move |b: Vec<F>| b2.lock().unwrap().push(ids(&b))),
-            expire: Box::new(|_| {}),
-            depth: Box::new(|_| {}),
-            cancelled: Box::new(|_| {}),
-        };
-        let actor = tokio::spawn(run(rx, idle.clone(), 4, 10 * MS, hooks));
+        struct Recorder(Arc<Mutex<Vec<Vec<u32>>>>);
+        impl Downstream<F> for Recorder {
+            fn dispatch(&self, b: Vec<F>) {
+                self.0.lock().unwrap().push(ids(&b));
+            }
+            fn expired(&self, _: Vec<F>) {}
+            fn cancelled(&self, _: usize) {}
+            fn depth(&self, _: usize) {}
+        }
+        let actor = tokio::spawn(run(rx, idle.clone(), 4, 10 * MS, Recorder(batches.clone())));
         tx.send(set(0..1)).await.unwrap();
         tokio::time::sleep(11 * MS).await;
         // Due after 10 ms with one frame: it ran alone, and the worker is now busy.

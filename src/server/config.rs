@@ -7,7 +7,8 @@ use std::time::Duration;
 
 use clap::{Args, ValueEnum};
 
-use crate::preprocess::DEFAULT_MAX_PIXELS;
+use crate::engine::preprocess::DEFAULT_MAX_PIXELS;
+use crate::server::error::StartError;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum LogFormat {
@@ -77,9 +78,10 @@ pub struct ServeConfig {
 }
 
 impl ServeArgs {
-    pub fn validate(self) -> Result<ServeConfig, String> {
+    pub fn validate(self) -> Result<ServeConfig, StartError> {
+        let bad = |m: String| Err(StartError::Config(m));
         if !(1..=256).contains(&self.max_batch) {
-            return Err(format!(
+            return bad(format!(
                 "--max-batch must be 1..=256, got {}",
                 self.max_batch
             ));
@@ -87,40 +89,40 @@ impl ServeArgs {
         if !(self.max_queue_delay_ms.is_finite()
             && (0.0..=10_000.0).contains(&self.max_queue_delay_ms))
         {
-            return Err(format!(
+            return bad(format!(
                 "--max-queue-delay-ms must be 0..=10000, got {}",
                 self.max_queue_delay_ms
             ));
         }
         if self.max_queue < self.max_batch {
-            return Err(format!(
+            return bad(format!(
                 "--max-queue ({}) must be at least --max-batch ({}), or no batch could fill",
                 self.max_queue, self.max_batch
             ));
         }
         if !(1..=64).contains(&self.sessions_per_model) {
-            return Err(format!(
+            return bad(format!(
                 "--sessions-per-model must be 1..=64, got {}",
                 self.sessions_per_model
             ));
         }
         if self.max_body_bytes < 1024 {
-            return Err(format!(
+            return bad(format!(
                 "--max-body-bytes must be at least 1024, got {}",
                 self.max_body_bytes
             ));
         }
         if self.max_pixels == 0 {
-            return Err("--max-pixels must be positive".into());
+            return bad("--max-pixels must be positive".into());
         }
         if !(self.shutdown_timeout_s.is_finite() && self.shutdown_timeout_s >= 0.0) {
-            return Err(format!(
+            return bad(format!(
                 "--shutdown-timeout-s must be ≥ 0, got {}",
                 self.shutdown_timeout_s
             ));
         }
         if self.http == self.grpc && self.http.port() != 0 {
-            return Err(format!("--http and --grpc are both {}", self.http));
+            return bad(format!("--http and --grpc are both {}", self.http));
         }
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         Ok(ServeConfig {
@@ -163,6 +165,7 @@ mod tests {
             .map_err(|e| e.to_string())?
             .serve
             .validate()
+            .map_err(|e| e.to_string())
     }
 
     #[test]

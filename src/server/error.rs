@@ -1,7 +1,7 @@
 //! The one table of error kinds the service returns, mapped once to HTTP and once to gRPC.
 //! Each has a stable `code` string that clients can match on; the message says what was wrong.
-
-use axum::http::StatusCode;
+//! Statuses and codes are plain numbers here, so the serving core needs no transport crate;
+//! `http/error.rs` and `grpc/` turn them into their types.
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ErrorKind {
@@ -37,20 +37,21 @@ impl ErrorKind {
         }
     }
 
-    pub fn http_status(self) -> StatusCode {
+    /// The HTTP status code.
+    pub fn http_status(self) -> u16 {
         match self {
-            ErrorKind::NotFound | ErrorKind::ModelNotFound => StatusCode::NOT_FOUND,
-            ErrorKind::ModelNotReady | ErrorKind::ShuttingDown => StatusCode::SERVICE_UNAVAILABLE,
-            ErrorKind::InvalidImage => StatusCode::UNPROCESSABLE_ENTITY,
-            ErrorKind::ImageTooLarge | ErrorKind::PayloadTooLarge => StatusCode::PAYLOAD_TOO_LARGE,
-            ErrorKind::InvalidParameter | ErrorKind::InvalidRequest => StatusCode::BAD_REQUEST,
-            ErrorKind::QueueFull => StatusCode::TOO_MANY_REQUESTS,
-            ErrorKind::DeadlineExceeded => StatusCode::GATEWAY_TIMEOUT,
-            ErrorKind::Internal => StatusCode::INTERNAL_SERVER_ERROR,
+            ErrorKind::NotFound | ErrorKind::ModelNotFound => 404,
+            ErrorKind::ModelNotReady | ErrorKind::ShuttingDown => 503,
+            ErrorKind::InvalidImage => 422,
+            ErrorKind::ImageTooLarge | ErrorKind::PayloadTooLarge => 413,
+            ErrorKind::InvalidParameter | ErrorKind::InvalidRequest => 400,
+            ErrorKind::QueueFull => 429,
+            ErrorKind::DeadlineExceeded => 504,
+            ErrorKind::Internal => 500,
         }
     }
 
-    /// The gRPC status code (as tonic's `Code` number, so this module needs no tonic types).
+    /// The gRPC status code (as the protocol's number).
     pub fn grpc_code(self) -> i32 {
         match self {
             ErrorKind::NotFound | ErrorKind::ModelNotFound => 5, // NOT_FOUND
@@ -108,4 +109,29 @@ impl From<crate::Error> for ApiError {
             other => ApiError::internal(other),
         }
     }
+}
+
+/// Why the server could not start: printed as one line by `fisheyedet serve`.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    /// A flag's value, or two flags together, that cannot work (names the flag).
+    #[error("{0}")]
+    Config(String),
+    #[error("models folder {}: {source}", path.display())]
+    ModelsFolder {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
+    #[error("no .onnx graphs in {}", .0.display())]
+    NoModels(std::path::PathBuf),
+    #[error("cannot listen for {protocol} on {addr}: {source}")]
+    Listen {
+        protocol: &'static str,
+        addr: std::net::SocketAddr,
+        source: std::io::Error,
+    },
+    #[error("cannot start a loader thread: {0}")]
+    Thread(std::io::Error),
+    #[error("gRPC {0}")]
+    Grpc(String),
 }

@@ -28,8 +28,35 @@ pub struct Metrics {
     pub queue_depth: IntGaugeVec,
     /// model; 1 when loaded and warm.
     pub model_ready: IntGaugeVec,
-    /// model, reason (queue_full, deadline_exceeded, client_gone, shutting_down).
+    /// model, reason ([`RejectReason`]).
     pub rejected: IntCounterVec,
+}
+
+/// Why frames or requests were refused or dropped: the `reason` label of `rejected_total`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RejectReason {
+    QueueFull,
+    DeadlineExceeded,
+    ClientGone,
+    ShuttingDown,
+}
+
+impl RejectReason {
+    pub const ALL: [RejectReason; 4] = [
+        RejectReason::QueueFull,
+        RejectReason::DeadlineExceeded,
+        RejectReason::ClientGone,
+        RejectReason::ShuttingDown,
+    ];
+
+    pub fn label(self) -> &'static str {
+        match self {
+            RejectReason::QueueFull => "queue_full",
+            RejectReason::DeadlineExceeded => "deadline_exceeded",
+            RejectReason::ClientGone => "client_gone",
+            RejectReason::ShuttingDown => "shutting_down",
+        }
+    }
 }
 
 fn histogram(name: &str, help: &str, labels: &[&str], buckets: &[f64]) -> HistogramVec {
@@ -135,6 +162,24 @@ impl Metrics {
         self.request_duration
             .with_label_values(&[model, endpoint])
             .observe(seconds);
+    }
+
+    /// The series of a newly served model, at 0 from the start so that rates and alerts see them.
+    pub fn register_model(&self, model: &str) {
+        self.model_ready.with_label_values(&[model]).set(0);
+        self.queue_depth.with_label_values(&[model]).set(0);
+        for reason in RejectReason::ALL {
+            self.rejected
+                .with_label_values(&[model, reason.label()])
+                .inc_by(0);
+        }
+    }
+
+    /// `frames` of `model` refused or dropped for `reason`.
+    pub fn reject(&self, model: &str, reason: RejectReason, frames: usize) {
+        self.rejected
+            .with_label_values(&[model, reason.label()])
+            .inc_by(frames as u64);
     }
 
     /// The Prometheus text exposition.

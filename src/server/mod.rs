@@ -1,4 +1,18 @@
-//! `fisheyedet serve`: both servers on one service, one shutdown signal for both.
+//! The server built on the engine: [`config`] → [`service`] (models, admission, the
+//! preprocessing pool, the path of a frame set) → [`batcher`] → [`worker`] (runs the engine's
+//! pipeline) → answers; [`http`] and [`grpc`] are the transports, [`error`] the one table of
+//! error kinds both map, [`metrics`] the Prometheus registry. This file is `fisheyedet serve`:
+//! both servers on one service, one shutdown signal for both.
+
+pub mod batcher;
+pub mod config;
+pub mod error;
+pub mod grpc;
+pub mod http;
+pub mod metrics;
+pub mod registry;
+pub mod service;
+pub mod worker;
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -7,8 +21,9 @@ use tokio::net::TcpListener;
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
 
-use crate::config::ServeConfig;
-use crate::service::Service;
+use crate::server::config::ServeConfig;
+use crate::server::error::StartError;
+use crate::server::service::Service;
 
 /// A running server: HTTP and gRPC on one service and one shutdown signal.
 pub struct Running {
@@ -21,25 +36,19 @@ pub struct Running {
 
 impl Running {
     /// Binds the listeners (port 0 picks a free one), starts loading the models and serving.
-    pub async fn start(config: ServeConfig) -> Result<Running, String> {
-        let http = TcpListener::bind(config.http)
-            .await
-            .map_err(|e| format!("cannot listen for HTTP on {}: {e}", config.http))?;
-        let http_addr = http.local_addr().map_err(|e| e.to_string())?;
-        let grpc = TcpListener::bind(config.grpc)
-            .await
-            .map_err(|e| format!("cannot listen for gRPC on {}: {e}", config.grpc))?;
-        let grpc_addr = grpc.local_addr().map_err(|e| e.to_string())?;
+    pub async fn start(config: ServeConfig) -> Result<Running, StartError> {
+        let (http, http_addr) = listen("HTTP", config.http).await?;
+        let (grpc, grpc_addr) = listen("gRPC", config.grpc).await?;
         let service = Service::start(config)?;
         let (stop, stopped) = watch::channel(false);
         let when_stopped = |mut rx: watch::Receiver<bool>| async move {
             let _ = rx.wait_for(|s| *s).await;
         };
-        let router = crate::http::router(service.clone());
+        let router = crate::server::http::router(service.clone());
         let svc = service.clone();
         let http_stop = when_stopped(stopped.clone());
         let grpc_stop = when_stopped(stopped);
-        let grpc_task = tokio::spawn(crate::grpc::serve(service.clone(), grpc, grpc_stop));
+        let grpc_task = tokio::spawn(crate::server::grpc::serve(service.clone(), grpc, grpc_stop));
         let done = tokio::spawn(async move {
             if let Err(e) = axum::serve(http, router)
                 .with_graceful_shutdown(http_stop)
@@ -75,6 +84,21 @@ impl Running {
             tracing::warn!(?timeout, "shutdown timed out with work still in flight");
         }
     }
+}
+
+/// Binds `addr` (port 0 picks a free one) and says which address it got.
+async fn listen(
+    protocol: &'static str,
+    addr: SocketAddr,
+) -> Result<(TcpListener, SocketAddr), StartError> {
+    let fail = |source| StartError::Listen {
+        protocol,
+        addr,
+        source,
+    };
+    let l = TcpListener::bind(addr).await.map_err(fail)?;
+    let got = l.local_addr().map_err(fail)?;
+    Ok((l, got))
 }
 
 /// Resolves on SIGINT or SIGTERM.

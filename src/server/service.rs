@@ -1,119 +1,35 @@
-//! The serving core shared by HTTP and gRPC: the models being served, admission, the
-//! preprocessing pool, and the path of a frame set through its model's batcher and workers.
+//! The serving core shared by HTTP and gRPC. A frame set goes through [`Service::detect_frames`]
+//! as four plain steps:
 //!
-//! request → admission (bounded, fails fast with queue_full) → preprocess (bounded CPU pool,
-//! off the async runtime) → batcher (one per model) → worker thread (owns a session) →
-//! postprocess → one oneshot answer per frame → response.
-
-pub mod error;
-pub mod worker;
+//! 1. [`Service::admit`]: the model is ready, the request is well formed, and a permit for each
+//!    frame is free (bounded: fails fast with `queue_full`);
+//! 2. [`Service::preprocess`]: decode + resize every camera in the bounded CPU pool, off the
+//!    async runtime ([`crate::engine::pipeline::prepare_encoded`]);
+//! 3. [`Service::submit`]: one [`Job`] per frame into the model's batcher, which hands whole
+//!    batches to a worker ([`crate::server::worker`]) that runs the engine's pipeline;
+//! 4. [`Service::gather`]: one oneshot answer per frame, back into one result.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc as std_mpsc;
-use std::sync::{Arc, Mutex, RwLock};
 use std::time::Instant;
 
 use bytes::Bytes;
 use serde::Serialize;
 use tokio::sync::{OwnedSemaphorePermit, Semaphore, mpsc, oneshot};
 
-use crate::batcher::{self, Hooks};
-use crate::config::ServeConfig;
-use crate::contract::ModelSpec;
-use crate::detection::Detection;
-use crate::detector::DetectOptions;
-use crate::metrics::Metrics;
-use crate::model::{Model, SessionOptions};
-use crate::preprocess::{Preprocessor, decode_image};
-use error::{ApiError, ErrorKind};
-use worker::{FrameOutcome, Job};
+use crate::engine::contract::{InputSpec, ModelSpec, Representation};
+use crate::engine::detection::Detection;
+use crate::engine::options::DetectOptions;
+use crate::engine::pipeline::{PreparedFrame, Timings, prepare_encoded};
+use crate::server::config::ServeConfig;
+use crate::server::error::{ApiError, ErrorKind, StartError};
+use crate::server::metrics::{Metrics, RejectReason};
+use crate::server::registry::{ModelEntry, ModelState, discover};
+use crate::server::worker::{FrameOutcome, Job};
 
 /// Most cameras in one frame set.
 pub const MAX_CAMERAS: usize = 8;
-
-/// A model's lifecycle as clients see it.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum ModelState {
-    Loading,
-    Ready,
-    Failed(String),
-}
-
-/// One served graph.
-pub struct ModelEntry {
-    pub name: String,
-    pub path: PathBuf,
-    state: RwLock<ModelState>,
-    spec: RwLock<Option<ModelSpec>>,
-    tx: RwLock<Option<mpsc::Sender<Vec<Job>>>>,
-    /// Frames admitted and not yet answered (queued, preprocessing or running).
-    admitted: Arc<Semaphore>,
-}
-
-impl ModelEntry {
-    /// What clients see of this model (HTTP and gRPC).
-    pub fn info(&self) -> ModelInfo {
-        let spec = self.spec();
-        let (state, reason) = match self.state() {
-            ModelState::Loading => ("loading", None),
-            ModelState::Ready => ("ready", None),
-            ModelState::Failed(r) => ("failed", Some(r)),
-        };
-        ModelInfo {
-            name: self.name.clone(),
-            state: state.into(),
-            reason,
-            ready: state == "ready",
-            representation: spec.as_ref().map(|s| s.representation.as_str().to_string()),
-            classes: spec.as_ref().map(|s| s.classes.clone()),
-            input_size: spec.as_ref().map(|s| [s.input.width, s.input.height]),
-            rays: spec.as_ref().filter(|s| s.rays > 0).map(|s| s.rays),
-            graph_name: spec.as_ref().map(|s| s.name.clone()),
-        }
-    }
-
-    pub fn state(&self) -> ModelState {
-        read(&self.state).clone()
-    }
-    pub fn spec(&self) -> Option<ModelSpec> {
-        read(&self.spec).clone()
-    }
-}
-
-fn read<T>(l: &RwLock<T>) -> std::sync::RwLockReadGuard<'_, T> {
-    l.read().unwrap_or_else(|p| p.into_inner())
-}
-
-fn write<T>(l: &RwLock<T>) -> std::sync::RwLockWriteGuard<'_, T> {
-    l.write().unwrap_or_else(|p| p.into_inner())
-}
-
-#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
-pub struct ModelInfo {
-    /// The name requests use (the graph's file stem).
-    pub name: String,
-    /// loading | ready | failed
-    pub state: String,
-    /// Why it failed, when it did.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub reason: Option<String>,
-    pub ready: bool,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub representation: Option<String>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub classes: Option<Vec<String>>,
-    /// [width, height] of the model input.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub input_size: Option<[u32; 2]>,
-    /// Polygon rays (polygon models).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub rays: Option<u32>,
-    /// The graph's own name from its metadata.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub graph_name: Option<String>,
-}
 
 /// One camera image of a frame set, still encoded.
 pub struct FrameInput {
@@ -130,23 +46,21 @@ pub struct CameraResult {
     pub detections: Vec<Detection>,
 }
 
-/// Where the time went, in milliseconds (the slowest frame's stage times for a set).
-#[derive(Debug, Clone, Copy, Default, Serialize, utoipa::ToSchema)]
-pub struct StageTimings {
-    pub queue_ms: f64,
-    pub preprocess_ms: f64,
-    pub inference_ms: f64,
-    pub postprocess_ms: f64,
-    /// Frames in the (largest) batch this set ran in.
-    pub batch_size: usize,
-}
-
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct FrameSetResult {
     pub model: String,
-    pub representation: String,
+    pub representation: Representation,
     pub cameras: Vec<CameraResult>,
-    pub timings: StageTimings,
+    /// The slowest frame's stage times.
+    pub timings: Timings,
+}
+
+/// An admitted frame set: the model's contract, its batcher, and the frames' permits (held
+/// until the answer is back).
+struct Admitted {
+    spec: ModelSpec,
+    batches: mpsc::Sender<Vec<Job>>,
+    _permit: OwnedSemaphorePermit,
 }
 
 pub struct Service {
@@ -157,54 +71,18 @@ pub struct Service {
     shutting_down: AtomicBool,
 }
 
-/// Graphs in a folder, by file stem, sorted.
-pub fn discover(dir: &Path) -> Result<Vec<(String, PathBuf)>, String> {
-    let rd = std::fs::read_dir(dir).map_err(|e| format!("models folder {}: {e}", dir.display()))?;
-    let mut out: Vec<(String, PathBuf)> = rd
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "onnx") && p.is_file())
-        .filter_map(|p| Some((p.file_stem()?.to_str()?.to_string(), p)))
-        .collect();
-    out.sort();
-    if out.is_empty() {
-        return Err(format!("no .onnx graphs in {}", dir.display()));
-    }
-    Ok(out)
-}
-
 impl Service {
     /// Registers every graph of the models folder and starts loading them in the background
     /// (load, contract checks, warm-up at each batch size 1..=max_batch). Must be called
     /// inside a Tokio runtime. A graph that fails is reported as failed; the others serve.
-    pub fn start(config: ServeConfig) -> Result<Arc<Service>, String> {
-        let graphs = discover(&config.models)?;
+    pub fn start(config: ServeConfig) -> Result<Arc<Service>, StartError> {
         let metrics = Arc::new(Metrics::new());
-        let models = graphs
+        let models = discover(&config.models)?
             .into_iter()
             .map(|(name, path)| {
-                metrics.model_ready.with_label_values(&[&name]).set(0);
-                metrics.queue_depth.with_label_values(&[&name]).set(0);
-                // Series exist from the start (at 0), so rates and alerts see them.
-                for reason in [
-                    "queue_full",
-                    "deadline_exceeded",
-                    "client_gone",
-                    "shutting_down",
-                ] {
-                    metrics
-                        .rejected
-                        .with_label_values(&[&name, reason])
-                        .inc_by(0);
-                }
-                let entry = Arc::new(ModelEntry {
-                    name: name.clone(),
-                    path,
-                    state: RwLock::new(ModelState::Loading),
-                    spec: RwLock::new(None),
-                    tx: RwLock::new(None),
-                    admitted: Arc::new(Semaphore::new(config.max_queue)),
-                });
-                (name, entry)
+                metrics.register_model(&name);
+                let entry = ModelEntry::new(name.clone(), path, config.max_queue);
+                (name, Arc::new(entry))
             })
             .collect::<BTreeMap<_, _>>();
         let service = Arc::new(Service {
@@ -219,92 +97,10 @@ impl Service {
             let handle = tokio::runtime::Handle::current();
             std::thread::Builder::new()
                 .name(format!("load-{}", entry.name))
-                .spawn(move || svc.load(&entry, &handle))
-                .map_err(|e| format!("cannot start a loader thread: {e}"))?;
+                .spawn(move || entry.load(&svc.config, &svc.metrics, &handle))
+                .map_err(StartError::Thread)?;
         }
         Ok(service)
-    }
-
-    fn load(&self, entry: &Arc<ModelEntry>, rt: &tokio::runtime::Handle) {
-        let cfg = &self.config;
-        let opts = SessionOptions {
-            intra_threads: cfg.intra_threads,
-            intra_op_spinning: false,
-        };
-        let t0 = Instant::now();
-        let mut sessions = Vec::with_capacity(cfg.sessions_per_model);
-        for _ in 0..cfg.sessions_per_model {
-            match Model::load(&entry.path, &opts).and_then(|m| warm_up(m, cfg.max_batch)) {
-                Ok(m) => sessions.push(m),
-                Err(e) => {
-                    tracing::error!(model = %entry.name, error = %e, "model failed to load");
-                    *write(&entry.state) = ModelState::Failed(e.to_string());
-                    return;
-                }
-            }
-        }
-        let spec = sessions[0].spec.clone();
-        let (batch_tx, batch_rx) = std_mpsc::channel::<Vec<Job>>();
-        let batch_rx = Arc::new(Mutex::new(batch_rx));
-        let idle = Arc::new(Semaphore::new(sessions.len()));
-        for (i, model) in sessions.into_iter().enumerate() {
-            let (rx, idle, metrics, name) = (
-                batch_rx.clone(),
-                idle.clone(),
-                self.metrics.clone(),
-                entry.name.clone(),
-            );
-            let spawned = std::thread::Builder::new()
-                .name(format!("infer-{}-{i}", entry.name))
-                .spawn(move || worker::work(model, name, rx, idle, metrics));
-            if let Err(e) = spawned {
-                *write(&entry.state) = ModelState::Failed(format!("cannot start a worker: {e}"));
-                return;
-            }
-        }
-        // The queue is bounded by admission; the channel only needs room for what is admitted.
-        let (tx, rx) = mpsc::channel::<Vec<Job>>(cfg.max_queue.max(1));
-        let m = self.metrics.clone();
-        let name = entry.name.clone();
-        let (m1, m2, m3, n1, n2, n3) = (m.clone(), m.clone(), m, name.clone(), name.clone(), name);
-        let hooks = Hooks {
-            dispatch: Box::new(move |b| {
-                // Workers end only when this sender is dropped, so this cannot fail while running.
-                let _ = batch_tx.send(b);
-            }),
-            expire: Box::new(move |jobs: Vec<Job>| {
-                m1.rejected
-                    .with_label_values(&[&n1, "deadline_exceeded"])
-                    .inc_by(jobs.len() as u64);
-                for j in jobs {
-                    let _ = j.reply.send(Err(ApiError::new(
-                        ErrorKind::DeadlineExceeded,
-                        "the request's deadline passed while it was queued",
-                    )));
-                }
-            }),
-            depth: Box::new(move |d| m2.queue_depth.with_label_values(&[&n2]).set(d as i64)),
-            cancelled: Box::new(move |c| {
-                m3.rejected
-                    .with_label_values(&[&n3, "client_gone"])
-                    .inc_by(c as u64)
-            }),
-        };
-        rt.spawn(batcher::run(
-            rx,
-            idle,
-            cfg.max_batch,
-            cfg.max_queue_delay,
-            hooks,
-        ));
-        *write(&entry.spec) = Some(spec);
-        *write(&entry.tx) = Some(tx);
-        *write(&entry.state) = ModelState::Ready;
-        self.metrics
-            .model_ready
-            .with_label_values(&[&entry.name])
-            .set(1);
-        tracing::info!(model = %entry.name, seconds = t0.elapsed().as_secs_f64(), "model ready");
     }
 
     pub fn models(&self) -> impl Iterator<Item = &Arc<ModelEntry>> {
@@ -351,7 +147,7 @@ impl Service {
     /// Closes every batcher's input so queued work drains and the workers exit.
     pub fn close(&self) {
         for m in self.models.values() {
-            write(&m.tx).take();
+            m.close();
         }
     }
 
@@ -364,152 +160,200 @@ impl Service {
         deadline: Option<tokio::time::Instant>,
     ) -> Result<FrameSetResult, ApiError> {
         let entry = self.model(model)?;
-        let reject = |reason: &str| {
+        let admitted = self.admit(entry, &frames, &opts)?;
+        let cameras: Vec<String> = frames.iter().map(|f| f.camera.clone()).collect();
+        let t0 = Instant::now();
+        let prepared = self.preprocess(&admitted.spec.input, frames).await?;
+        let preprocess = t0.elapsed();
+        self.metrics
+            .preprocess_duration
+            .with_label_values(&[&entry.name])
+            .observe(preprocess.as_secs_f64() / cameras.len() as f64);
+        if deadline.is_some_and(|d| tokio::time::Instant::now() >= d) {
             self.metrics
-                .rejected
-                .with_label_values(&[&entry.name, reason])
-                .inc();
+                .reject(&entry.name, RejectReason::DeadlineExceeded, 1);
+            return Err(ApiError::new(
+                ErrorKind::DeadlineExceeded,
+                "the request's deadline passed during preprocessing",
+            ));
+        }
+        let answers = self.submit(&admitted, prepared, opts, deadline).await?;
+        let outcomes = self.gather(entry, answers, deadline).await?;
+        let mut timings = Timings {
+            preprocess_ms: crate::engine::pipeline::ms(preprocess),
+            ..Timings::default()
         };
+        let cameras = cameras
+            .into_iter()
+            .zip(outcomes)
+            .map(|(camera, (width, height, o))| {
+                timings = timings.max(o.timings);
+                CameraResult {
+                    camera,
+                    width,
+                    height,
+                    detections: o.detections,
+                }
+            })
+            .collect();
+        Ok(FrameSetResult {
+            model: entry.name.clone(),
+            representation: admitted.spec.representation,
+            cameras,
+            timings,
+        })
+    }
+
+    /// Step 1: refuses the set unless the server is up, the options and cameras are valid,
+    /// the model is ready, and its queue has room for every frame.
+    fn admit(
+        &self,
+        entry: &ModelEntry,
+        frames: &[FrameInput],
+        opts: &DetectOptions,
+    ) -> Result<Admitted, ApiError> {
         if self.is_shutting_down() {
-            reject("shutting_down");
+            self.metrics
+                .reject(&entry.name, RejectReason::ShuttingDown, 1);
             return Err(ApiError::new(
                 ErrorKind::ShuttingDown,
                 "the server is shutting down",
             ));
         }
         opts.validate()?;
-        check_cameras(&frames)?;
-        let (spec, tx) = match (entry.state(), entry.spec(), read(&entry.tx).clone()) {
-            (ModelState::Ready, Some(spec), Some(tx)) => (spec, tx),
-            (ModelState::Failed(why), ..) => {
+        check_cameras(frames)?;
+        let (spec, batches) = match (entry.state(), entry.serving()) {
+            (ModelState::Ready, Some(serving)) => serving,
+            (ModelState::Failed(why), _) => {
                 return Err(ApiError::new(
                     ErrorKind::ModelNotReady,
-                    format!("model {model:?} failed to load: {why}"),
+                    format!("model {:?} failed to load: {why}", entry.name),
                 ));
             }
             _ => {
                 return Err(ApiError::new(
                     ErrorKind::ModelNotReady,
-                    format!("model {model:?} is still loading"),
+                    format!("model {:?} is still loading", entry.name),
                 ));
             }
         };
-        let n = frames.len();
-        let _admitted: OwnedSemaphorePermit = entry
+        let permit = entry
             .admitted
             .clone()
-            .try_acquire_many_owned(n as u32)
+            .try_acquire_many_owned(frames.len() as u32)
             .map_err(|_| {
-                reject("queue_full");
+                self.metrics.reject(&entry.name, RejectReason::QueueFull, 1);
                 ApiError::new(
                     ErrorKind::QueueFull,
                     format!(
-                        "model {model:?} has {} frames in flight (limit {}); retry later",
+                        "model {:?} has {} frames in flight (limit {}); retry later",
+                        entry.name,
                         self.config.max_queue - entry.admitted.available_permits(),
                         self.config.max_queue
                     ),
                 )
             })?;
-        // Decode and resize every camera in the CPU pool, in parallel.
-        let t0 = Instant::now();
-        let pre = futures::future::join_all(frames.into_iter().map(|f| {
-            let (input, pool, max_pixels) = (
-                spec.input.clone(),
-                self.preprocess.clone(),
-                self.config.max_pixels,
-            );
+        Ok(Admitted {
+            spec,
+            batches,
+            _permit: permit,
+        })
+    }
+
+    /// Step 2: decodes and resizes every camera in the CPU pool, in parallel.
+    async fn preprocess(
+        &self,
+        input: &InputSpec,
+        frames: Vec<FrameInput>,
+    ) -> Result<Vec<PreparedFrame>, ApiError> {
+        let max_pixels = self.config.max_pixels;
+        let prepared = futures::future::join_all(frames.into_iter().map(|f| {
+            let (input, pool) = (input.clone(), self.preprocess.clone());
             async move {
                 let _slot = pool.acquire_owned().await.map_err(ApiError::internal)?;
-                let camera = f.camera.clone();
-                tokio::task::spawn_blocking(move || {
-                    let img = decode_image(&f.bytes, max_pixels)?;
-                    let mut pre = Preprocessor::new(&input);
-                    let mut tensor = vec![0.0f32; pre.slot_len()];
-                    let placement = pre.run(&img, &mut tensor)?;
-                    Ok::<_, crate::Error>((f.camera, img.width(), img.height(), tensor, placement))
-                })
-                .await
-                .map_err(ApiError::internal)?
-                .map_err(|e| {
-                    let e = ApiError::from(e);
-                    ApiError::new(e.kind, format!("camera {camera:?}: {}", e.message))
-                })
+                let camera = f.camera;
+                tokio::task::spawn_blocking(move || prepare_encoded(&input, &f.bytes, max_pixels))
+                    .await
+                    .map_err(ApiError::internal)?
+                    .map_err(|e| {
+                        let e = ApiError::from(e);
+                        ApiError::new(e.kind, format!("camera {camera:?}: {}", e.message))
+                    })
             }
         }))
         .await;
-        let preprocess_ms = t0.elapsed().as_secs_f64() * 1000.0;
-        let mut ready = Vec::with_capacity(n);
-        for r in pre {
-            ready.push(r?);
-        }
-        self.metrics
-            .preprocess_duration
-            .with_label_values(&[&entry.name])
-            .observe(t0.elapsed().as_secs_f64() / n as f64);
-        if deadline.is_some_and(|d| tokio::time::Instant::now() >= d) {
-            reject("deadline_exceeded");
-            return Err(ApiError::new(
-                ErrorKind::DeadlineExceeded,
-                "the request's deadline passed during preprocessing",
-            ));
-        }
-        let now = tokio::time::Instant::now();
-        let mut answers = Vec::with_capacity(n);
-        let mut jobs = Vec::with_capacity(n);
-        let mut cameras = Vec::with_capacity(n);
-        for (camera, width, height, tensor, placement) in ready {
+        prepared.into_iter().collect()
+    }
+
+    /// Step 3: one job per frame into the model's batcher; returns where each answer comes.
+    async fn submit(
+        &self,
+        admitted: &Admitted,
+        frames: Vec<PreparedFrame>,
+        opts: DetectOptions,
+        deadline: Option<tokio::time::Instant>,
+    ) -> Result<Vec<Answer>, ApiError> {
+        let enqueued = tokio::time::Instant::now();
+        let mut answers = Vec::with_capacity(frames.len());
+        let mut jobs = Vec::with_capacity(frames.len());
+        for frame in frames {
             let (reply, answer) = oneshot::channel();
-            answers.push(answer);
-            cameras.push((camera, width, height));
+            answers.push(Answer {
+                width: frame.width,
+                height: frame.height,
+                rx: answer,
+            });
             jobs.push(Job {
-                tensor,
-                placement,
-                width,
-                height,
+                frame,
                 opts,
-                enqueued: now,
+                enqueued,
                 deadline,
                 reply,
                 span: tracing::Span::current(),
             });
         }
-        tx.send(jobs)
+        admitted
+            .batches
+            .send(jobs)
             .await
             .map_err(|_| ApiError::new(ErrorKind::ShuttingDown, "the server is shutting down"))?;
-        let wait = futures::future::join_all(answers);
+        Ok(answers)
+    }
+
+    /// Step 4: waits for every frame's answer (until the deadline, if any).
+    async fn gather(
+        &self,
+        entry: &ModelEntry,
+        answers: Vec<Answer>,
+        deadline: Option<tokio::time::Instant>,
+    ) -> Result<Vec<(u32, u32, FrameOutcome)>, ApiError> {
+        let sizes: Vec<(u32, u32)> = answers.iter().map(|a| (a.width, a.height)).collect();
+        let wait = futures::future::join_all(answers.into_iter().map(|a| a.rx));
         let outcomes = match deadline {
             Some(d) => tokio::time::timeout_at(d, wait).await.map_err(|_| {
-                reject("deadline_exceeded");
+                self.metrics
+                    .reject(&entry.name, RejectReason::DeadlineExceeded, 1);
                 ApiError::new(ErrorKind::DeadlineExceeded, "the request's deadline passed")
             })?,
             None => wait.await,
         };
-        let mut timings = StageTimings {
-            preprocess_ms,
-            ..StageTimings::default()
-        };
-        let mut results = Vec::with_capacity(n);
-        for ((camera, width, height), outcome) in cameras.into_iter().zip(outcomes) {
-            let o: FrameOutcome = outcome
-                .map_err(|_| ApiError::internal("a worker dropped a frame unanswered"))??;
-            timings.queue_ms = timings.queue_ms.max(o.queue_ms);
-            timings.inference_ms = timings.inference_ms.max(o.inference_ms);
-            timings.postprocess_ms = timings.postprocess_ms.max(o.postprocess_ms);
-            timings.batch_size = timings.batch_size.max(o.batch_size);
-            results.push(CameraResult {
-                camera,
-                width,
-                height,
-                detections: o.detections,
-            });
-        }
-        Ok(FrameSetResult {
-            model: entry.name.clone(),
-            representation: spec.representation.as_str().to_string(),
-            cameras: results,
-            timings,
-        })
+        sizes
+            .into_iter()
+            .zip(outcomes)
+            .map(|((w, h), o)| {
+                let o =
+                    o.map_err(|_| ApiError::internal("a worker dropped a frame unanswered"))??;
+                Ok((w, h, o))
+            })
+            .collect()
     }
+}
+
+/// Where a submitted frame's answer will come, and the size of its image.
+struct Answer {
+    width: u32,
+    height: u32,
+    rx: oneshot::Receiver<Result<FrameOutcome, ApiError>>,
 }
 
 fn check_cameras(frames: &[FrameInput]) -> Result<(), ApiError> {
@@ -545,14 +389,4 @@ fn check_cameras(frames: &[FrameInput]) -> Result<(), ApiError> {
         }
     }
     Ok(())
-}
-
-/// Runs every batch size the model will see once, so the first requests do not pay for
-/// ONNX Runtime's lazy allocations.
-fn warm_up(mut model: Model, max_batch: usize) -> crate::Result<Model> {
-    let slot = 3 * model.spec.input.width as usize * model.spec.input.height as usize;
-    for n in 1..=max_batch {
-        model.run(vec![0.0; n * slot], n)?;
-    }
-    Ok(model)
 }

@@ -1,6 +1,6 @@
-//! Inference workers: each is an OS thread that owns one ONNX Runtime session (`Session::run`
-//! takes `&mut self`), takes whole batches from the batcher, runs them, postprocesses each
-//! frame and answers it on its own oneshot channel.
+//! Inference workers: each is an OS thread that owns one engine [`Pipeline`] (ONNX Runtime's
+//! `Session::run` takes `&mut self`), takes whole batches from the batcher, runs them and
+//! answers each frame on its own oneshot channel.
 
 use std::sync::mpsc as std_mpsc;
 use std::sync::{Arc, Mutex};
@@ -8,22 +8,16 @@ use std::time::Instant;
 
 use tokio::sync::{Semaphore, oneshot};
 
-use crate::batcher::Pending;
-use crate::contract::ModelSpec;
-use crate::detection::Detection;
-use crate::detector::{DetectOptions, postprocess};
-use crate::metrics::Metrics;
-use crate::model::Model;
-use crate::preprocess::Placement;
-use crate::service::error::{ApiError, ErrorKind};
+use crate::engine::detection::Detection;
+use crate::engine::options::DetectOptions;
+use crate::engine::pipeline::{Pipeline, PreparedFrame, Timings, ms};
+use crate::server::batcher::{Downstream, Pending};
+use crate::server::error::{ApiError, ErrorKind};
+use crate::server::metrics::{Metrics, RejectReason};
 
 /// One preprocessed frame waiting for inference.
 pub struct Job {
-    /// This frame's slot of the batch tensor (3·H·W floats).
-    pub tensor: Vec<f32>,
-    pub placement: Placement,
-    pub width: u32,
-    pub height: u32,
+    pub frame: PreparedFrame,
     pub opts: DetectOptions,
     pub enqueued: tokio::time::Instant,
     pub deadline: Option<tokio::time::Instant>,
@@ -40,106 +34,169 @@ impl Pending for Job {
     }
 }
 
-/// A frame's result and where its time went.
+/// A frame's result and where its time went (`preprocess_ms` is the service's to fill).
 #[derive(Debug, Clone)]
 pub struct FrameOutcome {
     pub detections: Vec<Detection>,
-    pub queue_ms: f64,
-    pub inference_ms: f64,
-    pub postprocess_ms: f64,
-    pub batch_size: usize,
+    pub timings: Timings,
 }
 
-pub type BatchReceiver = Arc<Mutex<std_mpsc::Receiver<Vec<Job>>>>;
+type BatchReceiver = Arc<Mutex<std_mpsc::Receiver<Vec<Job>>>>;
 
-fn ms(d: std::time::Duration) -> f64 {
-    d.as_secs_f64() * 1000.0
+/// The inference workers of one model, as the batcher sees them: batches go to whichever
+/// worker is free; expired and abandoned frames are answered and counted here.
+pub struct Workers {
+    tx: std_mpsc::Sender<Vec<Job>>,
+    model: String,
+    metrics: Arc<Metrics>,
 }
 
-/// Runs batches until the batch channel closes. `idle` gets a permit back after each batch.
-pub fn work(
-    mut model: Model,
-    name: String,
-    rx: BatchReceiver,
+impl Workers {
+    /// Starts one thread per pipeline. `idle` gets a permit back after each batch a worker ran.
+    pub fn start(
+        pipelines: Vec<Pipeline>,
+        model: &str,
+        idle: Arc<Semaphore>,
+        metrics: Arc<Metrics>,
+    ) -> std::io::Result<Workers> {
+        let (tx, rx) = std_mpsc::channel::<Vec<Job>>();
+        let rx = Arc::new(Mutex::new(rx));
+        for (i, pipeline) in pipelines.into_iter().enumerate() {
+            let worker = Worker {
+                pipeline,
+                model: model.to_string(),
+                idle: idle.clone(),
+                metrics: metrics.clone(),
+            };
+            let rx = rx.clone();
+            std::thread::Builder::new()
+                .name(format!("infer-{model}-{i}"))
+                .spawn(move || worker.work(rx))?;
+        }
+        Ok(Workers {
+            tx,
+            model: model.to_string(),
+            metrics,
+        })
+    }
+}
+
+impl Downstream<Job> for Workers {
+    fn dispatch(&self, batch: Vec<Job>) {
+        // Workers end only when this sender is dropped, so this cannot fail while running.
+        let _ = self.tx.send(batch);
+    }
+
+    fn expired(&self, jobs: Vec<Job>) {
+        let (metrics, model) = (&self.metrics, &self.model);
+        metrics.reject(model, RejectReason::DeadlineExceeded, jobs.len());
+        for j in jobs {
+            let _ = j.reply.send(Err(ApiError::new(
+                ErrorKind::DeadlineExceeded,
+                "the request's deadline passed while it was queued",
+            )));
+        }
+    }
+
+    fn cancelled(&self, frames: usize) {
+        self.metrics
+            .reject(&self.model, RejectReason::ClientGone, frames);
+    }
+
+    fn depth(&self, frames: usize) {
+        self.metrics
+            .queue_depth
+            .with_label_values(&[&self.model])
+            .set(frames as i64);
+    }
+}
+
+struct Worker {
+    pipeline: Pipeline,
+    model: String,
     idle: Arc<Semaphore>,
     metrics: Arc<Metrics>,
-) {
-    let spec: ModelSpec = model.spec.clone();
-    loop {
-        // Hold the lock only to receive, so another worker can take the next batch.
-        let batch = match rx.lock() {
-            Ok(r) => r.recv(),
-            Err(poisoned) => poisoned.into_inner().recv(),
-        };
-        let Ok(batch) = batch else { break };
+}
+
+impl Worker {
+    /// Runs batches until the batch channel closes.
+    fn work(mut self, rx: BatchReceiver) {
+        loop {
+            // Hold the lock only to receive, so another worker can take the next batch.
+            let batch = match rx.lock() {
+                Ok(r) => r.recv(),
+                Err(poisoned) => poisoned.into_inner().recv(),
+            };
+            let Ok(batch) = batch else { break };
+            self.run(batch);
+            self.idle.add_permits(1);
+        }
+    }
+
+    /// One batch: inference, then each frame's postprocessing and answer.
+    fn run(&mut self, batch: Vec<Job>) {
         let started = tokio::time::Instant::now();
         // A client may have gone while the batch waited for this worker.
         let (jobs, gone): (Vec<Job>, Vec<Job>) = batch.into_iter().partition(|j| !j.is_cancelled());
         if !gone.is_empty() {
-            metrics
-                .rejected
-                .with_label_values(&[&name, "client_gone"])
-                .inc_by(gone.len() as u64);
+            self.metrics
+                .reject(&self.model, RejectReason::ClientGone, gone.len());
         }
         if jobs.is_empty() {
-            idle.add_permits(1);
-            continue;
+            return;
         }
-        let n = jobs.len();
-        let mut input = Vec::with_capacity(n * jobs[0].tensor.len());
-        for j in &jobs {
-            input.extend_from_slice(&j.tensor);
-        }
+        let (n, label) = (jobs.len(), [self.model.as_str()]);
         let t0 = Instant::now();
-        let result = model.run(input, n);
+        let result = self.pipeline.infer(jobs.iter().map(|j| &j.frame));
         let inference = t0.elapsed();
-        metrics
+        self.metrics
             .batch_size
-            .with_label_values(&[&name])
+            .with_label_values(&label)
             .observe(n as f64);
-        metrics
+        self.metrics
             .inference_duration
-            .with_label_values(&[&name])
+            .with_label_values(&label)
             .observe(inference.as_secs_f64());
-        match result {
-            Ok(heads) => {
-                for (i, j) in jobs.into_iter().enumerate() {
-                    let _enter = j.span.enter();
-                    let t1 = Instant::now();
-                    let detections =
-                        postprocess(&spec, &heads, i, &j.placement, j.width, j.height, &j.opts);
-                    let post = t1.elapsed();
-                    metrics
-                        .postprocess_duration
-                        .with_label_values(&[&name])
-                        .observe(post.as_secs_f64());
-                    let queued = started.saturating_duration_since(j.enqueued);
-                    metrics
-                        .queue_duration
-                        .with_label_values(&[&name])
-                        .observe(queued.as_secs_f64());
-                    tracing::debug!(batch = n, detections = detections.len(), "frame done");
-                    // The client may have gone meanwhile; nothing to do then.
-                    let _ = j.reply.send(Ok(FrameOutcome {
-                        detections,
-                        queue_ms: ms(queued),
-                        inference_ms: ms(inference),
-                        postprocess_ms: ms(post),
-                        batch_size: n,
-                    }));
-                }
-            }
+        let heads = match result {
+            Ok(heads) => heads,
             Err(e) => {
+                tracing::error!(model = %self.model, error = %e, "inference failed");
                 let err = ApiError::new(
                     ErrorKind::Internal,
                     "inference failed (logged on the server)",
                 );
-                tracing::error!(model = %name, error = %e, "inference failed");
                 for j in jobs {
                     let _ = j.reply.send(Err(err.clone()));
                 }
+                return;
             }
+        };
+        for (i, j) in jobs.into_iter().enumerate() {
+            let _enter = j.span.enter();
+            let t1 = Instant::now();
+            let out = self.pipeline.postprocess(&heads, i, &j.frame, &j.opts);
+            let post = t1.elapsed();
+            let queued = started.saturating_duration_since(j.enqueued);
+            self.metrics
+                .postprocess_duration
+                .with_label_values(&label)
+                .observe(post.as_secs_f64());
+            self.metrics
+                .queue_duration
+                .with_label_values(&label)
+                .observe(queued.as_secs_f64());
+            tracing::debug!(batch = n, detections = out.detections.len(), "frame done");
+            // The client may have gone meanwhile; nothing to do then.
+            let _ = j.reply.send(Ok(FrameOutcome {
+                detections: out.detections,
+                timings: Timings {
+                    queue_ms: ms(queued),
+                    preprocess_ms: 0.0,
+                    inference_ms: ms(inference),
+                    postprocess_ms: ms(post),
+                    batch_size: n,
+                },
+            }));
         }
-        idle.add_permits(1);
     }
 }

@@ -67,13 +67,13 @@ impl Rng {
 /// ready (every graph loaded or failed) when this returns.
 pub async fn serve_fixtures(
     graphs: &[&str],
-    tweak: impl FnOnce(&mut fisheyedet::config::ServeConfig),
-) -> (fisheyedet::serve::Running, tempfile::TempDir) {
+    tweak: impl FnOnce(&mut fisheyedet::server::config::ServeConfig),
+) -> (fisheyedet::server::Running, tempfile::TempDir) {
     let dir = tempfile::tempdir().unwrap();
     for g in graphs {
         std::fs::copy(fixture(g), dir.path().join(g)).unwrap();
     }
-    let mut config = fisheyedet::config::ServeConfig {
+    let mut config = fisheyedet::server::config::ServeConfig {
         models: dir.path().to_path_buf(),
         http: "127.0.0.1:0".parse().unwrap(),
         grpc: "127.0.0.1:0".parse().unwrap(),
@@ -84,17 +84,17 @@ pub async fn serve_fixtures(
         sessions_per_model: 1,
         preprocess_threads: 2,
         max_body_bytes: 1 << 20,
-        max_pixels: fisheyedet::preprocess::DEFAULT_MAX_PIXELS,
+        max_pixels: fisheyedet::engine::preprocess::DEFAULT_MAX_PIXELS,
         shutdown_timeout: std::time::Duration::from_secs(20),
-        log_format: fisheyedet::config::LogFormat::Pretty,
+        log_format: fisheyedet::server::config::LogFormat::Pretty,
     };
     tweak(&mut config);
-    let running = fisheyedet::serve::Running::start(config).await.unwrap();
+    let running = fisheyedet::server::Running::start(config).await.unwrap();
     let t0 = std::time::Instant::now();
     while running
         .service
         .models()
-        .any(|m| m.state() == fisheyedet::service::ModelState::Loading)
+        .any(|m| m.state() == fisheyedet::server::registry::ModelState::Loading)
     {
         assert!(t0.elapsed().as_secs() < 60, "models did not load in 60 s");
         tokio::time::sleep(std::time::Duration::from_millis(20)).await;
@@ -104,17 +104,21 @@ pub async fn serve_fixtures(
 
 /// What the library itself finds in a fixture image with a fixture graph, default options (the
 /// reference a server's answers must equal).
-pub fn library_detections(graph: &str, image: &str) -> Vec<fisheyedet::detection::Detection> {
-    use fisheyedet::detector::{DetectOptions, Detector};
-    use fisheyedet::model::{Model, SessionOptions};
-    use fisheyedet::preprocess::{DEFAULT_MAX_PIXELS, decode_image};
+pub fn library_detections(
+    graph: &str,
+    image: &str,
+) -> Vec<fisheyedet::engine::detection::Detection> {
+    use fisheyedet::engine::model::{Model, SessionOptions};
+    use fisheyedet::engine::options::DetectOptions;
+    use fisheyedet::engine::pipeline::Pipeline;
+    use fisheyedet::engine::preprocess::{DEFAULT_MAX_PIXELS, decode_image};
     let opts = SessionOptions {
         intra_threads: 1,
         ..Default::default()
     };
     let model = Model::load(fixture(graph), &opts).unwrap();
     let img = decode_image(&read(&fixture(image)), DEFAULT_MAX_PIXELS).unwrap();
-    let (mut res, _) = Detector::new(model)
+    let (mut res, _) = Pipeline::new(model)
         .detect(&[img], &DetectOptions::default())
         .unwrap();
     res.remove(0).detections

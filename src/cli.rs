@@ -1,0 +1,213 @@
+//! The command line's arguments (clap). The engine and data types they become know nothing
+//! of clap; the small enums here are the CLI's spelling of them.
+
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand, ValueEnum};
+
+use fisheyedet::data::synth::OutFormat;
+use fisheyedet::engine::detection::MaskFormat;
+use fisheyedet::engine::options;
+use fisheyedet::engine::preprocess::DEFAULT_MAX_PIXELS;
+
+#[derive(Parser)]
+#[command(
+    name = "fisheyedet",
+    version,
+    about = "Object detection for surround-view fisheye cameras (FisheyeDetNet over ONNX Runtime)"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// Print a model's fisheyedet metadata and its graph inputs and outputs (JSON).
+    Inspect {
+        /// The .onnx file.
+        model: PathBuf,
+    },
+    /// Detect objects in images and print one JSON document.
+    Detect(DetectArgs),
+    /// Serve every graph of a models folder over HTTP and gRPC.
+    Serve(fisheyedet::server::config::ServeArgs),
+    /// Render synthetic surround-view fisheye scenes with exact instance masks (COCO JSON).
+    Synth(SynthArgs),
+    /// Convert a WoodScape folder (rgb_images/, instance_annotations/, calibration/) into a
+    /// COCO dataset folder (vehicle / pedestrian instance masks) that eval and training read.
+    ImportWoodscape {
+        /// WoodScape folder.
+        #[arg(long)]
+        root: PathBuf,
+        /// Output folder (annotations.json, calibration/).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// The paper's evaluations on a COCO-format instance dataset.
+    Eval {
+        #[command(subcommand)]
+        which: EvalCommand,
+    },
+}
+
+#[derive(Subcommand)]
+pub enum EvalCommand {
+    /// Paper Table I: mean IoU of each representation fitted to each instance mask.
+    UpperBound {
+        /// Dataset folder with annotations.json (COCO, RLE masks), e.g. from `fisheyedet synth`.
+        #[arg(long)]
+        data: PathBuf,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Paper Table II: AP@0.5 per class and mAP of a model's (or a results file's) predictions,
+    /// representation vs representation, vs instance masks, and by boxes.
+    Detections(DetectionsArgs),
+    /// Fit every representation to every instance mask and write them as JSON (the ground
+    /// truth of "representation vs representation", and the training targets).
+    Fits {
+        /// Dataset folder with annotations.json.
+        #[arg(long)]
+        data: PathBuf,
+        /// Fit in a model's stretched input frame WIDTHxHEIGHT (e.g. 272x144) instead of image pixels.
+        #[arg(long, value_parser = parse_size)]
+        input: Option<(u32, u32)>,
+        /// Polygon ray counts.
+        #[arg(long, value_delimiter = ',', default_value = "24")]
+        rays: Vec<usize>,
+        /// Output file.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+#[derive(clap::Args)]
+#[command(group(clap::ArgGroup::new("source").required(true).args(["model", "predictions"])))]
+pub struct DetectionsArgs {
+    /// Dataset folder with annotations.json and the images it names.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Run this graph over every image of the dataset.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Score a COCO results JSON instead (image_id, category_id, score, bbox and/or
+    /// segmentation; optional fisheyedet shape fields oriented_box, ellipse, polygon).
+    #[arg(long)]
+    pub predictions: Option<PathBuf>,
+    /// With --model: also write its predictions as COCO results JSON.
+    #[arg(long)]
+    pub save_predictions: Option<PathBuf>,
+    /// With --model: the score threshold (low, as evaluations use).
+    #[arg(long, default_value_t = 0.001)]
+    pub score_threshold: f32,
+    /// With --model: the NMS IoU threshold.
+    #[arg(long, default_value_t = options::DEFAULT_IOU_THRESHOLD)]
+    pub iou_threshold: f64,
+    /// With --model: detections kept per image (COCOeval's maxDets).
+    #[arg(long, default_value_t = 100)]
+    pub max_detections: usize,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once('x')
+        .ok_or("expected WIDTHxHEIGHT, e.g. 272x144")?;
+    let (w, h) = (w.parse::<u32>(), h.parse::<u32>());
+    match (w, h) {
+        (Ok(w), Ok(h)) if w > 0 && h > 0 => Ok((w, h)),
+        _ => Err("expected WIDTHxHEIGHT with positive integers, e.g. 272x144".into()),
+    }
+}
+
+#[derive(clap::Args)]
+pub struct SynthArgs {
+    /// Output folder (images/, masks/, calibration/, annotations.json).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Number of scenes (each seen by FV, MVL, MVR, RV).
+    #[arg(long, default_value_t = 10)]
+    pub scenes: u64,
+    /// Seed: the same seed gives the same dataset.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long, default_value_t = 1280)]
+    pub width: u32,
+    #[arg(long, default_value_t = 966)]
+    pub height: u32,
+    #[arg(long, value_enum, default_value_t = ImageFormat::Jpeg)]
+    pub format: ImageFormat,
+}
+
+#[derive(clap::Args)]
+pub struct DetectArgs {
+    /// The .onnx model.
+    #[arg(long, env = "FISHEYEDET_MODEL")]
+    pub model: PathBuf,
+    /// JPEG or PNG images; all go through the model as one batch.
+    #[arg(required = true)]
+    pub images: Vec<PathBuf>,
+    /// Minimum objectness x class probability.
+    #[arg(long, default_value_t = options::DEFAULT_SCORE_THRESHOLD)]
+    pub score_threshold: f32,
+    /// NMS IoU threshold (same class, exact IoU of the representation).
+    #[arg(long, default_value_t = options::DEFAULT_IOU_THRESHOLD)]
+    pub iou_threshold: f64,
+    /// At most this many detections per image.
+    #[arg(long, default_value_t = options::DEFAULT_MAX_DETECTIONS)]
+    pub max_detections: usize,
+    /// At most this many candidates (best scores) into NMS.
+    #[arg(long, default_value_t = options::DEFAULT_MAX_CANDIDATES)]
+    pub max_candidates: usize,
+    /// Instance masks in the output.
+    #[arg(long, value_enum, default_value_t = Masks::None)]
+    pub masks: Masks,
+    /// Write the image with the detections drawn (PNG or JPEG by extension). With several
+    /// images, the image's index is appended to the file stem.
+    #[arg(long)]
+    pub draw: Option<PathBuf>,
+    /// ONNX Runtime intra-op threads (0 = one per core).
+    #[arg(long, env = "FISHEYEDET_INTRA_THREADS", default_value_t = 0)]
+    pub intra_threads: usize,
+    /// Refuse images with more pixels than this (checked from the header, before decoding).
+    #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
+    pub max_pixels: u64,
+}
+
+/// `--masks`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Masks {
+    None,
+    Rle,
+    Polygon,
+}
+
+impl From<Masks> for MaskFormat {
+    fn from(m: Masks) -> Self {
+        match m {
+            Masks::None => MaskFormat::None,
+            Masks::Rle => MaskFormat::Rle,
+            Masks::Polygon => MaskFormat::Polygon,
+        }
+    }
+}
+
+/// `synth --format`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ImageFormat {
+    Jpeg,
+    Png,
+}
+
+impl From<ImageFormat> for OutFormat {
+    fn from(f: ImageFormat) -> Self {
+        match f {
+            ImageFormat::Jpeg => OutFormat::Jpeg,
+            ImageFormat::Png => OutFormat::Png,
+        }
+    }
+}

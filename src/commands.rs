@@ -1,0 +1,223 @@
+//! What each command does: the glue between the command line and the library.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use serde_json::json;
+
+use fisheyedet::engine::model::{Model, SessionOptions};
+use fisheyedet::engine::options::{DetectOptions, NmsOptions};
+use fisheyedet::engine::pipeline::Pipeline;
+use fisheyedet::engine::preprocess::decode_image;
+
+use crate::cli::{DetectArgs, DetectionsArgs, SynthArgs};
+
+pub fn synth(a: &SynthArgs) -> Result<()> {
+    let opts = fisheyedet::data::synth::SynthOptions {
+        out: a.out.clone(),
+        scenes: a.scenes,
+        seed: a.seed,
+        width: a.width,
+        height: a.height,
+        format: a.format.into(),
+        progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+    };
+    let rate = fisheyedet::data::synth::synthesize(&opts)?;
+    eprintln!(
+        "synth: {} scenes × 4 cameras in {} ({rate:.2} scenes/s)",
+        a.scenes,
+        a.out.display()
+    );
+    Ok(())
+}
+
+pub fn write_fits(
+    data: &Path,
+    input: Option<(u32, u32)>,
+    rays: &[usize],
+    out: &Path,
+) -> Result<()> {
+    let fits = fisheyedet::eval::fits(data, input, rays)?;
+    std::fs::write(out, serde_json::to_vec(&fits)?)
+        .with_context(|| format!("cannot write {}", out.display()))?;
+    eprintln!("{}: {} instances", out.display(), fits.annotations.len());
+    Ok(())
+}
+
+pub fn import_woodscape(root: &Path, out: &Path) -> Result<()> {
+    let imported = fisheyedet::data::woodscape::import(root)?;
+    fisheyedet::data::woodscape::write(&imported, out)?;
+    let ds = &imported.dataset;
+    let count = |c: u64| ds.annotations.iter().filter(|a| a.category_id == c).count();
+    eprintln!(
+        "{}: {} images, {} vehicles, {} pedestrians, {} calibrations",
+        out.display(),
+        ds.images.len(),
+        count(1),
+        count(2),
+        imported.calibrations.len()
+    );
+    Ok(())
+}
+
+pub fn eval_detections(args: &DetectionsArgs) -> Result<()> {
+    use fisheyedet::eval::detections as det;
+    let ds = fisheyedet::data::dataset::Dataset::load(&args.data)?;
+    let preds = match (&args.model, &args.predictions) {
+        (Some(m), _) => {
+            let p = fisheyedet::eval::predictions::predict(
+                &ds,
+                m,
+                args.score_threshold,
+                args.iou_threshold,
+                args.max_detections,
+                std::io::stderr().is_terminal(),
+            )?;
+            if let Some(out) = &args.save_predictions {
+                std::fs::write(
+                    out,
+                    serde_json::to_vec(&fisheyedet::eval::predictions::to_results(&p))?,
+                )
+                .with_context(|| format!("cannot write {}", out.display()))?;
+            }
+            p
+        }
+        (None, Some(p)) => fisheyedet::eval::predictions::load_predictions(p, &ds)?,
+        (None, None) => bail!("give --model or --predictions"),
+    };
+    let r = det::evaluate(&ds, &preds)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    let cats: Vec<&String> = ds.categories.values().collect();
+    print!("{}", fisheyedet::eval::report::detections_table(&r, &cats));
+    Ok(())
+}
+
+pub fn upper_bound(data: &Path, as_json: bool) -> Result<()> {
+    let r = fisheyedet::eval::upper_bound(data)?;
+    if as_json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    print!("{}", fisheyedet::eval::report::upper_bound_table(&r));
+    Ok(())
+}
+
+pub fn serve(args: fisheyedet::server::config::ServeArgs) -> Result<()> {
+    let config = args.validate()?;
+    crate::init_logs(
+        "info,ort=warn",
+        config.log_format == fisheyedet::server::config::LogFormat::Json,
+    );
+    // Fail fast, with the one-line message, when ONNX Runtime is missing.
+    fisheyedet::engine::runtime::environment()?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    rt.block_on(async move {
+        let running = fisheyedet::server::Running::start(config).await?;
+        fisheyedet::server::signal().await;
+        tracing::info!("shutting down: refusing new work, finishing accepted work");
+        running.shutdown().await;
+        tracing::info!("stopped");
+        Ok(())
+    })
+}
+
+pub fn inspect(path: &Path) -> Result<()> {
+    let model = Model::load(path, &SessionOptions::default())?;
+    let doc = json!({
+        "path": model.path,
+        "metadata": model.spec,
+        "channels_per_anchor": model.spec.channels_per_anchor(),
+        "inputs": model.inputs,
+        "outputs": model.outputs,
+    });
+    println!("{}", serde_json::to_string_pretty(&doc)?);
+    Ok(())
+}
+
+fn draw_path(base: &Path, index: usize, count: usize) -> PathBuf {
+    if count == 1 {
+        return base.to_path_buf();
+    }
+    let stem = base
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ext = base
+        .extension()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "png".into());
+    base.with_file_name(format!("{stem}-{index}.{ext}"))
+}
+
+pub fn detect(args: &DetectArgs) -> Result<()> {
+    let opts = DetectOptions {
+        score_threshold: args.score_threshold,
+        nms: NmsOptions {
+            iou_threshold: args.iou_threshold,
+            max_candidates: args.max_candidates,
+            max_detections: args.max_detections,
+        },
+        masks: args.masks.into(),
+    };
+    opts.validate()?;
+    if let Some(d) = &args.draw {
+        let ext = d
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase);
+        if !matches!(ext.as_deref(), Some("png" | "jpg" | "jpeg")) {
+            bail!(
+                "--draw {}: the file name must end in .png, .jpg or .jpeg",
+                d.display()
+            );
+        }
+    }
+    let mut images = Vec::with_capacity(args.images.len());
+    for path in &args.images {
+        let bytes =
+            std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+        let img =
+            decode_image(&bytes, args.max_pixels).with_context(|| format!("{}", path.display()))?;
+        images.push(img);
+    }
+    let model = Model::load(
+        &args.model,
+        &SessionOptions {
+            intra_threads: args.intra_threads,
+            // One batch and exit: nothing else wants the cores.
+            intra_op_spinning: true,
+        },
+    )?;
+    let mut detector = Pipeline::new(model);
+    let (results, timings) = detector.detect(&images, &opts)?;
+    if let Some(base) = &args.draw {
+        for (i, (img, res)) in images.iter_mut().zip(&results).enumerate() {
+            fisheyedet::engine::draw::draw_detections(img, &res.detections);
+            let out = draw_path(base, i, args.images.len());
+            img.save(&out)
+                .with_context(|| format!("cannot write {}", out.display()))?;
+        }
+    }
+    let spec = &detector.model.spec;
+    let doc = json!({
+        "model": spec.name,
+        "representation": spec.representation,
+        "classes": spec.classes,
+        "images": args.images.iter().zip(&results).map(|(p, r)| json!({
+            "file": p,
+            "width": r.width,
+            "height": r.height,
+            "detections": r.detections,
+        })).collect::<Vec<_>>(),
+        "timings": timings,
+    });
+    println!("{}", serde_json::to_string_pretty(&doc)?);
+    Ok(())
+}

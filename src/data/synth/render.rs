@@ -1,0 +1,135 @@
+//! One camera's view of a scene: every pixel's ray through the exact fisheye model, the first
+//! object it hits (the instance mask) and a shaded colour.
+
+use rayon::prelude::*;
+
+use crate::data::DataError;
+use crate::data::camera::{Calibration, Vec3, default_rig};
+use crate::data::synth::scene::{EGO_BOXES, Object, dot, hash, ray_aabb, sub};
+
+const SUN: Vec3 = [0.35, 0.25, 0.9];
+
+fn shade(base: [f64; 3], n: Vec3) -> [f64; 3] {
+    let norm = dot(SUN, SUN).sqrt();
+    let l = (dot(n, SUN) / norm).max(0.0);
+    base.map(|c| c * (0.4 + 0.6 * l))
+}
+
+/// Ground colour at a world point: asphalt with texture, lane lines along X, parking bays.
+fn ground(x: f64, y: f64) -> [f64; 3] {
+    let tex = hash(
+        (x * 20.0).floor() as i64 as u64,
+        (y * 20.0).floor() as i64 as u64,
+        7,
+    );
+    let asphalt = 0.32 + 0.08 * tex;
+    let lane =
+        [-5.4, -1.8, 5.4].iter().any(|l| (y - l).abs() < 0.07) && (x / 3.0).rem_euclid(2.0) < 1.0;
+    let edge = (y - 1.8).abs() < 0.06;
+    let parking =
+        (3.0..9.0).contains(&y.abs()) && (x - 0.2).rem_euclid(2.7) < 0.08 && y.abs() > 7.0;
+    if lane || edge || parking {
+        [0.85, 0.85, 0.8]
+    } else {
+        [asphalt, asphalt, asphalt * 0.98]
+    }
+}
+
+/// One camera's image (RGB) and instance mask for a scene; `rays` are the camera's unit rays
+/// per pixel in the vehicle frame.
+pub fn render(
+    cam: &Calibration,
+    rays: &[Vec3],
+    objects: &[Object],
+    scene: u64,
+    cam_index: u64,
+) -> (Vec<u8>, Vec<u16>) {
+    let (w, h) = (cam.intrinsic.width as usize, cam.intrinsic.height as usize);
+    let o = cam.extrinsic.translation;
+    let mut rgb = vec![0u8; w * h * 3];
+    let mut ids = vec![0u16; w * h];
+    rgb.par_chunks_mut(w * 3)
+        .zip(ids.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(y, (row, id_row))| {
+            for x in 0..w {
+                let d = rays[y * w + x];
+                let mut best_t = f64::INFINITY;
+                let mut colour = [0.0; 3];
+                let mut id = 0u16;
+                // Sky, then ground, ego car and objects, nearest first.
+                let elev = d[2].clamp(-1.0, 1.0);
+                if elev >= 0.0 {
+                    colour = [0.55 + 0.2 * elev, 0.7 + 0.15 * elev, 0.95];
+                }
+                if d[2] < 0.0 {
+                    let t = -o[2] / d[2];
+                    best_t = t;
+                    colour = ground(o[0] + t * d[0], o[1] + t * d[1]);
+                }
+                for (lo, hi) in EGO_BOXES {
+                    if let Some((t, n)) = ray_aabb(o, d, lo, hi)
+                        && t < best_t
+                    {
+                        best_t = t;
+                        colour = shade([0.25, 0.27, 0.3], n);
+                    }
+                }
+                for obj in objects {
+                    let (c, r) = obj.bound;
+                    let p = sub(o, c);
+                    let b = dot(p, d);
+                    if b * b - (dot(p, p) - r * r) < 0.0 || (b > 0.0 && dot(p, p) > r * r) {
+                        continue;
+                    }
+                    for part in &obj.parts {
+                        if let Some((t, n)) = part.hit(o, d)
+                            && t < best_t
+                        {
+                            best_t = t;
+                            colour = shade(obj.colour, n);
+                            id = obj.id;
+                        }
+                    }
+                }
+                let noise = 8.0 * (hash(scene * 4 + cam_index, y as u64, x as u64) - 0.5);
+                for k in 0..3 {
+                    row[x * 3 + k] = (colour[k] * 255.0 + noise).round().clamp(0.0, 255.0) as u8;
+                }
+                id_row[x] = id;
+            }
+        });
+    (rgb, ids)
+}
+
+/// The rig at `width`×`height`: the 1280×966 calibrations scaled (the aspect must match).
+pub fn rig(width: u32, height: u32) -> Result<Vec<Calibration>, DataError> {
+    let s = width as f64 / 1280.0;
+    if ((height as f64 / 966.0) - s).abs() > 0.01 {
+        return Err(format!(
+            "--width {width} --height {height}: the cameras are 1280×966; keep that aspect ratio"
+        )
+        .into());
+    }
+    Ok(default_rig()
+        .into_iter()
+        .map(|mut c| {
+            let i = &mut c.intrinsic;
+            (i.k1, i.k2, i.k3, i.k4) = (i.k1 * s, i.k2 * s, i.k3 * s, i.k4 * s);
+            (i.cx_offset, i.cy_offset) = (i.cx_offset * s, i.cy_offset * s);
+            (i.width, i.height) = (width, height);
+            c
+        })
+        .collect())
+}
+
+/// The camera's unit rays in the vehicle frame, one per pixel (pixel centres).
+pub fn rays(cam: &Calibration) -> Vec<Vec3> {
+    let (w, h) = (cam.intrinsic.width, cam.intrinsic.height);
+    (0..h)
+        .into_par_iter()
+        .flat_map_iter(|y| {
+            (0..w).map(move |x| cam.camera_to_vehicle_dir(cam.unproject([x as f64, y as f64])))
+        })
+        .collect()
+}

@@ -1,0 +1,148 @@
+//! A whole dataset on disk: images, instance-id masks, calibration files and one COCO JSON.
+
+use std::path::{Path, PathBuf};
+
+use serde_json::json;
+
+use crate::data::DataError;
+use crate::data::camera::{Calibration, Vec3};
+use crate::data::synth::render::{rays, render, rig};
+use crate::data::synth::scene::{Object, scene_objects};
+use crate::geometry::mask::Rle;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OutFormat {
+    Jpeg,
+    Png,
+}
+
+pub struct SynthOptions {
+    pub out: PathBuf,
+    pub scenes: u64,
+    pub seed: u64,
+    pub width: u32,
+    pub height: u32,
+    pub format: OutFormat,
+    pub progress: bool,
+}
+
+/// Renders the dataset; returns scenes per second.
+pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
+    let rig = rig(opts.width, opts.height)?;
+    for sub in ["images", "masks", "calibration"] {
+        std::fs::create_dir_all(opts.out.join(sub))
+            .map_err(|e| format!("{}: {e}", opts.out.join(sub).display()))?;
+    }
+    for cam in &rig {
+        let text = serde_json::to_string_pretty(cam).map_err(|e| e.to_string())?;
+        write(
+            &opts
+                .out
+                .join("calibration")
+                .join(format!("{}.json", cam.name)),
+            text.as_bytes(),
+        )?;
+    }
+    let rays: Vec<Vec<Vec3>> = rig.iter().map(rays).collect();
+    let bar = if opts.progress {
+        indicatif::ProgressBar::new(opts.scenes)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} scenes {per_sec} eta {eta}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let t0 = std::time::Instant::now();
+    let mut coco = Coco::default();
+    for scene in 0..opts.scenes {
+        let objects = scene_objects(opts.seed, scene);
+        for (ci, cam) in rig.iter().enumerate() {
+            coco.add_view(opts, cam, &rays[ci], &objects, scene, ci as u64)?;
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let elapsed = t0.elapsed().as_secs_f64();
+    let coco = json!({
+        "info": {"description": "fisheyedet synthetic surround-view fisheye scenes", "seed": opts.seed,
+                 "scenes": opts.scenes, "generator": concat!("fisheyedet ", env!("CARGO_PKG_VERSION"))},
+        "images": coco.images,
+        "annotations": coco.annotations,
+        "categories": [{"id": 1, "name": "vehicle"}, {"id": 2, "name": "pedestrian"}],
+    });
+    let text = serde_json::to_vec(&coco).map_err(|e| e.to_string())?;
+    write(&opts.out.join("annotations.json"), &text)?;
+    Ok(opts.scenes as f64 / elapsed.max(1e-9))
+}
+
+/// The COCO lists, one camera view at a time.
+#[derive(Default)]
+struct Coco {
+    images: Vec<serde_json::Value>,
+    annotations: Vec<serde_json::Value>,
+}
+
+impl Coco {
+    /// Renders one camera's view of a scene, writes its image and mask, and lists them.
+    fn add_view(
+        &mut self,
+        opts: &SynthOptions,
+        cam: &Calibration,
+        rays: &[Vec3],
+        objects: &[Object],
+        scene: u64,
+        ci: u64,
+    ) -> Result<(), DataError> {
+        let (rgb, ids) = render(cam, rays, objects, scene, ci);
+        let (w, h) = (cam.intrinsic.width, cam.intrinsic.height);
+        let stem = format!("{scene:05}_{}", cam.name);
+        let ext = if opts.format == OutFormat::Jpeg {
+            "jpg"
+        } else {
+            "png"
+        };
+        let file = format!("images/{stem}.{ext}");
+        let img = image::RgbImage::from_raw(w, h, rgb).ok_or("image buffer size")?;
+        img.save(opts.out.join(&file))
+            .map_err(|e| format!("{file}: {e}"))?;
+        let image_id = self.images.len() as u64 + 1;
+        self.images.push(
+            json!({"id": image_id, "file_name": file, "mask_file": format!("masks/{stem}.png"),
+            "width": w, "height": h, "camera": cam.name, "scene": scene}),
+        );
+        // Box and area of every instance in one pass over the mask.
+        let mut stats = vec![(u32::MAX, u32::MAX, 0u32, 0u32, 0u64); objects.len() + 1];
+        for (k, &v) in ids.iter().enumerate() {
+            let (x, y) = ((k as u32) % w, (k as u32) / w);
+            let st = &mut stats[v as usize];
+            *st = (st.0.min(x), st.1.min(y), st.2.max(x), st.3.max(y), st.4 + 1);
+        }
+        for obj in objects {
+            let (x0, y0, x1, y1, area) = stats[obj.id as usize];
+            if area == 0 {
+                continue;
+            }
+            let rle = Rle::from_fn(w, h, |x, y| ids[(y * w + x) as usize] == obj.id).to_coco();
+            self.annotations.push(json!({
+                "id": self.annotations.len() + 1, "image_id": image_id, "category_id": obj.category as u32,
+                "segmentation": rle, "area": area, "iscrowd": 0,
+                "bbox": [x0, y0, x1 - x0 + 1, y1 - y0 + 1],
+                "object_id": obj.id,
+                "pose": {"centre": obj.centre, "size": obj.size, "yaw_deg": obj.yaw.to_degrees()},
+            }));
+        }
+        let mask = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w, h, ids)
+            .ok_or("mask buffer size")?;
+        mask.save(opts.out.join(format!("masks/{stem}.png")))
+            .map_err(|e| format!("mask {stem}: {e}"))?;
+        Ok(())
+    }
+}
+
+fn write(path: &Path, bytes: &[u8]) -> Result<(), DataError> {
+    std::fs::write(path, bytes).map_err(|source| DataError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}

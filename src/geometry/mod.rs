@@ -1,0 +1,8 @@
+//! Plane geometry of the four representations, in pixels: [`shape`] (the shapes and their
+//! transforms), [`clip`] (exact polygon intersection), [`iou`] (exact IoU and the bounds NMS
+//! decides from) and [`mask`] (rasteriser and COCO RLE). Imports nothing else of the crate.
+
+pub mod clip;
+pub mod iou;
+pub mod mask;
+pub mod shape;

@@ -1,0 +1,329 @@
+//! The HTTP handlers and their request and response types.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use axum::Json;
+use axum::extract::rejection::QueryRejection;
+use axum::extract::{FromRequest, Multipart, Path, Query, Request, State};
+use axum::http::{HeaderMap, HeaderName, StatusCode, header};
+use axum::response::IntoResponse;
+use bytes::Bytes;
+use serde::{Deserialize, Serialize};
+
+use crate::engine::contract::Representation;
+use crate::engine::detection::{Detection, MaskFormat};
+use crate::engine::options::DetectOptions;
+use crate::engine::pipeline::Timings;
+use crate::server::error::{ApiError, ErrorKind};
+use crate::server::http::error::{ErrorBody, body_error, status_of};
+use crate::server::registry::ModelInfo;
+use crate::server::service::{FrameInput, FrameSetResult, Service};
+
+pub const REQUEST_ID: HeaderName = HeaderName::from_static("x-request-id");
+/// Relative deadline in milliseconds: past it, the request is dropped, not run.
+pub const REQUEST_TIMEOUT: HeaderName = HeaderName::from_static("x-request-timeout-ms");
+
+/// Query options of `detect` and `frames`.
+#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct DetectQuery {
+    /// Minimum objectness × class probability, 0..1 (default 0.25).
+    #[param(minimum = 0.0, maximum = 1.0)]
+    pub score_threshold: Option<f32>,
+    /// NMS IoU threshold, 0..1 (default 0.7).
+    #[param(minimum = 0.0, maximum = 1.0)]
+    pub iou_threshold: Option<f64>,
+    /// At most this many detections per image (default 300).
+    #[param(minimum = 1, maximum = 10000)]
+    pub max_detections: Option<usize>,
+    /// Instance masks: none (default), rle (COCO compressed RLE), polygon.
+    pub masks: Option<MaskFormat>,
+}
+
+impl DetectQuery {
+    fn options(&self) -> DetectOptions {
+        DetectOptions::with_overrides(
+            self.score_threshold,
+            self.iou_threshold,
+            self.max_detections,
+            self.masks,
+        )
+    }
+}
+
+fn query(q: Result<Query<DetectQuery>, QueryRejection>) -> Result<DetectOptions, ApiError> {
+    let Query(q) = q.map_err(|e| ApiError::new(ErrorKind::InvalidParameter, e.body_text()))?;
+    Ok(q.options())
+}
+
+fn deadline(headers: &HeaderMap) -> Result<Option<tokio::time::Instant>, ApiError> {
+    let Some(v) = headers.get(&REQUEST_TIMEOUT) else {
+        return Ok(None);
+    };
+    let ms: f64 = v
+        .to_str()
+        .ok()
+        .and_then(|s| s.trim().parse().ok())
+        .filter(|ms: &f64| ms.is_finite() && *ms > 0.0 && *ms <= 3.6e6)
+        .ok_or_else(|| {
+            ApiError::new(
+                ErrorKind::InvalidParameter,
+                format!("{REQUEST_TIMEOUT} must be a number of milliseconds in (0, 3600000]"),
+            )
+        })?;
+    Ok(Some(
+        tokio::time::Instant::now() + Duration::from_secs_f64(ms / 1000.0),
+    ))
+}
+
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct ModelList {
+    pub models: Vec<ModelInfo>,
+}
+
+/// The served models.
+#[utoipa::path(get, path = "/v1/models", responses((status = 200, body = ModelList)))]
+pub async fn list_models(State(svc): State<Arc<Service>>) -> Json<ModelList> {
+    Json(ModelList {
+        models: svc.models().map(|m| m.info()).collect(),
+    })
+}
+
+/// One model.
+#[utoipa::path(get, path = "/v1/models/{name}", params(("name" = String, Path)),
+    responses((status = 200, body = ModelInfo), (status = 404, body = ErrorBody)))]
+pub async fn get_model(
+    State(svc): State<Arc<Service>>,
+    Path(name): Path<String>,
+) -> Result<Json<ModelInfo>, ApiError> {
+    Ok(Json(svc.model(&name)?.info()))
+}
+
+/// Detections for one image.
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct DetectResponse {
+    pub model: String,
+    pub representation: Representation,
+    pub width: u32,
+    pub height: u32,
+    pub detections: Vec<Detection>,
+    pub timings: Timings,
+}
+
+fn is_multipart(headers: &HeaderMap) -> bool {
+    headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.to_ascii_lowercase().starts_with("multipart/form-data"))
+}
+
+/// Reads every part of a multipart body as (name, bytes).
+async fn parts(req: Request, limit: usize) -> Result<Vec<(String, Bytes)>, ApiError> {
+    let mut mp = Multipart::from_request(req, &())
+        .await
+        .map_err(|e| ApiError::new(ErrorKind::InvalidRequest, e.body_text()))?;
+    let mut out = Vec::new();
+    loop {
+        let field = match mp.next_field().await {
+            Ok(Some(f)) => f,
+            Ok(None) => break,
+            // multer rejects a body that is only the closing boundary.
+            Err(e) if out.is_empty() && e.status() != StatusCode::PAYLOAD_TOO_LARGE => {
+                return Err(ApiError::new(
+                    ErrorKind::InvalidRequest,
+                    format!(
+                        "the multipart body holds no parts (a frame set has 1 to {} cameras): {e}",
+                        crate::server::service::MAX_CAMERAS
+                    ),
+                ));
+            }
+            Err(e) => return Err(body_error(e.status(), e.body_text(), limit)),
+        };
+        let name = field.name().unwrap_or_default().to_string();
+        let bytes = field
+            .bytes()
+            .await
+            .map_err(|e| body_error(e.status(), e.body_text(), limit))?;
+        out.push((name, bytes));
+    }
+    Ok(out)
+}
+
+struct Finish<'a> {
+    svc: &'a Service,
+    model: String,
+    endpoint: &'static str,
+    t0: Instant,
+}
+
+impl Finish<'_> {
+    fn record<T>(self, r: &Result<T, ApiError>) {
+        let status = match r {
+            Ok(_) => StatusCode::OK,
+            Err(e) => status_of(e.kind),
+        };
+        self.svc.metrics.observe_request(
+            &self.model,
+            self.endpoint,
+            status.as_str(),
+            self.t0.elapsed().as_secs_f64(),
+        );
+    }
+}
+
+/// Detect objects in one image: the raw body (image/jpeg, image/png) or a multipart part `image`.
+#[utoipa::path(post, path = "/v1/models/{name}/detect",
+    params(("name" = String, Path), DetectQuery,
+        ("x-request-timeout-ms" = Option<f64>, Header, exclusive_minimum = 0.0, maximum = 3600000.0,
+            description = "Deadline in milliseconds: the work is dropped, not run, once it passes")),
+    request_body(content = Vec<u8>, content_type = "image/jpeg", description = "A JPEG or PNG image (or multipart/form-data with a part named image)"),
+    responses((status = 200, body = DetectResponse), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody),
+        (status = 413, body = ErrorBody), (status = 422, body = ErrorBody), (status = 429, body = ErrorBody),
+        (status = 503, body = ErrorBody), (status = 504, body = ErrorBody)))]
+pub async fn detect(
+    State(svc): State<Arc<Service>>,
+    Path(name): Path<String>,
+    q: Result<Query<DetectQuery>, QueryRejection>,
+    headers: HeaderMap,
+    req: Request,
+) -> Result<Json<DetectResponse>, ApiError> {
+    let fin = Finish {
+        svc: &svc,
+        model: name.clone(),
+        endpoint: "detect",
+        t0: Instant::now(),
+    };
+    let r = async {
+        let opts = query(q)?;
+        let deadline = deadline(&headers)?;
+        let limit = svc.config.max_body_bytes;
+        let bytes = if is_multipart(&headers) {
+            let mut ps = parts(req, limit).await?;
+            let i = ps.iter().position(|(n, _)| n == "image").ok_or_else(|| {
+                ApiError::new(
+                    ErrorKind::InvalidRequest,
+                    "the multipart body has no part named \"image\"",
+                )
+            })?;
+            ps.swap_remove(i).1
+        } else {
+            Bytes::from_request(req, &())
+                .await
+                .map_err(|e| body_error(e.status(), e.body_text(), limit))?
+        };
+        if bytes.is_empty() {
+            return Err(ApiError::new(
+                ErrorKind::InvalidRequest,
+                "the request body is empty: send a JPEG or PNG image",
+            ));
+        }
+        let frames = vec![FrameInput {
+            camera: "image".into(),
+            bytes,
+        }];
+        let mut r = svc.detect_frames(&name, frames, opts, deadline).await?;
+        let cam = r.cameras.remove(0);
+        Ok(DetectResponse {
+            model: r.model,
+            representation: r.representation,
+            width: cam.width,
+            height: cam.height,
+            detections: cam.detections,
+            timings: r.timings,
+        })
+    }
+    .await;
+    fin.record(&r);
+    r.map(Json)
+}
+
+/// Detect objects in one frame set: multipart with one part per camera, named by the camera
+/// (FV, MVL, MVR, RV; any 1–8 unique names). The set goes through the model as one batch.
+#[utoipa::path(post, path = "/v1/models/{name}/frames",
+    params(("name" = String, Path), DetectQuery,
+        ("x-request-timeout-ms" = Option<f64>, Header, exclusive_minimum = 0.0, maximum = 3600000.0,
+            description = "Deadline in milliseconds: the work is dropped, not run, once it passes")),
+    request_body(content_type = "multipart/form-data", description = "One part per camera, each a JPEG or PNG"),
+    responses((status = 200, body = FrameSetResult), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody),
+        (status = 413, body = ErrorBody), (status = 422, body = ErrorBody), (status = 429, body = ErrorBody),
+        (status = 503, body = ErrorBody), (status = 504, body = ErrorBody)))]
+pub async fn frames(
+    State(svc): State<Arc<Service>>,
+    Path(name): Path<String>,
+    q: Result<Query<DetectQuery>, QueryRejection>,
+    headers: HeaderMap,
+    req: Request,
+) -> Result<Json<FrameSetResult>, ApiError> {
+    let fin = Finish {
+        svc: &svc,
+        model: name.clone(),
+        endpoint: "frames",
+        t0: Instant::now(),
+    };
+    let r = async {
+        let opts = query(q)?;
+        let deadline = deadline(&headers)?;
+        if !is_multipart(&headers) {
+            return Err(ApiError::new(
+                ErrorKind::InvalidRequest,
+                "send multipart/form-data with one part per camera (FV, MVL, MVR, RV)",
+            ));
+        }
+        let frames = parts(req, svc.config.max_body_bytes)
+            .await?
+            .into_iter()
+            .map(|(camera, bytes)| FrameInput { camera, bytes })
+            .collect();
+        svc.detect_frames(&name, frames, opts, deadline).await
+    }
+    .await;
+    fin.record(&r);
+    r.map(Json)
+}
+
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct Health {
+    /// live | ready | not_ready | shutting_down
+    pub status: String,
+    pub models: Vec<ModelInfo>,
+}
+
+/// Liveness: the process serves HTTP.
+#[utoipa::path(get, path = "/health/live", responses((status = 200, body = Health)))]
+pub async fn live() -> Json<Health> {
+    Json(Health {
+        status: "live".into(),
+        models: vec![],
+    })
+}
+
+/// Readiness: 200 once every loaded model is warm; 503 before, and while shutting down.
+#[utoipa::path(get, path = "/health/ready", responses((status = 200, body = Health), (status = 503, body = Health)))]
+pub async fn ready(State(svc): State<Arc<Service>>) -> (StatusCode, Json<Health>) {
+    let models = svc.models().map(|m| m.info()).collect();
+    let (code, status) = if svc.is_shutting_down() {
+        (StatusCode::SERVICE_UNAVAILABLE, "shutting_down")
+    } else if svc.ready() {
+        (StatusCode::OK, "ready")
+    } else {
+        (StatusCode::SERVICE_UNAVAILABLE, "not_ready")
+    };
+    (
+        code,
+        Json(Health {
+            status: status.into(),
+            models,
+        }),
+    )
+}
+
+/// Prometheus metrics (text exposition format).
+#[utoipa::path(get, path = "/metrics", responses((status = 200, content_type = "text/plain", body = String)))]
+pub async fn metrics(State(svc): State<Arc<Service>>) -> impl IntoResponse {
+    (
+        [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
+        svc.metrics.render(),
+    )
+}
