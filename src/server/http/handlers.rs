@@ -84,7 +84,7 @@ pub struct ModelList {
 }
 
 /// The served models.
-#[utoipa::path(get, path = "/v1/models", responses((status = 200, body = ModelList)))]
+#[utoipa::path(get, tag = "fisheyedet", path = "/v1/models", responses((status = 200, body = ModelList)))]
 pub async fn list_models(State(svc): State<Arc<Service>>) -> Json<ModelList> {
     Json(ModelList {
         models: svc.models().map(|m| m.info()).collect(),
@@ -92,7 +92,7 @@ pub async fn list_models(State(svc): State<Arc<Service>>) -> Json<ModelList> {
 }
 
 /// One model.
-#[utoipa::path(get, path = "/v1/models/{name}", params(("name" = String, Path)),
+#[utoipa::path(get, tag = "fisheyedet", path = "/v1/models/{name}", params(("name" = String, Path)),
     responses((status = 200, body = ModelInfo), (status = 404, body = ErrorBody)))]
 pub async fn get_model(
     State(svc): State<Arc<Service>>,
@@ -174,7 +174,7 @@ impl Finish<'_> {
 }
 
 /// Detect objects in one image: the raw body (image/jpeg, image/png) or a multipart part `image`.
-#[utoipa::path(post, path = "/v1/models/{name}/detect",
+#[utoipa::path(post, tag = "fisheyedet", path = "/v1/models/{name}/detect",
     params(("name" = String, Path), DetectQuery,
         ("x-request-timeout-ms" = Option<f64>, Header, exclusive_minimum = 0.0, maximum = 3600000.0,
             description = "Deadline in milliseconds: the work is dropped, not run, once it passes")),
@@ -241,7 +241,7 @@ pub async fn detect(
 
 /// Detect objects in one frame set: multipart with one part per camera, named by the camera
 /// (FV, MVL, MVR, RV; any 1–8 unique names). The set goes through the model as one batch.
-#[utoipa::path(post, path = "/v1/models/{name}/frames",
+#[utoipa::path(post, tag = "fisheyedet", path = "/v1/models/{name}/frames",
     params(("name" = String, Path), DetectQuery,
         ("x-request-timeout-ms" = Option<f64>, Header, exclusive_minimum = 0.0, maximum = 3600000.0,
             description = "Deadline in milliseconds: the work is dropped, not run, once it passes")),
@@ -291,7 +291,7 @@ pub struct Health {
 }
 
 /// Liveness: the process serves HTTP.
-#[utoipa::path(get, path = "/health/live", responses((status = 200, body = Health)))]
+#[utoipa::path(get, tag = "fisheyedet", path = "/health/live", responses((status = 200, body = Health)))]
 pub async fn live() -> Json<Health> {
     Json(Health {
         status: "live".into(),
@@ -300,7 +300,7 @@ pub async fn live() -> Json<Health> {
 }
 
 /// Readiness: 200 once every loaded model is warm; 503 before, and while shutting down.
-#[utoipa::path(get, path = "/health/ready", responses((status = 200, body = Health), (status = 503, body = Health)))]
+#[utoipa::path(get, tag = "fisheyedet", path = "/health/ready", responses((status = 200, body = Health), (status = 503, body = Health)))]
 pub async fn ready(State(svc): State<Arc<Service>>) -> (StatusCode, Json<Health>) {
     let models = svc.models().map(|m| m.info()).collect();
     let (code, status) = if svc.is_shutting_down() {
@@ -320,7 +320,7 @@ pub async fn ready(State(svc): State<Arc<Service>>) -> (StatusCode, Json<Health>
 }
 
 /// Prometheus metrics (text exposition format).
-#[utoipa::path(get, path = "/metrics", responses((status = 200, content_type = "text/plain", body = String)))]
+#[utoipa::path(get, tag = "fisheyedet", path = "/metrics", responses((status = 200, content_type = "text/plain", body = String)))]
 pub async fn metrics(State(svc): State<Arc<Service>>) -> impl IntoResponse {
     (
         [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
