@@ -5,9 +5,10 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use serde_json::{Value, json};
-
 use crate::data::DataError;
+use crate::data::coco::{
+    CocoAnnotation, CocoCategory, CocoFile, CocoImage, CocoSegmentation, RleCounts,
+};
 use crate::geometry::mask::{CocoRle, Rle, rasterize};
 
 #[derive(Debug, Clone, PartialEq)]
@@ -44,69 +45,51 @@ impl Dataset {
     /// polygons are rasterised with the service's rule (pixel centres, even-odd).
     pub fn load(dir: &Path) -> Result<Dataset, DataError> {
         let path = dir.join("annotations.json");
-        let text = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let coco: Value =
+        let text = std::fs::read(&path).map_err(|source| DataError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        let coco: CocoFile =
             serde_json::from_slice(&text).map_err(|e| format!("{}: {e}", path.display()))?;
         let mut ds = Dataset::from_coco(&coco).map_err(|e| format!("{}: {e}", path.display()))?;
         ds.root = dir.to_path_buf();
         Ok(ds)
     }
 
-    pub fn from_coco(coco: &Value) -> Result<Dataset, DataError> {
-        let list = |key: &str| {
-            coco[key]
-                .as_array()
-                .ok_or_else(|| format!("no `{key}` list"))
-        };
-        let mut categories = BTreeMap::new();
-        for c in list("categories")? {
-            let id = c["id"].as_u64().ok_or("a category has no integer id")?;
-            let name = c["name"]
-                .as_str()
-                .ok_or(format!("category {id} has no name"))?;
-            categories.insert(id, name.to_string());
-        }
-        let mut images = Vec::new();
-        for i in list("images")? {
-            let id = i["id"].as_u64().ok_or("an image has no integer id")?;
-            let dim = |k: &str| {
-                i[k].as_u64()
-                    .and_then(|v| u32::try_from(v).ok())
-                    .filter(|v| *v > 0)
-                    .ok_or(format!("image {id} has no positive `{k}`"))
-            };
+    pub fn from_coco(coco: &CocoFile) -> Result<Dataset, DataError> {
+        let categories = coco
+            .categories
+            .iter()
+            .map(|c| (c.id, c.name.clone()))
+            .collect();
+        let mut images = Vec::with_capacity(coco.images.len());
+        for i in &coco.images {
+            if i.width == 0 || i.height == 0 {
+                return Err(format!("image {} has no positive width and height", i.id).into());
+            }
             images.push(ImageInfo {
-                id,
-                file_name: i["file_name"]
-                    .as_str()
-                    .ok_or(format!("image {id} has no file_name"))?
-                    .to_string(),
-                width: dim("width")?,
-                height: dim("height")?,
-                camera: i["camera"].as_str().map(str::to_string),
+                id: i.id,
+                file_name: i.file_name.clone(),
+                width: i.width,
+                height: i.height,
+                camera: i.camera.clone(),
             });
         }
         let sizes: BTreeMap<u64, (u32, u32)> =
             images.iter().map(|i| (i.id, (i.width, i.height))).collect();
-        let mut annotations = Vec::new();
-        for a in list("annotations")? {
-            let id = a["id"].as_u64().ok_or("an annotation has no integer id")?;
-            let image_id = a["image_id"]
-                .as_u64()
-                .ok_or(format!("annotation {id} has no image_id"))?;
-            let &(w, h) = sizes.get(&image_id).ok_or(format!(
-                "annotation {id}: image {image_id} is not in `images`"
+        let mut annotations = Vec::with_capacity(coco.annotations.len());
+        for a in &coco.annotations {
+            let &(w, h) = sizes.get(&a.image_id).ok_or(format!(
+                "annotation {}: image {} is not in `images`",
+                a.id, a.image_id
             ))?;
-            let category_id = a["category_id"]
-                .as_u64()
-                .ok_or(format!("annotation {id} has no category_id"))?;
-            let mask = segmentation_mask(&a["segmentation"], w, h)
-                .map_err(|e| format!("annotation {id}: {e}"))?;
+            let mask = segmentation_mask(&a.segmentation, w, h)
+                .map_err(|e| format!("annotation {}: {e}", a.id))?;
             annotations.push(Annotation {
-                id,
-                image_id,
-                category_id,
-                iscrowd: a["iscrowd"].as_u64().unwrap_or(0) != 0,
+                id: a.id,
+                image_id: a.image_id,
+                category_id: a.category_id,
+                iscrowd: a.iscrowd != 0,
                 mask,
             });
         }
@@ -119,20 +102,47 @@ impl Dataset {
     }
 
     /// The COCO file for this dataset (RLE masks, bbox and area from the masks).
-    pub fn to_coco(&self) -> Value {
-        json!({
-            "categories": self.categories.iter().map(|(id, n)| json!({"id": id, "name": n})).collect::<Vec<_>>(),
-            "images": self.images.iter().map(|i| {
-                let mut v = json!({"id": i.id, "file_name": i.file_name, "width": i.width, "height": i.height});
-                if let Some(c) = &i.camera { v["camera"] = json!(c); }
-                v
-            }).collect::<Vec<_>>(),
-            "annotations": self.annotations.iter().map(|a| json!({
-                "id": a.id, "image_id": a.image_id, "category_id": a.category_id,
-                "iscrowd": a.iscrowd as u8, "segmentation": a.mask.to_coco(),
-                "area": a.mask.area(), "bbox": rle_bbox(&a.mask),
-            })).collect::<Vec<_>>(),
-        })
+    pub fn to_coco(&self) -> CocoFile {
+        CocoFile {
+            info: None,
+            categories: self
+                .categories
+                .iter()
+                .map(|(id, name)| CocoCategory {
+                    id: *id,
+                    name: name.clone(),
+                })
+                .collect(),
+            images: self
+                .images
+                .iter()
+                .map(|i| CocoImage {
+                    id: i.id,
+                    file_name: i.file_name.clone(),
+                    width: i.width,
+                    height: i.height,
+                    camera: i.camera.clone(),
+                    scene: None,
+                    mask_file: None,
+                    calibration_file: None,
+                })
+                .collect(),
+            annotations: self
+                .annotations
+                .iter()
+                .map(|a| CocoAnnotation {
+                    id: a.id,
+                    image_id: a.image_id,
+                    category_id: a.category_id,
+                    segmentation: a.mask.to_coco().into(),
+                    iscrowd: a.iscrowd as u8,
+                    area: Some(a.mask.area().into()),
+                    bbox: Some(rle_bbox(&a.mask).map(Into::into)),
+                    object_id: None,
+                    pose: None,
+                })
+                .collect(),
+        }
     }
 
     pub fn category_id(&self, name: &str) -> Option<u64> {
@@ -144,27 +154,20 @@ impl Dataset {
 }
 
 /// A COCO segmentation (compressed RLE, uncompressed RLE, or polygons) as an RLE of w×h.
-pub fn segmentation_mask(seg: &Value, w: u32, h: u32) -> Result<Rle, DataError> {
+pub fn segmentation_mask(seg: &CocoSegmentation, w: u32, h: u32) -> Result<Rle, DataError> {
     match seg {
-        Value::Object(o) => {
-            let size: [u32; 2] = serde_json::from_value(o.get("size").cloned().unwrap_or_default())
-                .map_err(|_| "segmentation RLE has no [height, width] size")?;
-            if size != [h, w] {
+        CocoSegmentation::Rle { size, counts } => {
+            if *size != [h, w] {
                 return Err(
                     format!("segmentation size {size:?} is not the image's [{h}, {w}]").into(),
                 );
             }
-            match o.get("counts") {
-                Some(Value::String(s)) => Ok(Rle::from_coco(&CocoRle {
-                    size,
+            match counts {
+                RleCounts::Compressed(s) => Ok(Rle::from_coco(&CocoRle {
+                    size: *size,
                     counts: s.clone(),
                 })?),
-                Some(Value::Array(c)) => {
-                    let counts: Vec<u32> = c
-                        .iter()
-                        .map(|v| v.as_u64().and_then(|v| u32::try_from(v).ok()))
-                        .collect::<Option<_>>()
-                        .ok_or("segmentation counts are not non-negative integers")?;
+                RleCounts::Runs(counts) => {
                     let total: u64 = counts.iter().map(|c| *c as u64).sum();
                     if total != w as u64 * h as u64 {
                         return Err(format!(
@@ -176,22 +179,14 @@ pub fn segmentation_mask(seg: &Value, w: u32, h: u32) -> Result<Rle, DataError> 
                     Ok(Rle {
                         height: h,
                         width: w,
-                        counts,
+                        counts: counts.clone(),
                     })
                 }
-                _ => Err("segmentation RLE has no counts".into()),
             }
         }
-        Value::Array(polys) => {
-            let mut outlines = Vec::new();
-            for p in polys {
-                let xs: Vec<f64> = p
-                    .as_array()
-                    .ok_or("a segmentation polygon is not a list")?
-                    .iter()
-                    .map(Value::as_f64)
-                    .collect::<Option<_>>()
-                    .ok_or("a segmentation polygon has a non-number")?;
+        CocoSegmentation::Polygons(polys) => {
+            let mut outlines = Vec::with_capacity(polys.len());
+            for xs in polys {
                 if xs.len() < 6 || !xs.len().is_multiple_of(2) {
                     return Err("a segmentation polygon needs ≥ 3 [x, y] pairs".into());
                 }
@@ -199,7 +194,6 @@ pub fn segmentation_mask(seg: &Value, w: u32, h: u32) -> Result<Rle, DataError> 
             }
             Ok(union_of(&outlines, w, h))
         }
-        _ => Err("segmentation is neither RLE nor polygons".into()),
     }
 }
 

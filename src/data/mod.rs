@@ -2,6 +2,7 @@
 //! COCO form, the [`woodscape`] import and the [`synth`]etic surround-view scenes.
 
 pub mod camera;
+pub mod coco;
 pub mod dataset;
 pub mod synth;
 pub mod woodscape;

@@ -221,22 +221,21 @@ pub fn write(imported: &Imported, out: &Path) -> Result<(), DataError> {
     }
     let mut coco = ds.to_coco();
     // `to_coco` lists the images in the dataset's order.
-    if let Some(entries) = coco["images"].as_array_mut() {
-        for (img, entry) in ds.images.iter().zip(entries) {
-            let Some(cal) = imported.calibrations.get(&img.id) else {
-                continue;
-            };
-            let stem = Path::new(&img.file_name)
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_default();
-            let rel = format!("calibration/{stem}.json");
-            let p = out.join(&rel);
-            let text = serde_json::to_string_pretty(cal).map_err(|e| e.to_string())?;
-            std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))?;
-            entry["calibration_file"] = Value::String(rel);
-        }
+    for (img, entry) in ds.images.iter().zip(&mut coco.images) {
+        let Some(cal) = imported.calibrations.get(&img.id) else {
+            continue;
+        };
+        let stem = Path::new(&img.file_name)
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let rel = format!("calibration/{stem}.json");
+        let p = out.join(&rel);
+        let text = serde_json::to_string_pretty(cal).map_err(|e| e.to_string())?;
+        std::fs::write(&p, text).map_err(|source| DataError::Io { path: p, source })?;
+        entry.calibration_file = Some(rel);
     }
     let p = out.join("annotations.json");
-    std::fs::write(&p, coco.to_string()).map_err(|source| DataError::Io { path: p, source })
+    let text = serde_json::to_vec(&coco).map_err(|e| e.to_string())?;
+    std::fs::write(&p, text).map_err(|source| DataError::Io { path: p, source })
 }

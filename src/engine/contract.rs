@@ -89,9 +89,12 @@ pub struct ModelSpec {
 }
 
 impl ModelSpec {
-    pub fn from_json(text: &str) -> Result<Self, String> {
-        let spec: ModelSpec = serde_json::from_str(text)
-            .map_err(|e| format!("metadata property '{METADATA_KEY}' is not valid: {e}"))?;
+    pub fn from_json(text: &str) -> Result<Self, ContractViolation> {
+        let spec: ModelSpec = serde_json::from_str(text).map_err(|e| {
+            violation(format!(
+                "metadata property '{METADATA_KEY}' is not valid: {e}"
+            ))
+        })?;
         spec.validate()?;
         Ok(spec)
     }
@@ -133,104 +136,136 @@ impl ModelSpec {
         )
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    /// Checks the metadata against the contract; the error says what breaks it.
+    pub fn validate(&self) -> Result<(), ContractViolation> {
         if self.schema_version != SCHEMA_VERSION {
-            return Err(format!(
+            return Err(violation(format!(
                 "schema_version {} is not supported (this build reads version {SCHEMA_VERSION})",
                 self.schema_version
-            ));
+            )));
         }
+        self.validate_classes()?;
+        self.validate_input()?;
+        self.validate_heads()?;
+        self.validate_rays()
+    }
+
+    fn validate_classes(&self) -> Result<(), ContractViolation> {
         if self.classes.is_empty() {
-            return Err("classes is empty".into());
+            return Err(violation("classes is empty"));
         }
         for (i, c) in self.classes.iter().enumerate() {
             if c.is_empty() || self.classes[..i].contains(c) {
-                return Err(format!("class name {c:?} is empty or repeated"));
+                return Err(violation(format!("class name {c:?} is empty or repeated")));
             }
         }
+        Ok(())
+    }
+
+    fn validate_input(&self) -> Result<(), ContractViolation> {
         let inp = &self.input;
         if inp.width == 0 || inp.height == 0 || inp.width > 8192 || inp.height > 8192 {
-            return Err(format!(
+            return Err(violation(format!(
                 "input size {}x{} is out of range (1..=8192)",
                 inp.width, inp.height
-            ));
+            )));
         }
         if inp.name.is_empty() {
-            return Err("input.name is empty".into());
+            return Err(violation("input.name is empty"));
         }
         if inp.std.iter().any(|s| !s.is_finite() || *s <= 0.0)
             || inp.mean.iter().any(|m| !m.is_finite())
         {
-            return Err("input.std must be finite and > 0, input.mean finite".into());
+            return Err(violation(
+                "input.std must be finite and > 0, input.mean finite",
+            ));
         }
+        Ok(())
+    }
+
+    /// Strides, anchor sets and output names: one of each per head.
+    fn validate_heads(&self) -> Result<(), ContractViolation> {
+        let inp = &self.input;
         if self.strides.is_empty() {
-            return Err("strides is empty".into());
+            return Err(violation("strides is empty"));
         }
         if let Some(s) = self
             .strides
             .iter()
             .find(|s| **s == 0 || **s > inp.width.max(inp.height))
         {
-            return Err(format!("stride {s} is out of range"));
+            return Err(violation(format!("stride {s} is out of range")));
         }
         if self.anchors.len() != self.strides.len() {
-            return Err(format!(
+            return Err(violation(format!(
                 "{} anchor sets for {} strides (need one per stride)",
                 self.anchors.len(),
                 self.strides.len()
-            ));
+            )));
         }
         let a = self.anchors_per_head();
         if a == 0 {
-            return Err("anchor sets are empty".into());
+            return Err(violation("anchor sets are empty"));
         }
         for (i, set) in self.anchors.iter().enumerate() {
             if set.len() != a {
-                return Err(format!(
+                return Err(violation(format!(
                     "anchor set {i} has {} anchors, set 0 has {a} (all heads need the same count)",
                     set.len()
-                ));
+                )));
             }
             if set.iter().flatten().any(|v| !v.is_finite() || *v <= 0.0) {
-                return Err(format!(
+                return Err(violation(format!(
                     "anchor set {i} has a size that is not finite and > 0"
-                ));
+                )));
             }
         }
         if self.outputs.len() != self.strides.len() {
-            return Err(format!(
+            return Err(violation(format!(
                 "{} output names for {} strides (need one per stride)",
                 self.outputs.len(),
                 self.strides.len()
-            ));
+            )));
         }
         for (i, o) in self.outputs.iter().enumerate() {
             if self.outputs[..i].contains(o) {
-                return Err(format!("output name {o:?} is repeated"));
+                return Err(violation(format!("output name {o:?} is repeated")));
             }
-        }
-        match self.representation {
-            Representation::Polygon if self.rays < 3 => {
-                return Err(format!(
-                    "a polygon model needs rays >= 3, not {}",
-                    self.rays
-                ));
-            }
-            Representation::Polygon if self.rays > 720 => {
-                return Err(format!("rays {} is over the limit of 720", self.rays));
-            }
-            Representation::Box | Representation::OrientedBox | Representation::Ellipse
-                if self.rays != 0 =>
-            {
-                return Err(format!(
-                    "rays is {} but only polygon models have rays",
-                    self.rays
-                ));
-            }
-            _ => {}
         }
         Ok(())
     }
+
+    fn validate_rays(&self) -> Result<(), ContractViolation> {
+        match self.representation {
+            Representation::Polygon if self.rays < 3 => Err(violation(format!(
+                "a polygon model needs rays >= 3, not {}",
+                self.rays
+            ))),
+            Representation::Polygon if self.rays > 720 => Err(violation(format!(
+                "rays {} is over the limit of 720",
+                self.rays
+            ))),
+            Representation::Box | Representation::OrientedBox | Representation::Ellipse
+                if self.rays != 0 =>
+            {
+                Err(violation(format!(
+                    "rays is {} but only polygon models have rays",
+                    self.rays
+                )))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+/// What in a graph's metadata (or the graph itself) breaks the contract. It becomes the
+/// `reason` of [`crate::engine::error::Error::InvalidModel`], which names the file.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct ContractViolation(pub String);
+
+fn violation(reason: impl Into<String>) -> ContractViolation {
+    ContractViolation(reason.into())
 }
 
 #[cfg(test)]
@@ -275,25 +310,26 @@ mod tests {
     fn inconsistent_specs_are_rejected_with_a_reason() {
         let mut s = spec();
         s.anchors.pop();
-        assert!(s.validate().unwrap_err().contains("anchor sets"));
+        assert!(s.validate().unwrap_err().0.contains("anchor sets"));
         let mut s = spec();
         s.rays = 0;
-        assert!(s.validate().unwrap_err().contains("rays"));
+        assert!(s.validate().unwrap_err().0.contains("rays"));
         let mut s = spec();
         s.representation = Representation::Box;
-        assert!(s.validate().unwrap_err().contains("only polygon"));
+        assert!(s.validate().unwrap_err().0.contains("only polygon"));
         let mut s = spec();
         s.classes.push("vehicle".into());
-        assert!(s.validate().unwrap_err().contains("repeated"));
+        assert!(s.validate().unwrap_err().0.contains("repeated"));
         let mut s = spec();
         s.schema_version = 2;
-        assert!(s.validate().unwrap_err().contains("schema_version"));
+        assert!(s.validate().unwrap_err().0.contains("schema_version"));
         let mut s = spec();
         s.anchors[1].pop();
-        assert!(s.validate().unwrap_err().contains("same count"));
+        assert!(s.validate().unwrap_err().0.contains("same count"));
         assert!(
             ModelSpec::from_json("{\"schema_version\":1}")
                 .unwrap_err()
+                .0
                 .contains("not valid")
         );
     }

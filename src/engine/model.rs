@@ -6,7 +6,7 @@ use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::value::{Tensor, TensorElementType, ValueType};
 
-use crate::engine::contract::{METADATA_KEY, ModelSpec};
+use crate::engine::contract::{ContractViolation, METADATA_KEY, ModelSpec};
 use crate::engine::error::{Error, Result};
 
 /// Session settings.
@@ -103,7 +103,7 @@ impl Model {
                     ),
                 )
             })?;
-        let spec = ModelSpec::from_json(&meta).map_err(|e| Error::invalid_model(&path, e))?;
+        let spec = ModelSpec::from_json(&meta).map_err(|e| Error::invalid_model(&path, e.0))?;
         let inputs: Vec<TensorInfo> = session
             .inputs()
             .iter()
@@ -121,7 +121,7 @@ impl Model {
             session.inputs(),
             session.outputs(),
         )
-        .map_err(|e| Error::invalid_model(&path, e))?;
+        .map_err(|e| Error::invalid_model(&path, e.0))?;
         Ok(Model {
             spec,
             path,
@@ -179,76 +179,93 @@ fn check_graph(
     outputs: &[TensorInfo],
     raw_inputs: &[ort::value::Outlet],
     raw_outputs: &[ort::value::Outlet],
-) -> std::result::Result<(), String> {
-    let is_f32 =
-        |o: &ort::value::Outlet| o.dtype().tensor_type() == Some(TensorElementType::Float32);
+) -> std::result::Result<(), ContractViolation> {
     let inp = spec.input.name.as_str();
     let Some(i) = inputs.iter().position(|t| t.name == inp) else {
         let names: Vec<&str> = inputs.iter().map(|t| t.name.as_str()).collect();
-        return Err(format!(
+        return Err(ContractViolation(format!(
             "metadata names input {inp:?}, the graph's inputs are {names:?}"
-        ));
+        )));
     };
     if inputs.len() != 1 {
-        return Err(format!(
+        return Err(ContractViolation(format!(
             "the graph has {} inputs, the contract has one",
             inputs.len()
-        ));
+        )));
     }
     if !is_f32(&raw_inputs[i]) {
-        return Err(format!("input {inp:?} is {}, not float32", inputs[i].dtype));
+        return Err(ContractViolation(format!(
+            "input {inp:?} is {}, not float32",
+            inputs[i].dtype
+        )));
     }
     let s = &inputs[i].shape;
     let want = [-1, 3, spec.input.height as i64, spec.input.width as i64];
     if s.len() != 4 {
-        return Err(format!(
+        return Err(ContractViolation(format!(
             "input {inp:?} has rank {}, not 4 ([N, 3, H, W])",
             s.len()
-        ));
+        )));
     }
     if s[0] != -1 {
-        return Err(format!(
+        return Err(ContractViolation(format!(
             "input {inp:?} has a fixed batch size {}; the contract needs a dynamic batch axis",
             s[0]
-        ));
+        )));
     }
     for d in 1..4 {
         if s[d] != -1 && s[d] != want[d] {
-            return Err(format!(
+            return Err(ContractViolation(format!(
                 "input {inp:?} has shape {s:?}, metadata says [N, 3, {}, {}]",
                 want[2], want[3]
-            ));
+            )));
         }
     }
+    check_outputs(spec, outputs, raw_outputs)
+}
+
+fn is_f32(o: &ort::value::Outlet) -> bool {
+    o.dtype().tensor_type() == Some(TensorElementType::Float32)
+}
+
+/// Every head the metadata names is a float32 output of the contract's shape.
+fn check_outputs(
+    spec: &ModelSpec,
+    outputs: &[TensorInfo],
+    raw_outputs: &[ort::value::Outlet],
+) -> std::result::Result<(), ContractViolation> {
     for (k, name) in spec.outputs.iter().enumerate() {
         let Some(j) = outputs.iter().position(|t| &t.name == name) else {
             let names: Vec<&str> = outputs.iter().map(|t| t.name.as_str()).collect();
-            return Err(format!(
+            return Err(ContractViolation(format!(
                 "metadata names output {name:?}, the graph's outputs are {names:?}"
-            ));
+            )));
         };
         if !is_f32(&raw_outputs[j]) {
-            return Err(format!(
+            return Err(ContractViolation(format!(
                 "output {name:?} is {}, not float32",
                 outputs[j].dtype
-            ));
+            )));
         }
         let s = &outputs[j].shape;
         let (hh, hw) = spec.head_size(k);
         let want = [-1, spec.head_channels() as i64, hh as i64, hw as i64];
         if s.len() != 4 {
-            return Err(format!("output {name:?} has rank {}, not 4", s.len()));
+            return Err(ContractViolation(format!(
+                "output {name:?} has rank {}, not 4",
+                s.len()
+            )));
         }
         for d in 1..4 {
             if s[d] != -1 && s[d] != want[d] {
-                return Err(format!(
+                return Err(ContractViolation(format!(
                     "output {name:?} has shape {s:?}; for stride {} with {} anchors x (5 + {} classes + {} extra) the contract needs [N, {}, {hh}, {hw}]",
                     spec.strides[k],
                     spec.anchors_per_head(),
                     spec.num_classes(),
                     spec.extra_channels(),
                     want[1]
-                ));
+                )));
             }
         }
     }

@@ -16,8 +16,8 @@ use std::collections::BTreeMap;
 use serde::Serialize;
 
 use super::ap::{ImageCase, Interpolation, average_precision};
-use crate::data::DataError;
 use crate::data::dataset::{Dataset, rle_bbox};
+use crate::eval::EvalError;
 use crate::eval::fit::{Fits, Instance};
 use crate::geometry::mask::Rle;
 use crate::geometry::shape::Shape;
@@ -178,7 +178,7 @@ impl Metric {
 }
 
 /// The one representation all predictions share.
-fn common_representation(preds: &[Prediction]) -> Result<String, DataError> {
+fn common_representation(preds: &[Prediction]) -> Result<String, EvalError> {
     let rep = match preds.first() {
         Some(p) => representation_of(&p.shape),
         None => "box".into(),
@@ -286,7 +286,7 @@ fn ap_rows(
 }
 
 /// Scores `preds` against every instance of `ds`.
-pub fn evaluate(ds: &Dataset, preds: &[Prediction]) -> Result<DetectionReport, DataError> {
+pub fn evaluate(ds: &Dataset, preds: &[Prediction]) -> Result<DetectionReport, EvalError> {
     let rep = common_representation(preds)?;
     let gts = ground_truth(ds, &rep);
     let gt_by_image = by_image(&gts, |g| (g.image_id, g.category_id));

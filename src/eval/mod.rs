@@ -19,6 +19,33 @@ use crate::data::DataError;
 use crate::data::dataset::Dataset;
 use crate::eval::fit::{Fits, Instance};
 
+/// Why an evaluation could not run: its data (dataset, predictions file) or the model.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Data(#[from] DataError),
+    #[error(transparent)]
+    Engine(#[from] crate::Error),
+}
+
+impl From<String> for EvalError {
+    fn from(m: String) -> Self {
+        EvalError::Data(DataError::Invalid(m))
+    }
+}
+
+impl From<&str> for EvalError {
+    fn from(m: &str) -> Self {
+        EvalError::Data(DataError::Invalid(m.to_string()))
+    }
+}
+
+impl From<crate::geometry::mask::InvalidRle> for EvalError {
+    fn from(e: crate::geometry::mask::InvalidRle) -> Self {
+        EvalError::Data(e.into())
+    }
+}
+
 /// The paper's Table I on its fisheye data.
 pub const PAPER_UPPER_BOUND: [(&str, f64); 7] = [
     ("box", 0.552),
@@ -78,7 +105,7 @@ pub fn fits(
     dir: &Path,
     input: Option<(u32, u32)>,
     rays: &[usize],
-) -> Result<DatasetFits, DataError> {
+) -> Result<DatasetFits, EvalError> {
     let ds = Dataset::load(dir)?;
     let sizes: BTreeMap<u64, (f64, f64)> = ds
         .images
@@ -118,7 +145,7 @@ pub fn fits(
 }
 
 /// Table I over every instance of a COCO file (`DIR/annotations.json`).
-pub fn upper_bound(dir: &Path) -> Result<UpperBound, DataError> {
+pub fn upper_bound(dir: &Path) -> Result<UpperBound, EvalError> {
     let ds = Dataset::load(dir)?;
     let cats = &ds.categories;
     let per: Vec<(String, Vec<(String, f64)>)> = {

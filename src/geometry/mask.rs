@@ -181,22 +181,6 @@ fn merge_runs(a: &[u32], b: &[u32], mut f: impl FnMut(bool, bool, u32)) {
 /// Rasterises a closed outline into an RLE of a `width`×`height` image.
 pub fn rasterize(outline: &[Point], width: u32, height: u32) -> Rle {
     let (w, h) = (width as i64, height as i64);
-    let mut counts: Vec<u32> = Vec::new();
-    // Current run: its value and length. Runs are u64 while building (a 0-length first run of
-    // zeros is allowed by the format).
-    let mut value = false;
-    let mut run: u64 = 0;
-    let mut push = |v: bool, len: u64, counts: &mut Vec<u32>| {
-        if len == 0 {
-            return;
-        }
-        if v != value {
-            counts.push(run as u32);
-            value = v;
-            run = 0;
-        }
-        run += len;
-    };
     if outline.len() < 3 || w == 0 || h == 0 {
         return Rle {
             height,
@@ -208,18 +192,82 @@ pub fn rasterize(outline: &[Point], width: u32, height: u32) -> Rle {
     // Columns whose centre can fall inside: ceil(x1 − 0.5) ..= ceil(x2 − 0.5) − 1.
     let x_first = ((env[0] - 0.5).ceil() as i64).clamp(0, w);
     let x_end = ((env[2] - 0.5).ceil() as i64).clamp(0, w);
-    push(false, (x_first * h) as u64, &mut counts);
-    // Edges that cross some column centre, by the first column they cross. Edge (p, q) crosses
-    // the centre xc of column x when min(p.x, q.x) ≤ xc < max(p.x, q.x) (half-open, so a
-    // vertex on the scan line counts once), i.e. for x in ceil(min − 0.5) .. ceil(max − 0.5).
-    // Walking columns with an active-edge list makes the cost the number of crossings, not
-    // columns × edges (a 128-vertex ellipse).
-    struct Edge {
-        x0: f64,
-        y0: f64,
-        slope: f64,
-        last_col: i64,
+    let mut runs = Runs::default();
+    runs.push(false, (x_first * h) as u64);
+    let mut pending = column_edges(outline, x_first, x_end).into_iter().peekable();
+    let mut active: Vec<Edge> = Vec::new();
+    let mut ys: Vec<f64> = Vec::with_capacity(8);
+    for x in x_first..x_end {
+        let xc = x as f64 + 0.5;
+        active.retain(|e| e.last_col >= x);
+        while let Some((_, e)) = pending.next_if(|(first, _)| *first <= x) {
+            active.push(e);
+        }
+        ys.clear();
+        ys.extend(active.iter().map(|e| e.y0 + (xc - e.x0) * e.slope));
+        ys.sort_unstable_by(f64::total_cmp);
+        let mut y_pos: i64 = 0;
+        for pair in ys.chunks_exact(2) {
+            // Rows whose centre y + 0.5 is in [y0, y1).
+            let r0 = ((pair[0] - 0.5).ceil() as i64).clamp(y_pos, h);
+            let r1 = ((pair[1] - 0.5).ceil() as i64).clamp(r0, h);
+            runs.push(false, (r0 - y_pos) as u64);
+            runs.push(true, (r1 - r0) as u64);
+            y_pos = r1;
+        }
+        runs.push(false, (h - y_pos) as u64);
     }
+    runs.push(false, ((w - x_end) * h) as u64);
+    Rle {
+        height,
+        width,
+        counts: runs.finish(),
+    }
+}
+
+/// COCO runs as they are built: the current run's value and length (u64 while building; a
+/// 0-length first run of zeros is allowed by the format).
+#[derive(Default)]
+struct Runs {
+    counts: Vec<u32>,
+    value: bool,
+    run: u64,
+}
+
+impl Runs {
+    #[inline]
+    fn push(&mut self, v: bool, len: u64) {
+        if len == 0 {
+            return;
+        }
+        if v != self.value {
+            self.counts.push(self.run as u32);
+            self.value = v;
+            self.run = 0;
+        }
+        self.run += len;
+    }
+
+    fn finish(mut self) -> Vec<u32> {
+        self.counts.push(self.run as u32);
+        self.counts
+    }
+}
+
+/// An outline edge as the column walk sees it: y at column centre xc is y0 + (xc − x0)·slope.
+struct Edge {
+    x0: f64,
+    y0: f64,
+    slope: f64,
+    last_col: i64,
+}
+
+/// Edges that cross some column centre in `x_first..x_end`, with the first column they cross,
+/// sorted by it. Edge (p, q) crosses the centre xc of column x when min(p.x, q.x) ≤ xc <
+/// max(p.x, q.x) (half-open, so a vertex on the scan line counts once), i.e. for x in
+/// ceil(min − 0.5) .. ceil(max − 0.5). Walking columns with an active-edge list makes the cost
+/// the number of crossings, not columns × edges (a 128-vertex ellipse).
+fn column_edges(outline: &[Point], x_first: i64, x_end: i64) -> Vec<(i64, Edge)> {
     let n = outline.len();
     let mut edges: Vec<(i64, Edge)> = Vec::with_capacity(n);
     for i in 0..n {
@@ -243,36 +291,7 @@ pub fn rasterize(outline: &[Point], width: u32, height: u32) -> Rle {
         }
     }
     edges.sort_unstable_by_key(|e| e.0);
-    let mut pending = edges.into_iter().peekable();
-    let mut active: Vec<Edge> = Vec::new();
-    let mut ys: Vec<f64> = Vec::with_capacity(8);
-    for x in x_first..x_end {
-        let xc = x as f64 + 0.5;
-        active.retain(|e| e.last_col >= x);
-        while let Some((_, e)) = pending.next_if(|(first, _)| *first <= x) {
-            active.push(e);
-        }
-        ys.clear();
-        ys.extend(active.iter().map(|e| e.y0 + (xc - e.x0) * e.slope));
-        ys.sort_unstable_by(f64::total_cmp);
-        let mut y_pos: i64 = 0;
-        for pair in ys.chunks_exact(2) {
-            // Rows whose centre y + 0.5 is in [y0, y1).
-            let r0 = ((pair[0] - 0.5).ceil() as i64).clamp(y_pos, h);
-            let r1 = ((pair[1] - 0.5).ceil() as i64).clamp(r0, h);
-            push(false, (r0 - y_pos) as u64, &mut counts);
-            push(true, (r1 - r0) as u64, &mut counts);
-            y_pos = r1;
-        }
-        push(false, (h - y_pos) as u64, &mut counts);
-    }
-    push(false, ((w - x_end) * h) as u64, &mut counts);
-    counts.push(run as u32);
-    Rle {
-        height,
-        width,
-        counts,
-    }
+    edges
 }
 
 /// pycocotools `rleToString`: deltas against the count two back (from the third on), each in

@@ -21,7 +21,7 @@ use tokio::sync::{OwnedSemaphorePermit, Semaphore, mpsc, oneshot};
 use crate::engine::contract::{InputSpec, ModelSpec, Representation};
 use crate::engine::detection::Detection;
 use crate::engine::options::DetectOptions;
-use crate::engine::pipeline::{PreparedFrame, Timings, prepare_encoded};
+use crate::engine::pipeline::{PreparedFrame, Timings, ms, prepare_encoded};
 use crate::server::config::ServeConfig;
 use crate::server::error::{ApiError, ErrorKind, StartError};
 use crate::server::metrics::{Metrics, RejectReason};
@@ -180,7 +180,7 @@ impl Service {
         let answers = self.submit(&admitted, prepared, opts, deadline).await?;
         let outcomes = self.gather(entry, answers, deadline).await?;
         let mut timings = Timings {
-            preprocess_ms: crate::engine::pipeline::ms(preprocess),
+            preprocess_ms: ms(preprocess),
             ..Timings::default()
         };
         let cameras = cameras

@@ -2,10 +2,9 @@
 
 use std::path::{Path, PathBuf};
 
-use serde_json::json;
-
 use crate::data::DataError;
 use crate::data::camera::{Calibration, Vec3};
+use crate::data::coco::{CocoAnnotation, CocoCategory, CocoFile, CocoImage, CocoInfo, Pose};
 use crate::data::synth::render::{rays, render, rig};
 use crate::data::synth::scene::{Object, scene_objects};
 use crate::geometry::mask::Rle;
@@ -64,13 +63,22 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
     }
     bar.finish_and_clear();
     let elapsed = t0.elapsed().as_secs_f64();
-    let coco = json!({
-        "info": {"description": "fisheyedet synthetic surround-view fisheye scenes", "seed": opts.seed,
-                 "scenes": opts.scenes, "generator": concat!("fisheyedet ", env!("CARGO_PKG_VERSION"))},
-        "images": coco.images,
-        "annotations": coco.annotations,
-        "categories": [{"id": 1, "name": "vehicle"}, {"id": 2, "name": "pedestrian"}],
-    });
+    let coco = CocoFile {
+        info: Some(CocoInfo {
+            description: Some("fisheyedet synthetic surround-view fisheye scenes".into()),
+            seed: Some(opts.seed),
+            scenes: Some(opts.scenes),
+            generator: Some(concat!("fisheyedet ", env!("CARGO_PKG_VERSION")).into()),
+        }),
+        images: coco.images,
+        annotations: coco.annotations,
+        categories: [(1, "vehicle"), (2, "pedestrian")]
+            .map(|(id, name)| CocoCategory {
+                id,
+                name: name.into(),
+            })
+            .into(),
+    };
     let text = serde_json::to_vec(&coco).map_err(|e| e.to_string())?;
     write(&opts.out.join("annotations.json"), &text)?;
     Ok(opts.scenes as f64 / elapsed.max(1e-9))
@@ -79,8 +87,8 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
 /// The COCO lists, one camera view at a time.
 #[derive(Default)]
 struct Coco {
-    images: Vec<serde_json::Value>,
-    annotations: Vec<serde_json::Value>,
+    images: Vec<CocoImage>,
+    annotations: Vec<CocoAnnotation>,
 }
 
 impl Coco {
@@ -107,10 +115,16 @@ impl Coco {
         img.save(opts.out.join(&file))
             .map_err(|e| format!("{file}: {e}"))?;
         let image_id = self.images.len() as u64 + 1;
-        self.images.push(
-            json!({"id": image_id, "file_name": file, "mask_file": format!("masks/{stem}.png"),
-            "width": w, "height": h, "camera": cam.name, "scene": scene}),
-        );
+        self.images.push(CocoImage {
+            id: image_id,
+            file_name: file,
+            width: w,
+            height: h,
+            camera: Some(cam.name.clone()),
+            scene: Some(scene),
+            mask_file: Some(format!("masks/{stem}.png")),
+            calibration_file: None,
+        });
         // Box and area of every instance in one pass over the mask.
         let mut stats = vec![(u32::MAX, u32::MAX, 0u32, 0u32, 0u64); objects.len() + 1];
         for (k, &v) in ids.iter().enumerate() {
@@ -124,13 +138,21 @@ impl Coco {
                 continue;
             }
             let rle = Rle::from_fn(w, h, |x, y| ids[(y * w + x) as usize] == obj.id).to_coco();
-            self.annotations.push(json!({
-                "id": self.annotations.len() + 1, "image_id": image_id, "category_id": obj.category as u32,
-                "segmentation": rle, "area": area, "iscrowd": 0,
-                "bbox": [x0, y0, x1 - x0 + 1, y1 - y0 + 1],
-                "object_id": obj.id,
-                "pose": {"centre": obj.centre, "size": obj.size, "yaw_deg": obj.yaw.to_degrees()},
-            }));
+            self.annotations.push(CocoAnnotation {
+                id: self.annotations.len() as u64 + 1,
+                image_id,
+                category_id: obj.category as u64,
+                segmentation: rle.into(),
+                iscrowd: 0,
+                area: Some(area.into()),
+                bbox: Some([x0, y0, x1 - x0 + 1, y1 - y0 + 1].map(Into::into)),
+                object_id: Some(obj.id),
+                pose: Some(Pose {
+                    centre: obj.centre,
+                    size: obj.size,
+                    yaw_deg: obj.yaw.to_degrees(),
+                }),
+            });
         }
         let mask = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w, h, ids)
             .ok_or("mask buffer size")?;
