@@ -1,32 +1,34 @@
 //! COCO files as typed structs: a dataset's `annotations.json` (what `synth`, the WoodScape
 //! import and [`crate::data::dataset::Dataset::to_coco`] write, and what the evaluation reads)
-//! and results files (predictions). Fields this project does not use are ignored when reading,
+//! (results files are eval's: `eval/predictions.rs`). Fields this project does not use are ignored when reading,
 //! so real COCO files load; fisheyedet's own fields are optional.
 
 use serde::{Deserialize, Serialize};
 use serde_json::Number;
+use serde_with::skip_serializing_none;
 
 use crate::geometry::mask::CocoRle;
 
+/// A dataset's `annotations.json`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct CocoFile {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub info: Option<CocoInfo>,
     pub images: Vec<CocoImage>,
+    /// One instance each: its mask, class and (synth) 3D pose.
     pub annotations: Vec<CocoAnnotation>,
     pub categories: Vec<CocoCategory>,
 }
 
 /// How a dataset was made (synth fills it).
+#[skip_serializing_none]
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct CocoInfo {
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub description: Option<String>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    /// `synth --seed` and `--scenes`: the same pair gives the same dataset.
     pub seed: Option<u64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scenes: Option<u64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    /// The program and version that wrote the file.
     pub generator: Option<String>,
 }
 
@@ -36,6 +38,7 @@ pub struct CocoCategory {
     pub name: String,
 }
 
+#[skip_serializing_none]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CocoImage {
     pub id: u64,
@@ -44,19 +47,16 @@ pub struct CocoImage {
     pub width: u32,
     pub height: u32,
     /// FV, MVL, MVR or RV when known.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera: Option<String>,
     /// The synthetic scene the frame shows.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scene: Option<u64>,
     /// The 16-bit instance-id PNG (synth).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mask_file: Option<String>,
     /// The camera's WoodScape calibration, relative to the dataset folder.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub calibration_file: Option<String>,
 }
 
+#[skip_serializing_none]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CocoAnnotation {
     pub id: u64,
@@ -66,16 +66,12 @@ pub struct CocoAnnotation {
     #[serde(default)]
     pub iscrowd: u8,
     /// Pixels (an integer when written here; COCO files may have fractions).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub area: Option<Number>,
     /// [x, y, w, h] (integers when written here, from the mask's pixels).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bbox: Option<[Number; 4]>,
     /// The instance id in the synth mask PNG.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub object_id: Option<u16>,
     /// The object's 3D box in the vehicle frame (synth).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pose: Option<Pose>,
 }
 
@@ -111,50 +107,4 @@ impl From<CocoRle> for CocoSegmentation {
             counts: RleCounts::Compressed(r.counts),
         }
     }
-}
-
-/// One entry of a COCO results file, with fisheyedet's optional shape fields that give the
-/// representation (without them it is the box).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct CocoResult {
-    pub image_id: u64,
-    pub category_id: u64,
-    pub score: f32,
-    /// [x, y, w, h] (a list, so that a wrong length is reported as such).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub bbox: Option<Vec<f64>>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub segmentation: Option<CocoSegmentation>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub polygon: Option<Vec<[f64; 2]>>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub ellipse: Option<ResultEllipse>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub oriented_box: Option<ResultOrientedBox>,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ResultEllipse {
-    pub cx: f64,
-    pub cy: f64,
-    pub a: f64,
-    pub b: f64,
-    pub angle_deg: f64,
-}
-
-/// Either the four corners, or centre, size and angle.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct ResultOrientedBox {
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub corners: Option<Vec<[f64; 2]>>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub cx: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub cy: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub w: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub h: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub angle_deg: Option<f64>,
 }

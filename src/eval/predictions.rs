@@ -5,17 +5,47 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use image::RgbImage;
+use serde::{Deserialize, Serialize};
 use serde_json::Value;
+use serde_with::skip_serializing_none;
 
 use crate::data::DataError;
-use crate::data::coco::{CocoResult, ResultEllipse, ResultOrientedBox};
+use crate::data::coco::CocoSegmentation;
 use crate::data::dataset::{Dataset, ImageInfo, rle_bbox, segmentation_mask};
-use crate::engine::detection::{Detection, Segmentation};
+use crate::engine::detection::{Detection, EllipseParams, Segmentation};
 use crate::engine::preprocess::decode_image;
 use crate::eval::EvalError;
 use crate::eval::detections::Prediction;
 use crate::geometry::mask::{Rle, rasterize};
 use crate::geometry::shape::{Shape, rotated_rect_corners};
+
+/// One entry of a COCO results file, with fisheyedet's optional shape fields that give the
+/// representation (without them it is the box).
+#[skip_serializing_none]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CocoResult {
+    pub image_id: u64,
+    pub category_id: u64,
+    pub score: f32,
+    /// [x, y, w, h] (a list, so that a wrong length is reported as such).
+    pub bbox: Option<Vec<f64>>,
+    pub segmentation: Option<CocoSegmentation>,
+    pub polygon: Option<Vec<[f64; 2]>>,
+    pub ellipse: Option<EllipseParams>,
+    pub oriented_box: Option<ResultOrientedBox>,
+}
+
+/// Either the four corners, or centre, size and angle.
+#[skip_serializing_none]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ResultOrientedBox {
+    pub corners: Option<Vec<[f64; 2]>>,
+    pub cx: Option<f64>,
+    pub cy: Option<f64>,
+    pub w: Option<f64>,
+    pub h: Option<f64>,
+    pub angle_deg: Option<f64>,
+}
 
 /// Reads COCO results JSON: a list of {image_id, category_id, score, bbox [x, y, w, h] and/or
 /// segmentation}, optionally with fisheyedet's shape fields (`oriented_box.corners`, `ellipse`,
@@ -161,7 +191,7 @@ pub fn to_results(preds: &[Prediction]) -> Vec<CocoResult> {
                     b,
                     angle,
                 } => {
-                    r.ellipse = Some(ResultEllipse {
+                    r.ellipse = Some(EllipseParams {
                         cx: *cx,
                         cy: *cy,
                         a: *a,
