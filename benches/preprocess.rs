@@ -9,7 +9,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 
 use fisheyedet::engine::contract::{InputSpec, ResizeMode};
-use fisheyedet::engine::preprocess::{DEFAULT_MAX_PIXELS, Preprocessor, decode_image};
+use fisheyedet::engine::preprocess::{DEFAULT_MAX_PIXELS, Preprocessor, decode_for, decode_image};
 
 fn bench(c: &mut Criterion) {
     let path = concat!(
@@ -42,6 +42,28 @@ fn bench(c: &mut Criterion) {
     g.bench_function("resize_normalise_only", |b| {
         b.iter(|| pre.run(black_box(&img), &mut slot).expect("fits"))
     });
+    // The bundled graphs' 272x144 input: the whole preprocessing at full size and with the
+    // JPEG decoded at 1/4 (320x242) by its DCT.
+    let small = InputSpec {
+        width: 272,
+        height: 144,
+        ..input.clone()
+    };
+    let mut pre = Preprocessor::new(&small);
+    let mut slot = vec![0.0f32; pre.slot_len()];
+    for (name, dct) in [
+        ("for_272x144_full_decode", false),
+        ("for_272x144_dct_scaled", true),
+    ] {
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                let d =
+                    decode_for(black_box(&jpeg), DEFAULT_MAX_PIXELS, &small, dct).expect("decodes");
+                pre.run_as(&d.image, d.width, d.height, &mut slot)
+                    .expect("fits")
+            })
+        });
+    }
     g.finish();
 }
 

@@ -108,6 +108,8 @@ fn main() {
             preprocess_threads: cores,
             max_body_bytes: 32 << 20,
             max_pixels: DEFAULT_MAX_PIXELS,
+            jpeg_dct_scaling: std::env::var("FISHEYEDET_JPEG_DCT_SCALING")
+                .map_or(true, |v| v != "false"),
             shutdown_timeout: Duration::from_secs(30),
             log_format: LogFormat::Pretty,
         };

@@ -4,7 +4,7 @@
 # ---- build: the release binary and the pinned, checksum-verified ONNX Runtime library ----
 FROM rust:1.95-slim-bookworm AS build
 RUN apt-get update \
-    && apt-get install -y --no-install-recommends python3 python3-pip \
+    && apt-get install -y --no-install-recommends python3 python3-pip pkg-config libturbojpeg0-dev \
     && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY Cargo.toml Cargo.lock build.rs ./
@@ -19,7 +19,7 @@ RUN ./scripts/install-ort.sh \
 # ---- runtime: slim Debian, non-root ----
 FROM debian:bookworm-slim
 RUN apt-get update \
-    && apt-get install -y --no-install-recommends ca-certificates curl \
+    && apt-get install -y --no-install-recommends ca-certificates curl libturbojpeg0 \
     && rm -rf /var/lib/apt/lists/* \
     && groupadd --system --gid 10001 fisheyedet \
     && useradd --system --uid 10001 --gid 10001 --home-dir /opt/fisheyedet --shell /usr/sbin/nologin fisheyedet

@@ -23,6 +23,7 @@ echo "check-deploy: hadolint passed"
 "$venv/bin/kubernetes-validate" --strict --quiet docker/k8s/*.yaml
 echo "check-deploy: kubernetes-validate passed"
 
+./scripts/install-system-deps.sh
 ./scripts/install-ort.sh >/dev/null
 cargo build --locked --bin fisheyedet
 log="$(mktemp)"

@@ -6,6 +6,7 @@
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
+./scripts/install-system-deps.sh
 ./scripts/install-ort.sh >&2
 cargo build --release --locked --bin fisheyedet >&2
 if [ "$#" -eq 0 ]; then

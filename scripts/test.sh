@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
 # The test command (README): installs what the tests need, then runs them all.
+#   - libturbojpeg (scripts/install-system-deps.sh, Debian's package) if pkg-config lacks it
 #   - ONNX Runtime 1.31.1 (scripts/install-ort.sh, pinned wheel + sha256) into .ort/
 #   - the independent Python checkers (scripts/setup-python.sh) into .venv/
 #   - cargo test: unit tests, the fixture graphs through real ONNX Runtime, the CLI, and the
@@ -8,6 +9,7 @@
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
+./scripts/install-system-deps.sh
 ./scripts/install-ort.sh
 ./scripts/setup-python.sh
 cargo test --locked "$@"

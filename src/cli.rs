@@ -108,6 +108,10 @@ pub struct DetectionsArgs {
     /// With --model: detections kept per image (COCOeval's maxDets).
     #[arg(long, default_value_t = 100)]
     pub max_detections: usize,
+    /// With --model: decode JPEGs at a reduced DCT scale where the model input allows it, as
+    /// `serve` does by default (`false`: full-size decoding).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    pub jpeg_dct_scaling: bool,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -176,6 +180,10 @@ pub struct DetectArgs {
     /// Refuse images with more pixels than this (checked from the header, before decoding).
     #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
     pub max_pixels: u64,
+    /// Decode JPEGs at a reduced DCT scale where the model input allows it, as `serve` does by
+    /// default (`false`: full-size decoding).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    pub jpeg_dct_scaling: bool,
 }
 
 /// `--masks`.

@@ -66,14 +66,14 @@ pub fn eval_detections(args: &DetectionsArgs) -> Result<()> {
     let ds = fisheyedet::data::dataset::Dataset::load(&args.data)?;
     let preds = match (&args.model, &args.predictions) {
         (Some(m), _) => {
-            let p = fisheyedet::eval::predictions::predict(
-                &ds,
-                m,
-                args.score_threshold,
-                args.iou_threshold,
-                args.max_detections,
-                std::io::stderr().is_terminal(),
-            )?;
+            let opts = fisheyedet::eval::predictions::PredictOptions {
+                score_threshold: args.score_threshold,
+                iou_threshold: args.iou_threshold,
+                max_detections: args.max_detections,
+                dct_scaling: args.jpeg_dct_scaling,
+                progress: std::io::stderr().is_terminal(),
+            };
+            let p = fisheyedet::eval::predictions::predict(&ds, m, &opts)?;
             if let Some(out) = &args.save_predictions {
                 std::fs::write(
                     out,
@@ -179,14 +179,6 @@ pub fn detect(args: &DetectArgs) -> Result<()> {
             );
         }
     }
-    let mut images = Vec::with_capacity(args.images.len());
-    for path in &args.images {
-        let bytes =
-            std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-        let img =
-            decode_image(&bytes, args.max_pixels).with_context(|| format!("{}", path.display()))?;
-        images.push(img);
-    }
     let model = Model::load(
         &args.model,
         &SessionOptions {
@@ -196,10 +188,23 @@ pub fn detect(args: &DetectArgs) -> Result<()> {
         },
     )?;
     let mut detector = Pipeline::new(model);
-    let (results, timings) = detector.detect(&images, &opts)?;
+    let t0 = std::time::Instant::now();
+    let mut files = Vec::with_capacity(args.images.len());
+    let mut frames = Vec::with_capacity(args.images.len());
+    for path in &args.images {
+        let bytes =
+            std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+        let frame = detector
+            .prepare_encoded(&bytes, args.max_pixels, args.jpeg_dct_scaling)
+            .with_context(|| format!("{}", path.display()))?;
+        frames.push(frame);
+        files.push(bytes);
+    }
+    let (results, timings) = detector.run_prepared(&frames, &opts, t0)?;
     if let Some(base) = &args.draw {
-        for (i, (img, res)) in images.iter_mut().zip(&results).enumerate() {
-            fisheyedet::engine::draw::draw_detections(img, &res.detections);
+        for (i, (bytes, res)) in files.iter().zip(&results).enumerate() {
+            let mut img = decode_image(bytes, args.max_pixels)?;
+            fisheyedet::engine::draw::draw_detections(&mut img, &res.detections);
             let out = draw_path(base, i, args.images.len());
             img.save(&out)
                 .with_context(|| format!("cannot write {}", out.display()))?;

@@ -9,14 +9,14 @@ use std::time::{Duration, Instant};
 use image::RgbImage;
 use serde::{Deserialize, Serialize};
 
-use crate::engine::contract::{InputSpec, ModelSpec};
+use crate::engine::contract::ModelSpec;
 use crate::engine::decode::decode;
 use crate::engine::detection::{Detection, to_detection};
 use crate::engine::error::Result;
 use crate::engine::model::{HeadOutput, Model};
 use crate::engine::nms::nms;
 use crate::engine::options::DetectOptions;
-use crate::engine::preprocess::{Placement, Preprocessor, decode_image};
+use crate::engine::preprocess::{Placement, Preprocessor, decode_for};
 
 /// One frame ready for the model: its slot of the batch tensor (3·H·W floats) and how the
 /// model's pixels map back to the original image.
@@ -40,10 +40,23 @@ pub fn prepare(pre: &mut Preprocessor, img: &RgbImage) -> Result<PreparedFrame> 
     })
 }
 
-/// Decodes a JPEG or PNG (refusing more than `max_pixels` from its header) and prepares it.
-pub fn prepare_encoded(input: &InputSpec, bytes: &[u8], max_pixels: u64) -> Result<PreparedFrame> {
-    let img = decode_image(bytes, max_pixels)?;
-    prepare(&mut Preprocessor::new(input), &img)
+/// Decodes a JPEG or PNG (refusing more than `max_pixels` from its header; JPEGs at a reduced
+/// DCT scale when `dct_scaling` and the model input allows it) and prepares it.
+pub fn prepare_encoded(
+    pre: &mut Preprocessor,
+    bytes: &[u8],
+    max_pixels: u64,
+    dct_scaling: bool,
+) -> Result<PreparedFrame> {
+    let d = decode_for(bytes, max_pixels, pre.input(), dct_scaling)?;
+    let mut tensor = vec![0.0f32; pre.slot_len()];
+    let placement = pre.run_as(&d.image, d.width, d.height, &mut tensor)?;
+    Ok(PreparedFrame {
+        tensor,
+        placement,
+        width: d.width,
+        height: d.height,
+    })
 }
 
 /// Where the time of one frame (or one call) went, in milliseconds. The server reports the
@@ -137,21 +150,60 @@ impl Pipeline {
         }
     }
 
-    /// Runs `images` through the model as one batch: every stage, in this thread.
+    /// Runs decoded `images` through the model as one batch: every stage, in this thread.
     pub fn detect(
         &mut self,
         images: &[RgbImage],
         opts: &DetectOptions,
     ) -> Result<(Vec<ImageDetections>, Timings)> {
         opts.validate()?;
-        if images.is_empty() {
-            return Ok((Vec::new(), Timings::default()));
-        }
         let t0 = Instant::now();
         let frames = images
             .iter()
             .map(|img| prepare(&mut self.pre, img))
             .collect::<Result<Vec<_>>>()?;
+        self.run_prepared(&frames, opts, t0)
+    }
+
+    /// Runs encoded JPEG/PNG `images` through the model as one batch, decoding them as the
+    /// server does ([`prepare_encoded`]).
+    pub fn detect_encoded(
+        &mut self,
+        images: &[&[u8]],
+        max_pixels: u64,
+        dct_scaling: bool,
+        opts: &DetectOptions,
+    ) -> Result<(Vec<ImageDetections>, Timings)> {
+        opts.validate()?;
+        let t0 = Instant::now();
+        let frames = images
+            .iter()
+            .map(|b| self.prepare_encoded(b, max_pixels, dct_scaling))
+            .collect::<Result<Vec<_>>>()?;
+        self.run_prepared(&frames, opts, t0)
+    }
+
+    /// [`prepare_encoded`] with this pipeline's preprocessor.
+    pub fn prepare_encoded(
+        &mut self,
+        bytes: &[u8],
+        max_pixels: u64,
+        dct_scaling: bool,
+    ) -> Result<PreparedFrame> {
+        prepare_encoded(&mut self.pre, bytes, max_pixels, dct_scaling)
+    }
+
+    /// Inference and postprocessing of frames prepared since `t0` (their preprocessing time).
+    pub fn run_prepared(
+        &mut self,
+        frames: &[PreparedFrame],
+        opts: &DetectOptions,
+        t0: Instant,
+    ) -> Result<(Vec<ImageDetections>, Timings)> {
+        opts.validate()?;
+        if frames.is_empty() {
+            return Ok((Vec::new(), Timings::default()));
+        }
         let t1 = Instant::now();
         let heads = self.infer(frames.iter())?;
         let t2 = Instant::now();
@@ -165,7 +217,7 @@ impl Pipeline {
             preprocess_ms: ms(t1 - t0),
             inference_ms: ms(t2 - t1),
             postprocess_ms: ms(t2.elapsed()),
-            batch_size: images.len(),
+            batch_size: frames.len(),
         };
         Ok((results, timings))
     }

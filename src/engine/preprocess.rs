@@ -21,21 +21,57 @@ pub const DEFAULT_MAX_PIXELS: u64 = 64 * 1024 * 1024;
 /// Decodes a JPEG or PNG image to RGB. The header is read first: an image that declares more
 /// than `max_pixels` pixels is refused before its pixels are decoded.
 pub fn decode_image(bytes: &[u8], max_pixels: u64) -> Result<RgbImage> {
-    let reader = || -> Result<ImageReader<Cursor<&[u8]>>> {
-        let r = ImageReader::new(Cursor::new(bytes))
-            .with_guessed_format()
-            .map_err(|e| Error::InvalidImage(format!("could not read the image: {e}")))?;
-        match r.format() {
-            Some(ImageFormat::Jpeg) | Some(ImageFormat::Png) => Ok(r),
-            Some(f) => Err(Error::InvalidImage(format!(
-                "{f:?} images are not supported (send JPEG or PNG)"
-            ))),
-            None => Err(Error::InvalidImage(
-                "the data is not a JPEG or PNG image".into(),
-            )),
+    let (format, width, height) = header(bytes, max_pixels)?;
+    decode_full(bytes, format, width, height)
+}
+
+/// A decoded camera image and the size of the original it stands for: the same as the
+/// image's, unless the JPEG was decoded at a reduced DCT scale.
+#[derive(Debug, Clone)]
+pub struct Decoded {
+    pub image: RgbImage,
+    pub width: u32,
+    pub height: u32,
+}
+
+/// Decodes for a model input: a JPEG is decoded at the smallest DCT scale (1/8, 1/4 or 1/2)
+/// that still gives at least as many pixels as the model's resized image in both axes, which
+/// skips most of the inverse DCT and colour conversion; the resize then goes on from there.
+/// PNGs, and JPEGs no scale fits, are decoded at full size. `dct_scaling: false` always
+/// decodes at full size.
+pub fn decode_for(
+    bytes: &[u8],
+    max_pixels: u64,
+    input: &InputSpec,
+    dct_scaling: bool,
+) -> Result<Decoded> {
+    let (format, width, height) = header(bytes, max_pixels)?;
+    let p = placement(input, width, height);
+    let denom = [8u32, 4, 2]
+        .into_iter()
+        .find(|d| width.div_ceil(*d) >= p.scaled_width && height.div_ceil(*d) >= p.scaled_height);
+    let image = match denom {
+        Some(d) if dct_scaling && format == ImageFormat::Jpeg => {
+            match decode_jpeg_scaled(bytes, width, height, d) {
+                Some(img) => img,
+                None => decode_full(bytes, format, width, height)?,
+            }
         }
+        _ => decode_full(bytes, format, width, height)?,
     };
-    let (width, height) = reader()?
+    Ok(Decoded {
+        image,
+        width,
+        height,
+    })
+}
+
+/// The format and size from the header, refusing other formats, empty images and more than
+/// `max_pixels` pixels.
+fn header(bytes: &[u8], max_pixels: u64) -> Result<(ImageFormat, u32, u32)> {
+    let r = reader(bytes)?;
+    let format = r.format().unwrap_or(ImageFormat::Png);
+    let (width, height) = r
         .into_dimensions()
         .map_err(|e| Error::InvalidImage(format!("could not read the image header: {e}")))?;
     if width == 0 || height == 0 {
@@ -48,14 +84,34 @@ pub fn decode_image(bytes: &[u8], max_pixels: u64) -> Result<RgbImage> {
             max_pixels,
         });
     }
-    let mut r = reader()?;
-    if r.format() == Some(ImageFormat::Jpeg) && !jpeg_has_end(bytes) {
-        // The JPEG decoder fills a truncated scan with grey and succeeds; a camera frame cut
+    if format == ImageFormat::Jpeg && !jpeg_has_end(bytes) {
+        // The JPEG decoders fill a truncated scan with grey and succeed; a camera frame cut
         // off in transit must be refused instead.
         return Err(Error::InvalidImage(
             "the JPEG is truncated (no end-of-image marker after its last scan)".into(),
         ));
     }
+    Ok((format, width, height))
+}
+
+fn reader(bytes: &[u8]) -> Result<ImageReader<Cursor<&[u8]>>> {
+    let r = ImageReader::new(Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| Error::InvalidImage(format!("could not read the image: {e}")))?;
+    match r.format() {
+        Some(ImageFormat::Jpeg) | Some(ImageFormat::Png) => Ok(r),
+        Some(f) => Err(Error::InvalidImage(format!(
+            "{f:?} images are not supported (send JPEG or PNG)"
+        ))),
+        None => Err(Error::InvalidImage(
+            "the data is not a JPEG or PNG image".into(),
+        )),
+    }
+}
+
+fn decode_full(bytes: &[u8], format: ImageFormat, width: u32, height: u32) -> Result<RgbImage> {
+    let mut r = reader(bytes)?;
+    r.set_format(format);
     let mut limits = image::Limits::default();
     // Room for the decoded image in its widest pixel format (16-bit RGBA) plus decoder state.
     limits.max_alloc = Some(width as u64 * height as u64 * 8 + (64 << 20));
@@ -64,6 +120,24 @@ pub fn decode_image(bytes: &[u8], max_pixels: u64) -> Result<RgbImage> {
         .decode()
         .map_err(|e| Error::InvalidImage(format!("the image is corrupt or truncated: {e}")))?;
     Ok(img.into_rgb8())
+}
+
+/// A JPEG decoded at 1/`denom` of its size by libjpeg-turbo's scaled inverse DCT (with its
+/// SIMD paths; `tjDecompress2` picks the scale from the output size). `None` when it refuses
+/// the data: the full decoder then decides, so what is accepted does not depend on the scale.
+fn decode_jpeg_scaled(bytes: &[u8], width: u32, height: u32, denom: u32) -> Option<RgbImage> {
+    let (w, h) = (width.div_ceil(denom), height.div_ceil(denom));
+    let mut pixels = vec![0u8; w as usize * h as usize * 3];
+    let out = turbojpeg::Image {
+        pixels: pixels.as_mut_slice(),
+        width: w as usize,
+        pitch: w as usize * 3,
+        height: h as usize,
+        format: turbojpeg::PixelFormat::RGB,
+    };
+    let mut d = turbojpeg::Decompressor::new().ok()?;
+    d.decompress(bytes, out).ok()?;
+    RgbImage::from_raw(w, h, pixels)
 }
 
 /// Whether a JPEG's last scan is followed by its end-of-image marker (FF D9). Inside
@@ -144,6 +218,11 @@ impl Preprocessor {
         }
     }
 
+    /// The model input this prepares for.
+    pub fn input(&self) -> &InputSpec {
+        &self.input
+    }
+
     /// Number of floats one image takes in the batch tensor (3·H·W).
     pub fn slot_len(&self) -> usize {
         3 * self.input.width as usize * self.input.height as usize
@@ -152,6 +231,18 @@ impl Preprocessor {
     /// Resizes and normalises `img` into `out` (one image's slot, CHW) and returns the
     /// placement whose transform maps detections back to `img`'s pixels.
     pub fn run(&mut self, img: &RgbImage, out: &mut [f32]) -> Result<Placement> {
+        self.run_as(img, img.width(), img.height(), out)
+    }
+
+    /// [`Preprocessor::run`] for an image that stands for a `width`×`height` original (decoded
+    /// at a reduced scale): the placement maps detections to the original's pixels.
+    pub fn run_as(
+        &mut self,
+        img: &RgbImage,
+        width: u32,
+        height: u32,
+        out: &mut [f32],
+    ) -> Result<Placement> {
         let (mw, mh) = (self.input.width as usize, self.input.height as usize);
         if out.len() != 3 * mw * mh {
             return Err(Error::Inference(format!(
@@ -160,7 +251,7 @@ impl Preprocessor {
                 3 * mw * mh
             )));
         }
-        let p = placement(&self.input, img.width(), img.height());
+        let p = placement(&self.input, width, height);
         let src = ImageRef::new(img.width(), img.height(), img.as_raw(), PixelType::U8x3)
             .map_err(|e| Error::InvalidImage(format!("image buffer: {e}")))?;
         let mut dst = Image::new(p.scaled_width, p.scaled_height, PixelType::U8x3);
@@ -313,5 +404,76 @@ mod tests {
             }
         }
         !c
+    }
+
+    fn sample() -> Vec<u8> {
+        std::fs::read(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/synth_fv_1280x966.jpg"
+        ))
+        .unwrap()
+    }
+
+    #[test]
+    fn jpegs_decode_at_the_smallest_dct_scale_that_covers_the_input() {
+        let jpeg = sample();
+        let mut inp = input(ResizeMode::Stretch);
+        for ((w, h), got) in [
+            ((272, 144), (320, 242)),  // 1/4
+            ((160, 121), (160, 121)),  // 1/8 exactly covers it
+            ((161, 121), (320, 242)),  // one pixel more: 1/4
+            ((544, 288), (640, 483)),  // 1/2
+            ((700, 288), (1280, 966)), // none: full size
+        ] {
+            (inp.width, inp.height) = (w, h);
+            let d = decode_for(&jpeg, DEFAULT_MAX_PIXELS, &inp, true).unwrap();
+            assert_eq!(d.image.dimensions(), got, "for {w}x{h}");
+            assert_eq!((d.width, d.height), (1280, 966), "the original's size");
+            let full = decode_for(&jpeg, DEFAULT_MAX_PIXELS, &inp, false).unwrap();
+            assert_eq!(full.image.dimensions(), (1280, 966));
+        }
+        // Letterbox: the scaled image, not the whole input, must be covered.
+        let mut lb = input(ResizeMode::Letterbox);
+        (lb.width, lb.height) = (320, 320);
+        let d = decode_for(&jpeg, DEFAULT_MAX_PIXELS, &lb, true).unwrap();
+        assert_eq!(d.image.dimensions(), (320, 242));
+        // PNGs have no DCT: full size.
+        let png = std::fs::read(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/white.png"
+        ))
+        .unwrap();
+        let d = decode_for(&png, DEFAULT_MAX_PIXELS, &inp, true).unwrap();
+        assert_eq!(d.image.dimensions(), (d.width, d.height));
+    }
+
+    #[test]
+    fn a_scaled_decode_feeds_the_model_nearly_the_same_pixels() {
+        let jpeg = sample();
+        let mut inp = input(ResizeMode::Stretch);
+        (inp.width, inp.height) = (272, 144);
+        let mut pre = Preprocessor::new(&inp);
+        let mut run = |dct| {
+            let d = decode_for(&jpeg, DEFAULT_MAX_PIXELS, &inp, dct).unwrap();
+            let mut out = vec![0.0f32; pre.slot_len()];
+            let p = pre.run_as(&d.image, d.width, d.height, &mut out).unwrap();
+            (out, p)
+        };
+        let ((a, pa), (b, pb)) = (run(false), run(true));
+        assert_eq!(pa, pb, "the same mapping back to the original");
+        // In grey levels: the normalised values times std · 255.
+        let diff: Vec<f32> = a
+            .iter()
+            .zip(&b)
+            .enumerate()
+            .map(|(i, (x, y))| (x - y).abs() * inp.std[i / (272 * 144)] * 255.0)
+            .collect();
+        let mean = diff.iter().sum::<f32>() / diff.len() as f32;
+        let max = diff.iter().cloned().fold(0.0, f32::max);
+        eprintln!("scaled vs full decode: mean {mean:.3}, max {max:.1} grey levels");
+        assert!(
+            mean < 3.0 && max < 64.0,
+            "mean {mean} max {max} grey levels"
+        );
     }
 }

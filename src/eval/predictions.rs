@@ -4,7 +4,6 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use image::RgbImage;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use serde_with::skip_serializing_none;
@@ -13,7 +12,6 @@ use crate::data::DataError;
 use crate::data::coco::CocoSegmentation;
 use crate::data::dataset::{Dataset, ImageInfo, rle_bbox, segmentation_mask};
 use crate::engine::detection::{Detection, EllipseParams, Segmentation};
-use crate::engine::preprocess::decode_image;
 use crate::eval::EvalError;
 use crate::eval::detections::Prediction;
 use crate::geometry::mask::{Rle, rasterize};
@@ -206,30 +204,15 @@ pub fn to_results(preds: &[Prediction]) -> Vec<CocoResult> {
         .collect()
 }
 
-/// The images of `chunk`, decoded, each the size its annotations say.
-fn read_images(ds: &Dataset, chunk: &[ImageInfo]) -> Result<Vec<RgbImage>, EvalError> {
-    let mut imgs = Vec::with_capacity(chunk.len());
-    for info in chunk {
-        let path = ds.root.join(&info.file_name);
-        let bytes = std::fs::read(&path).map_err(|source| DataError::Io {
-            path: path.clone(),
-            source,
-        })?;
-        let img = decode_image(&bytes, u64::MAX).map_err(|e| format!("{}: {e}", path.display()))?;
-        if (img.width(), img.height()) != (info.width, info.height) {
-            return Err(format!(
-                "{}: {}x{}, annotations say {}x{}",
-                path.display(),
-                img.width(),
-                img.height(),
-                info.width,
-                info.height
-            )
-            .into());
-        }
-        imgs.push(img);
-    }
-    Ok(imgs)
+/// The encoded images of `chunk`.
+fn read_images(ds: &Dataset, chunk: &[ImageInfo]) -> Result<Vec<Vec<u8>>, EvalError> {
+    chunk
+        .iter()
+        .map(|info| {
+            let path = ds.root.join(&info.file_name);
+            std::fs::read(&path).map_err(|source| DataError::Io { path, source }.into())
+        })
+        .collect()
 }
 
 /// A model's detection as a prediction to score (its RLE mask, or its shape rasterised).
@@ -249,15 +232,24 @@ fn prediction(info: &ImageInfo, category_id: u64, d: Detection) -> Result<Predic
     })
 }
 
+/// How [`predict`] runs the model.
+#[derive(Debug, Clone, Copy)]
+pub struct PredictOptions {
+    pub score_threshold: f32,
+    pub iou_threshold: f64,
+    /// Detections kept per image.
+    pub max_detections: usize,
+    /// Decode JPEGs at a reduced DCT scale, as the server does by default.
+    pub dct_scaling: bool,
+    pub progress: bool,
+}
+
 /// Runs a model over every image of the dataset (batches of `batch`) and keeps, per image, the
 /// `max_dets` best detections above `score_threshold` after NMS at `iou_threshold`.
 pub fn predict(
     ds: &Dataset,
     model: &Path,
-    score_threshold: f32,
-    iou_threshold: f64,
-    max_dets: usize,
-    progress: bool,
+    o: &PredictOptions,
 ) -> Result<Vec<Prediction>, EvalError> {
     use crate::engine::detection::MaskFormat;
     use crate::engine::options::DetectOptions;
@@ -281,20 +273,29 @@ pub fn predict(
     }
     let mut detector = Pipeline::new(m);
     let opts = DetectOptions::with_overrides(
-        Some(score_threshold),
-        Some(iou_threshold),
-        Some(max_dets),
+        Some(o.score_threshold),
+        Some(o.iou_threshold),
+        Some(o.max_detections),
         Some(MaskFormat::Rle),
     );
-    let bar = if progress {
+    let bar = if o.progress {
         indicatif::ProgressBar::new(ds.images.len() as u64)
     } else {
         indicatif::ProgressBar::hidden()
     };
     let mut out = Vec::new();
     for chunk in ds.images.chunks(4) {
-        let (results, _) = detector.detect(&read_images(ds, chunk)?, &opts)?;
+        let bytes = read_images(ds, chunk)?;
+        let bytes: Vec<&[u8]> = bytes.iter().map(Vec::as_slice).collect();
+        let (results, _) = detector.detect_encoded(&bytes, u64::MAX, o.dct_scaling, &opts)?;
         for (info, r) in chunk.iter().zip(results) {
+            if (r.width, r.height) != (info.width, info.height) {
+                return Err(format!(
+                    "{}: {}x{}, annotations say {}x{}",
+                    info.file_name, r.width, r.height, info.width, info.height
+                )
+                .into());
+            }
             for d in r.detections {
                 if let Some(Some(category_id)) = class_to_category.get(d.class_id) {
                     out.push(prediction(info, *category_id, d)?);

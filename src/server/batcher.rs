@@ -1,7 +1,10 @@
-//! Dynamic batching: frames from every request to one model join one queue; a batch leaves
-//! when it holds `max_batch` frames or when `max_delay` has passed since its oldest frame
-//! arrived (Triton's / DeepStream's semantics). A frame set is never split across batches
-//! when it fits in one; a set larger than `max_batch` fills whole batches of its own.
+//! Dynamic batching: frames from every request to one model join one queue. A batch leaves as
+//! soon as an inference worker is idle (continuous batching: with the default `max_delay` of
+//! 0 nothing waits while a worker could run it), holding up to `max_batch` frames; while every
+//! worker is busy the queue fills, so batches grow with the load. A `max_delay` above 0 makes
+//! an idle worker wait up to that long after the oldest frame for a fuller batch (Triton's
+//! `max_queue_delay`). A frame set is never split across batches when it fits in one; a set
+//! larger than `max_batch` fills whole batches of its own.
 //!
 //! [`BatchQueue`] is the pure state (no clocks, no channels: the caller passes `now`), unit
 //! tested directly; [`run`] is the actor around it that owns the queue, waits for an idle
@@ -325,6 +328,73 @@ mod tests {
         assert_eq!(ids(&t.expired), vec![10, 11]);
         assert_eq!(ids(&t.batch), vec![20, 21]);
         assert!(q.is_empty());
+    }
+
+    #[test]
+    fn with_no_delay_a_batch_is_ready_as_soon_as_frames_wait() {
+        let t0 = Instant::now();
+        let mut q = BatchQueue::new(8, Duration::ZERO);
+        assert!(!q.ready(t0), "nothing queued");
+        q.push(set(0..2), t0);
+        assert!(q.ready(t0), "two frames of eight, no wait");
+        assert_eq!(ids(&q.take(t0).batch), vec![0, 1]);
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn an_idle_worker_takes_work_at_once_and_a_busy_one_lets_it_gather() {
+        use std::sync::Mutex;
+        let (tx, rx) = mpsc::channel(64);
+        let idle = Arc::new(Semaphore::new(1));
+        type Log = Arc<Mutex<Vec<(Vec<u32>, Instant)>>>;
+        let batches: Log = Arc::default();
+        struct Recorder(Log);
+        impl Downstream<F> for Recorder {
+            fn dispatch(&self, b: Vec<F>) {
+                self.0.lock().unwrap().push((ids(&b), Instant::now()));
+            }
+            fn expired(&self, _: Vec<F>) {}
+            fn cancelled(&self, _: usize) {}
+            fn depth(&self, _: usize) {}
+        }
+        let t0 = Instant::now();
+        let actor = tokio::spawn(run(
+            rx,
+            idle.clone(),
+            8,
+            Duration::ZERO,
+            Recorder(batches.clone()),
+        ));
+        tx.send(set(0..4)).await.unwrap();
+        tokio::time::sleep(Duration::from_micros(1)).await;
+        {
+            let b = batches.lock().unwrap();
+            assert_eq!(b.len(), 1, "the idle worker took the set");
+            assert_eq!(b[0].0, vec![0, 1, 2, 3]);
+            assert_eq!(
+                b[0].1, t0,
+                "no time passed: nothing waited for a fuller batch"
+            );
+        }
+        // The worker is busy: three sets arrive and wait for it together.
+        for i in 1..4 {
+            tx.send(set(i * 10..i * 10 + 2)).await.unwrap();
+        }
+        tokio::time::sleep(5 * MS).await;
+        assert_eq!(
+            batches.lock().unwrap().len(),
+            1,
+            "no worker is idle: frames wait"
+        );
+        idle.add_permits(1);
+        tokio::time::sleep(Duration::from_micros(1)).await;
+        assert_eq!(
+            batches.lock().unwrap()[1].0,
+            vec![10, 11, 20, 21, 30, 31],
+            "what gathered while the worker was busy leaves as one batch"
+        );
+        drop(tx);
+        idle.add_permits(1);
+        actor.await.unwrap();
     }
 
     #[tokio::test(start_paused = true)]

@@ -30,8 +30,10 @@ pub struct ServeArgs {
     /// Largest batch a model runs (frames).
     #[arg(long, env = "FISHEYEDET_MAX_BATCH", default_value_t = 8)]
     pub max_batch: usize,
-    /// A batch leaves at most this long after its first frame arrived, full or not.
-    #[arg(long, env = "FISHEYEDET_MAX_QUEUE_DELAY_MS", default_value_t = 5.0)]
+    /// How long an idle worker waits after the oldest queued frame for a fuller batch. 0 (the
+    /// default): a batch leaves as soon as a worker is idle; batches still grow under load,
+    /// while every worker is busy.
+    #[arg(long, env = "FISHEYEDET_MAX_QUEUE_DELAY_MS", default_value_t = 0.0)]
     pub max_queue_delay_ms: f64,
     /// Frames admitted per model (queued, preprocessing or running); beyond it requests get 429.
     #[arg(long, env = "FISHEYEDET_MAX_QUEUE", default_value_t = 64)]
@@ -51,6 +53,10 @@ pub struct ServeArgs {
     /// Largest image accepted, in pixels (checked from the header, before decoding).
     #[arg(long, env = "FISHEYEDET_MAX_PIXELS", default_value_t = DEFAULT_MAX_PIXELS)]
     pub max_pixels: u64,
+    /// Decode JPEGs at the smallest DCT scale (1/8, 1/4, 1/2) that still covers the model's
+    /// input, then resize (`false`: always decode at full size).
+    #[arg(long, env = "FISHEYEDET_JPEG_DCT_SCALING", default_value_t = true, action = clap::ArgAction::Set)]
+    pub jpeg_dct_scaling: bool,
     /// Seconds to let accepted work finish after SIGTERM/SIGINT.
     #[arg(long, env = "FISHEYEDET_SHUTDOWN_TIMEOUT_S", default_value_t = 30.0)]
     pub shutdown_timeout_s: f64,
@@ -73,6 +79,7 @@ pub struct ServeConfig {
     pub preprocess_threads: usize,
     pub max_body_bytes: usize,
     pub max_pixels: u64,
+    pub jpeg_dct_scaling: bool,
     pub shutdown_timeout: Duration,
     pub log_format: LogFormat,
 }
@@ -141,6 +148,7 @@ impl ServeArgs {
             },
             max_body_bytes: self.max_body_bytes,
             max_pixels: self.max_pixels,
+            jpeg_dct_scaling: self.jpeg_dct_scaling,
             shutdown_timeout: Duration::from_secs_f64(self.shutdown_timeout_s),
             log_format: self.log_format,
         })
@@ -174,7 +182,7 @@ mod tests {
         assert_eq!(c.max_batch, 8);
         assert_eq!(c.http.port(), 8080);
         assert_eq!(c.grpc.port(), 50051);
-        assert_eq!(c.max_queue_delay, Duration::from_millis(5));
+        assert_eq!(c.max_queue_delay, Duration::ZERO);
         for (args, needle) in [
             (vec!["--max-batch", "0"], "--max-batch"),
             (vec!["--max-queue", "4"], "--max-queue (4)"),

@@ -22,6 +22,7 @@ use crate::engine::contract::{InputSpec, ModelSpec, Representation};
 use crate::engine::detection::Detection;
 use crate::engine::options::DetectOptions;
 use crate::engine::pipeline::{PreparedFrame, Timings, ms, prepare_encoded};
+use crate::engine::preprocess::Preprocessor;
 use crate::server::config::ServeConfig;
 use crate::server::error::{ApiError, ErrorKind, StartError};
 use crate::server::metrics::{Metrics, RejectReason};
@@ -266,19 +267,22 @@ impl Service {
         input: &InputSpec,
         frames: Vec<FrameInput>,
     ) -> Result<Vec<PreparedFrame>, ApiError> {
-        let max_pixels = self.config.max_pixels;
+        let (max_pixels, dct_scaling) = (self.config.max_pixels, self.config.jpeg_dct_scaling);
         let prepared = futures::future::join_all(frames.into_iter().map(|f| {
             let (input, pool) = (input.clone(), self.preprocess.clone());
             async move {
                 let _slot = pool.acquire_owned().await.map_err(ApiError::internal)?;
                 let camera = f.camera;
-                tokio::task::spawn_blocking(move || prepare_encoded(&input, &f.bytes, max_pixels))
-                    .await
-                    .map_err(ApiError::internal)?
-                    .map_err(|e| {
-                        let e = ApiError::from(e);
-                        ApiError::new(e.kind, format!("camera {camera:?}: {}", e.message))
-                    })
+                tokio::task::spawn_blocking(move || {
+                    let mut pre = Preprocessor::new(&input);
+                    prepare_encoded(&mut pre, &f.bytes, max_pixels, dct_scaling)
+                })
+                .await
+                .map_err(ApiError::internal)?
+                .map_err(|e| {
+                    let e = ApiError::from(e);
+                    ApiError::new(e.kind, format!("camera {camera:?}: {}", e.message))
+                })
             }
         }))
         .await;

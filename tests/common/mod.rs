@@ -85,6 +85,7 @@ pub async fn serve_fixtures(
         preprocess_threads: 2,
         max_body_bytes: 1 << 20,
         max_pixels: fisheyedet::engine::preprocess::DEFAULT_MAX_PIXELS,
+        jpeg_dct_scaling: true,
         shutdown_timeout: std::time::Duration::from_secs(20),
         log_format: fisheyedet::server::config::LogFormat::Pretty,
     };
@@ -111,15 +112,21 @@ pub fn library_detections(
     use fisheyedet::engine::model::{Model, SessionOptions};
     use fisheyedet::engine::options::DetectOptions;
     use fisheyedet::engine::pipeline::Pipeline;
-    use fisheyedet::engine::preprocess::{DEFAULT_MAX_PIXELS, decode_image};
+    use fisheyedet::engine::preprocess::DEFAULT_MAX_PIXELS;
     let opts = SessionOptions {
         intra_threads: 1,
         ..Default::default()
     };
     let model = Model::load(fixture(graph), &opts).unwrap();
-    let img = decode_image(&read(&fixture(image)), DEFAULT_MAX_PIXELS).unwrap();
+    let bytes = read(&fixture(image));
+    // The server's own path: encoded bytes, JPEGs at a reduced DCT scale where it fits.
     let (mut res, _) = Pipeline::new(model)
-        .detect(&[img], &DetectOptions::default())
+        .detect_encoded(
+            &[&bytes],
+            DEFAULT_MAX_PIXELS,
+            true,
+            &DetectOptions::default(),
+        )
         .unwrap();
     res.remove(0).detections
 }
