@@ -110,19 +110,26 @@ pub fn library_detections(
     image: &str,
 ) -> Vec<fisheyedet::engine::detection::Detection> {
     use fisheyedet::engine::model::{Model, SessionOptions};
-    use fisheyedet::engine::options::DetectOptions;
-    use fisheyedet::engine::pipeline::Pipeline;
-    use fisheyedet::engine::preprocess::DEFAULT_MAX_PIXELS;
     let opts = SessionOptions {
         intra_threads: 1,
         ..Default::default()
     };
     let model = Model::load(fixture(graph), &opts).unwrap();
-    let bytes = read(&fixture(image));
-    // The server's own path: encoded bytes, JPEGs at a reduced DCT scale where it fits.
+    detections_of(model, &read(&fixture(image)))
+}
+
+/// One encoded image through `model` with default options, by the server's own path (JPEGs at
+/// a reduced DCT scale where it fits).
+pub fn detections_of(
+    model: fisheyedet::engine::model::Model,
+    bytes: &[u8],
+) -> Vec<fisheyedet::engine::detection::Detection> {
+    use fisheyedet::engine::options::DetectOptions;
+    use fisheyedet::engine::pipeline::Pipeline;
+    use fisheyedet::engine::preprocess::DEFAULT_MAX_PIXELS;
     let (mut res, _) = Pipeline::new(model)
         .detect_encoded(
-            &[&bytes],
+            &[bytes],
             DEFAULT_MAX_PIXELS,
             true,
             &DetectOptions::default(),
