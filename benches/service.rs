@@ -9,8 +9,8 @@
 //!    saturation rate, when the machine sustains less) for the duration: p50 / p99 latency of
 //!    a set, and the rate actually answered.
 //!
-//! Phases 2 and 3 run twice: with the defaults (one session using every core) and with one
-//! single-threaded session per core (throughput configuration).
+//! Phases 2 and 3 run twice: with one session using every core, and with one single-threaded
+//! session per core (the defaults since continuous batching lets idle workers share a set).
 //!
 //! Run: `cargo bench --bench service` (FISHEYEDET_BENCH_SECONDS, default 10 per phase). For the
 //! paper-size network (ResNet18 at 544×288, 13.3 M parameters, untrained weights), export it
@@ -101,7 +101,7 @@ fn main() {
             http: "127.0.0.1:0".parse().unwrap(),
             grpc: "127.0.0.1:0".parse().unwrap(),
             max_batch: 4,
-            max_queue_delay: Duration::from_millis(5),
+            max_queue_delay: Duration::ZERO,
             max_queue: 64,
             intra_threads: intra,
             sessions_per_model: sessions,

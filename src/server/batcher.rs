@@ -95,6 +95,19 @@ impl<T: Pending> BatchQueue<T> {
     /// Takes the next batch: whole sets in arrival order while they fit; a set larger than a
     /// batch is cut into batch-size pieces. Cancelled and expired frames are removed on the way.
     pub fn take(&mut self, now: Instant) -> Taken<T> {
+        self.take_at_most(now, self.max_batch)
+    }
+
+    /// Takes this worker's share when `workers` are idle: a batch of at most ⌈waiting /
+    /// workers⌉ frames, so that idle workers split what waits (a four-camera set on two idle
+    /// single-thread sessions runs as two batches of two, side by side) instead of one worker
+    /// running it all while the other waits. With one idle worker this is [`BatchQueue::take`].
+    pub fn take_share(&mut self, now: Instant, workers: usize) -> Taken<T> {
+        let share = self.frames.div_ceil(workers.max(1));
+        self.take_at_most(now, share.clamp(1, self.max_batch))
+    }
+
+    fn take_at_most(&mut self, now: Instant, limit: usize) -> Taken<T> {
         let mut out = Taken {
             batch: Vec::new(),
             expired: Vec::new(),
@@ -119,12 +132,12 @@ impl<T: Pending> BatchQueue<T> {
                 self.sets.pop_front();
                 continue;
             }
-            let room = self.max_batch - out.batch.len();
+            let room = limit - out.batch.len();
             if set.frames.len() <= room {
                 self.frames -= set.frames.len();
                 out.batch.extend(set.frames.drain(..));
                 self.sets.pop_front();
-            } else if out.batch.is_empty() || set.size > self.max_batch {
+            } else if out.batch.is_empty() || set.size > limit {
                 // Too big for any batch: fill this one and leave the rest at the front.
                 self.frames -= room;
                 out.batch.extend(set.frames.drain(..room));
@@ -132,7 +145,7 @@ impl<T: Pending> BatchQueue<T> {
             } else {
                 break;
             }
-            if out.batch.len() == self.max_batch {
+            if out.batch.len() == limit {
                 break;
             }
         }
@@ -205,7 +218,8 @@ pub async fn run<T: Pending + Send + 'static>(
             }
             downstream.depth(queue.len());
         }
-        let taken = queue.take(Instant::now());
+        // Other idle workers share what waits; a busy pool leaves it all to this one.
+        let taken = queue.take_share(Instant::now(), 1 + idle.available_permits());
         downstream.depth(queue.len());
         if taken.cancelled > 0 {
             downstream.cancelled(taken.cancelled);
@@ -257,6 +271,41 @@ mod tests {
     }
 
     const MS: Duration = Duration::from_millis(1);
+
+    /// What the actor dispatched, and when.
+    #[derive(Clone, Default)]
+    struct Recorder {
+        batches: Arc<std::sync::Mutex<Vec<Vec<u32>>>>,
+        at: Arc<std::sync::Mutex<Vec<Instant>>>,
+    }
+
+    impl Downstream<F> for Recorder {
+        fn dispatch(&self, b: Vec<F>) {
+            self.batches.lock().unwrap().push(ids(&b));
+            self.at.lock().unwrap().push(Instant::now());
+        }
+        fn expired(&self, _: Vec<F>) {}
+        fn cancelled(&self, _: usize) {}
+        fn depth(&self, _: usize) {}
+    }
+
+    /// An actor with `workers` idle permits, recording what it dispatches.
+    fn actor(
+        workers: usize,
+        max_batch: usize,
+        delay: Duration,
+    ) -> (
+        mpsc::Sender<Vec<F>>,
+        Arc<Semaphore>,
+        Recorder,
+        tokio::task::JoinHandle<()>,
+    ) {
+        let (tx, rx) = mpsc::channel(64);
+        let idle = Arc::new(Semaphore::new(workers));
+        let rec = Recorder::default();
+        let handle = tokio::spawn(run(rx, idle.clone(), max_batch, delay, rec.clone()));
+        (tx, idle, rec, handle)
+    }
 
     #[test]
     fn a_batch_leaves_when_full_or_due() {
@@ -342,36 +391,18 @@ mod tests {
 
     #[tokio::test(start_paused = true)]
     async fn an_idle_worker_takes_work_at_once_and_a_busy_one_lets_it_gather() {
-        use std::sync::Mutex;
-        let (tx, rx) = mpsc::channel(64);
-        let idle = Arc::new(Semaphore::new(1));
-        type Log = Arc<Mutex<Vec<(Vec<u32>, Instant)>>>;
-        let batches: Log = Arc::default();
-        struct Recorder(Log);
-        impl Downstream<F> for Recorder {
-            fn dispatch(&self, b: Vec<F>) {
-                self.0.lock().unwrap().push((ids(&b), Instant::now()));
-            }
-            fn expired(&self, _: Vec<F>) {}
-            fn cancelled(&self, _: usize) {}
-            fn depth(&self, _: usize) {}
-        }
         let t0 = Instant::now();
-        let actor = tokio::spawn(run(
-            rx,
-            idle.clone(),
-            8,
-            Duration::ZERO,
-            Recorder(batches.clone()),
-        ));
+        let (tx, idle, rec, actor) = actor(1, 8, Duration::ZERO);
+        let (batches, at) = (rec.batches, rec.at);
         tx.send(set(0..4)).await.unwrap();
         tokio::time::sleep(Duration::from_micros(1)).await;
         {
             let b = batches.lock().unwrap();
             assert_eq!(b.len(), 1, "the idle worker took the set");
-            assert_eq!(b[0].0, vec![0, 1, 2, 3]);
+            assert_eq!(b[0], vec![0, 1, 2, 3]);
             assert_eq!(
-                b[0].1, t0,
+                at.lock().unwrap()[0],
+                t0,
                 "no time passed: nothing waited for a fuller batch"
             );
         }
@@ -388,7 +419,7 @@ mod tests {
         idle.add_permits(1);
         tokio::time::sleep(Duration::from_micros(1)).await;
         assert_eq!(
-            batches.lock().unwrap()[1].0,
+            batches.lock().unwrap()[1],
             vec![10, 11, 20, 21, 30, 31],
             "what gathered while the worker was busy leaves as one batch"
         );
@@ -397,22 +428,54 @@ mod tests {
         actor.await.unwrap();
     }
 
+    #[test]
+    fn idle_workers_share_what_waits() {
+        let t0 = Instant::now();
+        let mut q = BatchQueue::new(8, Duration::ZERO);
+        q.push(set(0..4), t0);
+        assert_eq!(
+            ids(&q.take_share(t0, 2).batch),
+            vec![0, 1],
+            "half for the first"
+        );
+        assert_eq!(
+            ids(&q.take_share(t0, 1).batch),
+            vec![2, 3],
+            "the rest for the second"
+        );
+        q.push(set(10..14), t0);
+        q.push(set(20..24), t0);
+        assert_eq!(
+            ids(&q.take_share(t0, 2).batch),
+            vec![10, 11, 12, 13],
+            "whole sets when they share evenly"
+        );
+        assert_eq!(ids(&q.take_share(t0, 1).batch), vec![20, 21, 22, 23]);
+        q.push(set(30..33), t0);
+        assert_eq!(
+            ids(&q.take_share(t0, 1).batch),
+            vec![30, 31, 32],
+            "one idle worker takes all"
+        );
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn two_idle_workers_run_one_set_side_by_side() {
+        let (tx, idle, rec, actor) = actor(2, 8, Duration::ZERO);
+        let batches = rec.batches;
+        tx.send(set(0..4)).await.unwrap();
+        tokio::time::sleep(Duration::from_micros(1)).await;
+        assert_eq!(*batches.lock().unwrap(), vec![vec![0, 1], vec![2, 3]]);
+        assert_eq!(idle.available_permits(), 0, "both workers took a share");
+        drop(tx);
+        idle.add_permits(2);
+        actor.await.unwrap();
+    }
+
     #[tokio::test(start_paused = true)]
     async fn the_actor_batches_while_the_worker_is_busy() {
-        use std::sync::Mutex;
-        let (tx, rx) = mpsc::channel(64);
-        let idle = Arc::new(Semaphore::new(1));
-        let batches: Arc<Mutex<Vec<Vec<u32>>>> = Arc::default();
-        struct Recorder(Arc<Mutex<Vec<Vec<u32>>>>);
-        impl Downstream<F> for Recorder {
-            fn dispatch(&self, b: Vec<F>) {
-                self.0.lock().unwrap().push(ids(&b));
-            }
-            fn expired(&self, _: Vec<F>) {}
-            fn cancelled(&self, _: usize) {}
-            fn depth(&self, _: usize) {}
-        }
-        let actor = tokio::spawn(run(rx, idle.clone(), 4, 10 * MS, Recorder(batches.clone())));
+        let (tx, idle, rec, actor) = actor(1, 4, 10 * MS);
+        let batches = rec.batches;
         tx.send(set(0..1)).await.unwrap();
         tokio::time::sleep(11 * MS).await;
         // Due after 10 ms with one frame: it ran alone, and the worker is now busy.

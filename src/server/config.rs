@@ -38,11 +38,13 @@ pub struct ServeArgs {
     /// Frames admitted per model (queued, preprocessing or running); beyond it requests get 429.
     #[arg(long, env = "FISHEYEDET_MAX_QUEUE", default_value_t = 64)]
     pub max_queue: usize,
-    /// ONNX Runtime intra-op threads per session (0 = one per core).
-    #[arg(long, env = "FISHEYEDET_INTRA_THREADS", default_value_t = 0)]
+    /// ONNX Runtime intra-op threads per session (0 = one per core). The default, one thread
+    /// per session and one session per core, measured best on CPU for both throughput and idle
+    /// latency (idle workers share a frame set; see the README's benchmarks).
+    #[arg(long, env = "FISHEYEDET_INTRA_THREADS", default_value_t = 1)]
     pub intra_threads: usize,
-    /// ONNX Runtime sessions (inference threads) per model.
-    #[arg(long, env = "FISHEYEDET_SESSIONS_PER_MODEL", default_value_t = 1)]
+    /// ONNX Runtime sessions (inference threads) per model; the default is one per core.
+    #[arg(long, env = "FISHEYEDET_SESSIONS_PER_MODEL", default_value_t = cores())]
     pub sessions_per_model: usize,
     /// Image decode/resize workers (0 = one per core).
     #[arg(long, env = "FISHEYEDET_PREPROCESS_THREADS", default_value_t = 0)]
@@ -82,6 +84,11 @@ pub struct ServeConfig {
     pub jpeg_dct_scaling: bool,
     pub shutdown_timeout: Duration,
     pub log_format: LogFormat,
+}
+
+/// The cores this process may use (cgroup quotas included).
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
 impl ServeArgs {
@@ -131,7 +138,7 @@ impl ServeArgs {
         if self.http == self.grpc && self.http.port() != 0 {
             return bad(format!("--http and --grpc are both {}", self.http));
         }
-        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let cores = cores();
         Ok(ServeConfig {
             models: self.models,
             http: self.http,
