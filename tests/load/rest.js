@@ -1,6 +1,7 @@
 // N simulated cars, each posting four-camera frame sets at a fixed rate over REST.
 //   k6 run --no-usage-report -e CARS=2 -e RATE=10 -e DURATION=30s -e BASE_URL=http://127.0.0.1:8080 tests/load/rest.js
-// RATE is frame sets per second per car; P99_MS the latency bound the thresholds hold.
+// RATE is frame sets per second per car; P99_MS the latency bound the thresholds hold; MASKS
+// (none, rle, polygon) asks for instance masks.
 import http from 'k6/http';
 import { check } from 'k6';
 import { Rate, Counter } from 'k6/metrics';
@@ -34,7 +35,8 @@ export const options = {
 http.setResponseCallback(http.expectedStatuses(200, 429));
 
 export default function () {
-  const r = http.post(`${BASE_URL}/v1/models/${MODEL}/frames`, frameSet());
+  const q = __ENV.MASKS ? `?masks=${__ENV.MASKS}` : '';
+  const r = http.post(`${BASE_URL}/v1/models/${MODEL}/frames${q}`, frameSet());
   rejected.add(r.status === 429);
   if (r.status === 200) {
     sets.add(1);
