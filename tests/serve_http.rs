@@ -659,3 +659,44 @@ async fn a_request_whose_client_went_away_is_dropped_before_inference() {
     assert_eq!(c.post(url).body(body).send().await.unwrap().status(), 200);
     srv.shutdown().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn unknown_model_names_add_no_metric_series_and_are_echoed_only_in_part() {
+    let (srv, _dir) = serve_fixtures(&["box.onnx"], |_| {}).await;
+    let base = format!("http://{}", srv.http);
+    let c = reqwest::Client::new();
+    let names: Vec<String> = (0..5)
+        .map(|i| format!("m{i}{}", "x".repeat(2000)))
+        .collect();
+    for name in &names {
+        // Through the multipart path this time.
+        let form = Form::new().part("image", part("white.png"));
+        let url = format!("{base}/v1/models/{name}/detect");
+        let r = c.post(url).multipart(form).send().await.unwrap();
+        let (status, code, message) = error_code(r).await;
+        assert_eq!((status, code.as_str()), (404, "model_not_found"));
+        assert!(
+            message.len() < 200,
+            "the name is echoed in part: {} bytes",
+            message.len()
+        );
+    }
+    // What GET /metrics serves.
+    let metrics = srv.service.metrics.render();
+    assert!(
+        !metrics.contains("xxxxxxxx"),
+        "a client's name became a label"
+    );
+    assert!(
+        metrics.contains(
+            r#"fisheyedet_requests_total{endpoint="detect",model="_unknown",status="404"} 5"#
+        ),
+        "{}",
+        metrics
+            .lines()
+            .filter(|l| l.contains("requests_total"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
+    srv.shutdown().await;
+}

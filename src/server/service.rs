@@ -32,6 +32,12 @@ use crate::server::worker::{FrameOutcome, Job};
 /// Most cameras in one frame set.
 pub const MAX_CAMERAS: usize = 8;
 
+/// The `model` label of requests for a model the service does not serve.
+pub const UNKNOWN_MODEL: &str = "_unknown";
+
+/// How much of an unknown model name an error message repeats.
+const MAX_SHOWN_NAME: usize = 64;
+
 /// One camera image of a frame set, still encoded.
 pub struct FrameInput {
     pub camera: String,
@@ -110,14 +116,32 @@ impl Service {
 
     pub fn model(&self, name: &str) -> Result<&Arc<ModelEntry>, ApiError> {
         self.models.get(name).ok_or_else(|| {
+            // A client's name is echoed only in part: it may be kilobytes long.
+            let mut shown: String = name.chars().take(MAX_SHOWN_NAME).collect();
+            if shown.len() < name.len() {
+                shown.push('…');
+            }
             ApiError::new(
                 ErrorKind::ModelNotFound,
                 format!(
-                    "no model named {name:?} (served: {})",
+                    "no model named {shown:?} (served: {})",
                     self.models.keys().cloned().collect::<Vec<_>>().join(", ")
                 ),
             )
         })
+    }
+
+    /// One finished request in the metrics. A model name the service does not serve is
+    /// counted under [`UNKNOWN_MODEL`]: label values come from the URL or the message, and a
+    /// client must not be able to add series (memory) to `/metrics` with made-up names.
+    pub fn observe_request(&self, model: &str, endpoint: &str, status: &str, seconds: f64) {
+        let label = if self.models.contains_key(model) {
+            model
+        } else {
+            UNKNOWN_MODEL
+        };
+        self.metrics
+            .observe_request(label, endpoint, status, seconds);
     }
 
     /// Frames of `model` admitted and not yet answered.

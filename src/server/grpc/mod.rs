@@ -39,8 +39,7 @@ fn record(
         Ok(_) => "OK".to_string(),
         Err(e) => format!("{:?}", Code::from(e.kind.grpc_code())),
     };
-    svc.metrics
-        .observe_request(model, endpoint, &code, t0.elapsed().as_secs_f64());
+    svc.observe_request(model, endpoint, &code, t0.elapsed().as_secs_f64());
 }
 
 async fn run_frames(

@@ -164,7 +164,7 @@ impl Finish<'_> {
             Ok(_) => StatusCode::OK,
             Err(e) => status_of(e.kind),
         };
-        self.svc.metrics.observe_request(
+        self.svc.observe_request(
             &self.model,
             self.endpoint,
             status.as_str(),
