@@ -156,13 +156,7 @@ impl Pipeline {
         images: &[RgbImage],
         opts: &DetectOptions,
     ) -> Result<(Vec<ImageDetections>, Timings)> {
-        opts.validate()?;
-        let t0 = Instant::now();
-        let frames = images
-            .iter()
-            .map(|img| prepare(&mut self.pre, img))
-            .collect::<Result<Vec<_>>>()?;
-        self.run_prepared(&frames, opts, t0)
+        self.detect_each(images, opts, prepare)
     }
 
     /// Runs encoded JPEG/PNG `images` through the model as one batch, decoding them as the
@@ -174,11 +168,23 @@ impl Pipeline {
         dct_scaling: bool,
         opts: &DetectOptions,
     ) -> Result<(Vec<ImageDetections>, Timings)> {
+        self.detect_each(images, opts, |pre, b| {
+            prepare_encoded(pre, b, max_pixels, dct_scaling)
+        })
+    }
+
+    /// Prepares each of `items` (after checking `opts`), then runs them as one batch.
+    fn detect_each<T>(
+        &mut self,
+        items: &[T],
+        opts: &DetectOptions,
+        mut prepare: impl FnMut(&mut Preprocessor, &T) -> Result<PreparedFrame>,
+    ) -> Result<(Vec<ImageDetections>, Timings)> {
         opts.validate()?;
         let t0 = Instant::now();
-        let frames = images
+        let frames = items
             .iter()
-            .map(|b| self.prepare_encoded(b, max_pixels, dct_scaling))
+            .map(|it| prepare(&mut self.pre, it))
             .collect::<Result<Vec<_>>>()?;
         self.run_prepared(&frames, opts, t0)
     }
