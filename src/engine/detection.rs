@@ -34,23 +34,6 @@ impl MaskFormat {
     }
 }
 
-impl std::str::FromStr for MaskFormat {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, String> {
-        MaskFormat::ALL
-            .into_iter()
-            .find(|m| m.as_str() == s)
-            .ok_or_else(|| format!("mask format must be none, rle or polygon, not {s:?}"))
-    }
-}
-
-impl std::fmt::Display for MaskFormat {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
 /// An oriented box in original-image pixels. `corners` are exact; `w` is the length of the
 /// first side (corner 0 → 1), `angle_deg` its direction, `h` = area / w. Under a letterbox
 /// resize the corners form a rectangle and (cx, cy, w, h, angle) describe it exactly; under an
