@@ -28,7 +28,7 @@ use std::time::{Duration, Instant};
 
 use fisheyedet::engine::model::{Model, SessionOptions};
 use fisheyedet::engine::preprocess::{DEFAULT_MAX_PIXELS, Preprocessor, decode_image};
-use fisheyedet::server::config::{LogFormat, ServeConfig};
+use fisheyedet::server::config::ServeConfig;
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     if sorted.is_empty() {
@@ -111,7 +111,7 @@ fn main() {
             jpeg_dct_scaling: std::env::var("FISHEYEDET_JPEG_DCT_SCALING")
                 .map_or(true, |v| v != "false"),
             shutdown_timeout: Duration::from_secs(30),
-            log_format: LogFormat::Pretty,
+            ..ServeConfig::defaults()
         };
         let label = format!("--intra-threads {intra} --sessions-per-model {sessions}");
         let jpeg = jpeg.clone();

@@ -62,6 +62,9 @@ pub struct ServeArgs {
     /// Seconds to let accepted work finish after SIGTERM/SIGINT.
     #[arg(long, env = "FISHEYEDET_SHUTDOWN_TIMEOUT_S", default_value_t = 30.0)]
     pub shutdown_timeout_s: f64,
+    /// Liveness fails (503) while a worker has been on one batch longer than this many seconds.
+    #[arg(long, env = "FISHEYEDET_STUCK_WORKER_S", default_value_t = 120.0)]
+    pub stuck_worker_s: f64,
     /// Log format.
     #[arg(long, env = "FISHEYEDET_LOG_FORMAT", value_enum, default_value_t = LogFormat::Pretty)]
     pub log_format: LogFormat,
@@ -83,12 +86,28 @@ pub struct ServeConfig {
     pub max_pixels: u64,
     pub jpeg_dct_scaling: bool,
     pub shutdown_timeout: Duration,
+    pub stuck_worker: Duration,
     pub log_format: LogFormat,
 }
 
 /// The cores this process may use (cgroup quotas included).
 fn cores() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+impl ServeConfig {
+    /// The configuration with every flag at its default or its `FISHEYEDET_*` variable (for
+    /// embedding and tests, which then set the fields they care about).
+    pub fn defaults() -> ServeConfig {
+        #[derive(clap::Parser)]
+        struct Defaults {
+            #[command(flatten)]
+            serve: ServeArgs,
+        }
+        let args = <Defaults as clap::Parser>::parse_from(["fisheyedet"]).serve;
+        args.validate()
+            .unwrap_or_else(|e| unreachable!("the default flags validate: {e}"))
+    }
 }
 
 impl ServeArgs {
@@ -135,6 +154,12 @@ impl ServeArgs {
                 self.shutdown_timeout_s
             ));
         }
+        if !(self.stuck_worker_s.is_finite() && self.stuck_worker_s > 0.0) {
+            return bad(format!(
+                "--stuck-worker-s must be > 0, got {}",
+                self.stuck_worker_s
+            ));
+        }
         if self.http == self.grpc && self.http.port() != 0 {
             return bad(format!("--http and --grpc are both {}", self.http));
         }
@@ -157,6 +182,7 @@ impl ServeArgs {
             max_pixels: self.max_pixels,
             jpeg_dct_scaling: self.jpeg_dct_scaling,
             shutdown_timeout: Duration::from_secs_f64(self.shutdown_timeout_s),
+            stuck_worker: Duration::from_secs_f64(self.stuck_worker_s),
             log_format: self.log_format,
         })
     }

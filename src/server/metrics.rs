@@ -30,6 +30,8 @@ pub struct Metrics {
     pub model_ready: IntGaugeVec,
     /// model, reason ([`RejectReason`]).
     pub rejected: IntCounterVec,
+    /// model; batches whose run panicked (contained: the frames were answered `internal`).
+    pub worker_panics: IntCounterVec,
 }
 
 /// Why frames or requests were refused or dropped: the `reason` label of `rejected_total`.
@@ -133,8 +135,13 @@ impl Metrics {
                 "Frames or requests refused or dropped, by reason",
                 &["model", "reason"],
             ),
+            worker_panics: counter(
+                "fisheyedet_worker_panics_total",
+                "Batches whose run panicked; their frames were answered internal",
+                &["model"],
+            ),
         };
-        let all: [Box<dyn prometheus::core::Collector>; 10] = [
+        let all: [Box<dyn prometheus::core::Collector>; 11] = [
             Box::new(m.requests.clone()),
             Box::new(m.request_duration.clone()),
             Box::new(m.queue_duration.clone()),
@@ -145,6 +152,7 @@ impl Metrics {
             Box::new(m.queue_depth.clone()),
             Box::new(m.model_ready.clone()),
             Box::new(m.rejected.clone()),
+            Box::new(m.worker_panics.clone()),
         ];
         for c in all {
             m.registry
@@ -168,6 +176,7 @@ impl Metrics {
     pub fn register_model(&self, model: &str) {
         self.model_ready.with_label_values(&[model]).set(0);
         self.queue_depth.with_label_values(&[model]).set(0);
+        self.worker_panics.with_label_values(&[model]).inc_by(0);
         for reason in RejectReason::ALL {
             self.rejected
                 .with_label_values(&[model, reason.label()])

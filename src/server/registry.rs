@@ -16,7 +16,7 @@ use crate::server::batcher;
 use crate::server::config::ServeConfig;
 use crate::server::error::StartError;
 use crate::server::metrics::Metrics;
-use crate::server::worker::{Job, Workers};
+use crate::server::worker::{Job, WorkerHealth, Workers};
 
 /// A model's lifecycle.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -80,6 +80,8 @@ pub struct ModelEntry {
     batches: RwLock<Option<mpsc::Sender<Vec<Job>>>>,
     /// Frames admitted and not yet answered (queued, preprocessing or running).
     pub(crate) admitted: Arc<Semaphore>,
+    /// The workers' heartbeats and panics, while serving.
+    health: RwLock<Option<Arc<WorkerHealth>>>,
 }
 
 impl ModelEntry {
@@ -91,6 +93,7 @@ impl ModelEntry {
             spec: RwLock::new(None),
             batches: RwLock::new(None),
             admitted: Arc::new(Semaphore::new(max_queue)),
+            health: RwLock::new(None),
         }
     }
 
@@ -114,8 +117,20 @@ impl ModelEntry {
         }
     }
 
+    /// The state; a model whose workers kept panicking is failed.
     pub fn state(&self) -> ModelState {
-        read(&self.state).clone()
+        let state = read(&self.state).clone();
+        match (&state, read(&self.health).as_ref().and_then(|h| h.failed())) {
+            (ModelState::Ready, Some(why)) => ModelState::Failed(why),
+            _ => state,
+        }
+    }
+
+    /// How long the model's slowest worker has been on its current batch (zero when idle).
+    pub fn longest_busy(&self) -> std::time::Duration {
+        read(&self.health)
+            .as_ref()
+            .map_or(std::time::Duration::ZERO, |h| h.longest_busy())
     }
 
     /// The contract and the batcher's input, while serving.
@@ -150,7 +165,15 @@ impl ModelEntry {
         };
         let spec = pipelines[0].spec().clone();
         let idle = Arc::new(Semaphore::new(pipelines.len()));
-        let workers = match Workers::start(pipelines, &self.name, idle.clone(), metrics.clone()) {
+        let health = Arc::new(WorkerHealth::new(pipelines.len()));
+        let started = Workers::start(
+            pipelines,
+            &self.name,
+            idle.clone(),
+            metrics.clone(),
+            health.clone(),
+        );
+        let workers = match started {
             Ok(w) => w,
             Err(e) => return self.fail(format!("cannot start a worker: {e}")),
         };
@@ -165,6 +188,7 @@ impl ModelEntry {
         ));
         *write(&self.spec) = Some(spec);
         *write(&self.batches) = Some(batches);
+        *write(&self.health) = Some(health);
         *write(&self.state) = ModelState::Ready;
         metrics.model_ready.with_label_values(&[&self.name]).set(1);
         tracing::info!(model = %self.name, seconds = t0.elapsed().as_secs_f64(), "model ready");

@@ -161,6 +161,15 @@ impl Service {
                 .all(|m| m.state() != ModelState::Loading)
     }
 
+    /// Live unless a worker has been on one batch longer than `--stuck-worker-s` (a hung
+    /// inference: the orchestrator should restart the process). Returns the stuck model.
+    pub fn stuck(&self) -> Option<(&str, std::time::Duration)> {
+        self.models.values().find_map(|m| {
+            let busy = m.longest_busy();
+            (busy > self.config.stuck_worker).then_some((m.name.as_str(), busy))
+        })
+    }
+
     pub fn begin_shutdown(&self) {
         self.shutting_down.store(true, Ordering::SeqCst);
     }
@@ -369,8 +378,13 @@ impl Service {
             .into_iter()
             .zip(outcomes)
             .map(|((w, h), o)| {
-                let o =
-                    o.map_err(|_| ApiError::internal("a worker dropped a frame unanswered"))??;
+                // A reply channel closes unanswered only when the worker's batch panicked.
+                let o = o.map_err(|_| {
+                    ApiError::new(
+                        ErrorKind::Internal,
+                        "the worker running this frame failed (logged on the server)",
+                    )
+                })??;
                 Ok((w, h, o))
             })
             .collect()

@@ -1,10 +1,17 @@
 //! Inference workers: each is an OS thread that owns one engine [`Pipeline`] (ONNX Runtime's
 //! `Session::run` takes `&mut self`), takes whole batches from the batcher, runs them and
 //! answers each frame on its own oneshot channel.
+//!
+//! A panic while running a batch is contained here: the batch's frames are answered
+//! `internal` (their reply channels drop), the worker's idle permit comes back and the worker
+//! goes on; after [`MAX_PANICS`] the model is marked failed. Each worker keeps a heartbeat (the
+//! time its current batch started), so liveness can see a worker that is stuck.
 
+use std::panic::AssertUnwindSafe;
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::sync::mpsc as std_mpsc;
 use std::sync::{Arc, Mutex};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use tokio::sync::{Semaphore, oneshot};
 
@@ -43,6 +50,76 @@ pub struct FrameOutcome {
 
 type BatchReceiver = Arc<Mutex<std_mpsc::Receiver<Vec<Job>>>>;
 
+/// Panics of one model's workers after which the model is marked failed.
+pub const MAX_PANICS: u32 = 3;
+
+/// What the rest of the server can see of a model's workers: their heartbeats and panics.
+pub struct WorkerHealth {
+    epoch: Instant,
+    /// Per worker: milliseconds since `epoch` (+1) when its current batch started; 0 = idle.
+    busy_since: Vec<AtomicU64>,
+    panics: AtomicU32,
+    failed: Mutex<Option<String>>,
+}
+
+impl WorkerHealth {
+    pub fn new(workers: usize) -> Self {
+        WorkerHealth {
+            epoch: Instant::now(),
+            busy_since: (0..workers).map(|_| AtomicU64::new(0)).collect(),
+            panics: AtomicU32::new(0),
+            failed: Mutex::new(None),
+        }
+    }
+
+    fn begin(&self, worker: usize) {
+        let now = self.epoch.elapsed().as_millis() as u64 + 1;
+        self.busy_since[worker].store(now, Ordering::Relaxed);
+    }
+
+    fn end(&self, worker: usize) {
+        self.busy_since[worker].store(0, Ordering::Relaxed);
+    }
+
+    /// The longest any worker has been on its current batch.
+    pub fn longest_busy(&self) -> Duration {
+        let now = self.epoch.elapsed().as_millis() as u64 + 1;
+        let oldest = self
+            .busy_since
+            .iter()
+            .map(|b| b.load(Ordering::Relaxed))
+            .filter(|&b| b > 0)
+            .min();
+        oldest.map_or(Duration::ZERO, |b| {
+            Duration::from_millis(now.saturating_sub(b))
+        })
+    }
+
+    pub fn panics(&self) -> u32 {
+        self.panics.load(Ordering::Relaxed)
+    }
+
+    /// Why the workers gave up on the model, once they did.
+    pub fn failed(&self) -> Option<String> {
+        self.failed
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
+    }
+
+    /// Counts a panic; returns true when it is the one that fails the model.
+    fn panicked(&self) -> bool {
+        let n = self.panics.fetch_add(1, Ordering::Relaxed) + 1;
+        if n == MAX_PANICS {
+            *self.failed.lock().unwrap_or_else(|p| p.into_inner()) = Some(format!(
+                "its inference workers panicked {n} times (see the server log)"
+            ));
+            return true;
+        }
+        false
+    }
+}
+
 /// The inference workers of one model, as the batcher sees them: batches go to whichever
 /// worker is free; expired and abandoned frames are answered and counted here.
 pub struct Workers {
@@ -52,21 +129,25 @@ pub struct Workers {
 }
 
 impl Workers {
-    /// Starts one thread per pipeline. `idle` gets a permit back after each batch a worker ran.
+    /// Starts one thread per pipeline. `idle` gets a permit back after each batch a worker ran
+    /// (also when it panicked); `health` has one heartbeat per pipeline.
     pub fn start(
         pipelines: Vec<Pipeline>,
         model: &str,
         idle: Arc<Semaphore>,
         metrics: Arc<Metrics>,
+        health: Arc<WorkerHealth>,
     ) -> std::io::Result<Workers> {
         let (tx, rx) = std_mpsc::channel::<Vec<Job>>();
         let rx = Arc::new(Mutex::new(rx));
         for (i, pipeline) in pipelines.into_iter().enumerate() {
             let worker = Worker {
+                index: i,
                 pipeline,
                 model: model.to_string(),
                 idle: idle.clone(),
                 metrics: metrics.clone(),
+                health: health.clone(),
             };
             let rx = rx.clone();
             std::thread::Builder::new()
@@ -112,10 +193,12 @@ impl Downstream<Job> for Workers {
 }
 
 struct Worker {
+    index: usize,
     pipeline: Pipeline,
     model: String,
     idle: Arc<Semaphore>,
     metrics: Arc<Metrics>,
+    health: Arc<WorkerHealth>,
 }
 
 impl Worker {
@@ -128,8 +211,36 @@ impl Worker {
                 Err(poisoned) => poisoned.into_inner().recv(),
             };
             let Ok(batch) = batch else { break };
-            self.run(batch);
+            self.health.begin(self.index);
+            // A panic drops the batch's jobs while unwinding: their reply channels close and
+            // each waiting request is answered `internal` (see `Service::gather`).
+            let outcome = std::panic::catch_unwind(AssertUnwindSafe(|| self.run(batch)));
+            self.health.end(self.index);
             self.idle.add_permits(1);
+            if let Err(payload) = outcome {
+                self.contain(payload.as_ref());
+            }
+        }
+    }
+
+    /// After a panic: log it, count it, and fail the model once it keeps happening.
+    fn contain(&self, payload: &(dyn std::any::Any + Send)) {
+        let what = payload
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| payload.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "(no message)".into());
+        tracing::error!(model = %self.model, worker = self.index, panic = %what, "a batch panicked; its frames were answered internal");
+        self.metrics
+            .worker_panics
+            .with_label_values(&[self.model.as_str()])
+            .inc();
+        if self.health.panicked() {
+            tracing::error!(model = %self.model, panics = MAX_PANICS, "model marked failed after repeated panics");
+            self.metrics
+                .model_ready
+                .with_label_values(&[self.model.as_str()])
+                .set(0);
         }
     }
 
@@ -146,6 +257,10 @@ impl Worker {
             return;
         }
         let (n, label) = (jobs.len(), [self.model.as_str()]);
+        #[cfg(feature = "fault-injection")]
+        for j in &jobs {
+            fault::hit(j.frame.width);
+        }
         let t0 = Instant::now();
         let result = self.pipeline.infer(jobs.iter().map(|j| &j.frame));
         let inference = t0.elapsed();
@@ -197,6 +312,45 @@ impl Worker {
                     batch_size: n,
                 },
             }));
+        }
+    }
+}
+
+/// Faults for tests (feature `fault-injection`, enabled only by the crate's own dev-dependency
+/// on itself): a frame of a chosen width makes its batch panic or stall, so tests can check
+/// that the server contains it. Nothing in a release build can reach this.
+#[cfg(feature = "fault-injection")]
+pub mod fault {
+    use std::sync::Mutex;
+    use std::time::Duration;
+
+    #[derive(Debug, Clone, Copy)]
+    pub enum Fault {
+        Panic,
+        Stall(Duration),
+    }
+
+    static FAULTS: Mutex<Vec<(u32, Fault)>> = Mutex::new(Vec::new());
+
+    /// Frames `width` pixels wide hit `fault` from now on.
+    pub fn inject(width: u32, fault: Fault) {
+        FAULTS
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push((width, fault));
+    }
+
+    pub(crate) fn hit(width: u32) {
+        let found = FAULTS
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .iter()
+            .find(|(w, _)| *w == width)
+            .map(|(_, f)| *f);
+        match found {
+            Some(Fault::Panic) => panic!("injected fault: a frame {width} pixels wide"),
+            Some(Fault::Stall(d)) => std::thread::sleep(d),
+            None => {}
         }
     }
 }

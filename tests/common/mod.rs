@@ -87,7 +87,7 @@ pub async fn serve_fixtures(
         max_pixels: fisheyedet::engine::preprocess::DEFAULT_MAX_PIXELS,
         jpeg_dct_scaling: true,
         shutdown_timeout: std::time::Duration::from_secs(20),
-        log_format: fisheyedet::server::config::LogFormat::Pretty,
+        ..fisheyedet::server::config::ServeConfig::defaults()
     };
     tweak(&mut config);
     let running = fisheyedet::server::Running::start(config).await.unwrap();

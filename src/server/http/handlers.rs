@@ -285,18 +285,37 @@ pub async fn frames(
 
 #[derive(Serialize, utoipa::ToSchema)]
 pub struct Health {
-    /// live | ready | not_ready | shutting_down
+    /// live | stuck | ready | not_ready | shutting_down
     pub status: String,
     pub models: Vec<ModelInfo>,
 }
 
-/// Liveness: the process serves HTTP.
-#[utoipa::path(get, tag = "fisheyedet", path = "/health/live", responses((status = 200, body = Health)))]
-pub async fn live() -> Json<Health> {
-    Json(Health {
-        status: "live".into(),
-        models: vec![],
-    })
+/// Liveness: the process serves HTTP and no inference worker is stuck on one batch longer
+/// than `--stuck-worker-s` (503 `stuck` then: restart the process).
+#[utoipa::path(get, tag = "fisheyedet", path = "/health/live", responses((status = 200, body = Health), (status = 503, body = Health)))]
+pub async fn live(State(svc): State<Arc<Service>>) -> (StatusCode, Json<Health>) {
+    if let Some((model, busy)) = svc.stuck() {
+        tracing::error!(
+            model,
+            seconds = busy.as_secs_f64(),
+            "an inference worker is stuck"
+        );
+        let models = svc.models().map(|m| m.info()).collect();
+        return (
+            StatusCode::SERVICE_UNAVAILABLE,
+            Json(Health {
+                status: "stuck".into(),
+                models,
+            }),
+        );
+    }
+    (
+        StatusCode::OK,
+        Json(Health {
+            status: "live".into(),
+            models: vec![],
+        }),
+    )
 }
 
 /// Readiness: 200 once every loaded model is warm; 503 before, and while shutting down.

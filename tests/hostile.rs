@@ -1,0 +1,101 @@
+//! Issue 12: one hostile or broken client must not take the server down or wedge it. Each test
+//! here is one finding of that issue, against a real server on loopback.
+
+#![allow(clippy::unwrap_used)] // test code: a panic is a failed test
+
+mod common;
+
+use std::time::Duration;
+
+use common::{fixture, read, serve_fixtures};
+use fisheyedet::server::worker::fault::{self, Fault};
+use serde_json::Value;
+
+/// A PNG of `w`×`h` grey pixels (the width selects an injected fault).
+fn png(w: u32, h: u32) -> Vec<u8> {
+    let img = image::RgbImage::from_pixel(w, h, image::Rgb([90, 90, 90]));
+    let mut out = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut out, image::ImageFormat::Png).unwrap();
+    out.into_inner()
+}
+
+async fn json(r: reqwest::Response) -> (u16, Value) {
+    let status = r.status().as_u16();
+    (status, r.json().await.unwrap())
+}
+
+/// Finding 5: a panic in a worker answers that batch `internal`, gives the worker back, and the
+/// next request is served; a stuck worker fails liveness; repeated panics fail the model.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_worker_panic_is_contained_and_repeated_panics_fail_the_model() {
+    const PANIC_W: u32 = 331;
+    const STALL_W: u32 = 332;
+    fault::inject(PANIC_W, Fault::Panic);
+    fault::inject(STALL_W, Fault::Stall(Duration::from_millis(2500)));
+    let (srv, _dir) = serve_fixtures(&["box.onnx"], |c| {
+        c.sessions_per_model = 1; // one worker: a lost permit would wedge the model
+        c.max_queue_delay = Duration::ZERO;
+        c.stuck_worker = Duration::from_millis(500);
+    })
+    .await;
+    let base = format!("http://{}", srv.http);
+    let c = reqwest::Client::builder()
+        .timeout(Duration::from_secs(20))
+        .build()
+        .unwrap();
+    let url = format!("{base}/v1/models/box/detect");
+    let good = read(&fixture("white.png"));
+
+    let (status, body) = json(c.post(&url).body(png(PANIC_W, 40)).send().await.unwrap()).await;
+    assert_eq!(status, 500, "{body}");
+    assert_eq!(body["error"]["code"], "internal", "{body}");
+    // The same single worker serves the next request.
+    let r = c.post(&url).body(good.clone()).send().await.unwrap();
+    assert_eq!(r.status(), 200, "after a panic the model must keep serving");
+
+    // A stalled batch: liveness says stuck while it runs and live again after.
+    let stalled = tokio::spawn({
+        let (c, url) = (c.clone(), url.clone());
+        async move { c.post(url).body(png(STALL_W, 40)).send().await }
+    });
+    let t0 = std::time::Instant::now();
+    loop {
+        let (status, body) = json(c.get(format!("{base}/health/live")).send().await.unwrap()).await;
+        if status == 503 {
+            assert_eq!(body["status"], "stuck", "{body}");
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "liveness never saw the stall"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert_eq!(stalled.await.unwrap().unwrap().status(), 200);
+    let live = c.get(format!("{base}/health/live")).send().await.unwrap();
+    assert_eq!(live.status(), 200);
+
+    // Two more panics make three: the model is failed, said so, and refuses work.
+    for _ in 0..2 {
+        let r = c.post(&url).body(png(PANIC_W, 40)).send().await.unwrap();
+        assert_eq!(r.status(), 500);
+    }
+    let (_, info) = json(c.get(format!("{base}/v1/models/box")).send().await.unwrap()).await;
+    assert_eq!(info["state"], "failed", "{info}");
+    assert!(
+        info["reason"].as_str().unwrap().contains("panicked"),
+        "{info}"
+    );
+    let (status, body) = json(c.post(&url).body(good).send().await.unwrap()).await;
+    assert_eq!(
+        (status, &body["error"]["code"]),
+        (503, &Value::from("model_not_ready"))
+    );
+    let metrics = srv.service.metrics.render();
+    assert!(
+        metrics.contains(r#"fisheyedet_worker_panics_total{model="box"} 3"#),
+        "{metrics}"
+    );
+    assert!(metrics.contains(r#"fisheyedet_model_ready{model="box"} 0"#));
+    srv.shutdown().await;
+}
