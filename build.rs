@@ -11,6 +11,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = std::path::PathBuf::from(std::env::var("OUT_DIR")?);
     std::fs::write(out.join("fisheyedet_descriptor.bin"), fds.encode_to_vec())?;
     tonic_prost_build::configure()
+        // Frames are counted on the wire before decoding, and images decode as slices of the
+        // received buffer (src/server/grpc/codec.rs).
+        .codec_path("crate::server::grpc::codec::BoundedCodec")
+        .bytes(".fisheyedet.v1.Frame.image")
+        .bytes(".fisheyedet.v1.DetectRequest.image")
         .build_client(true)
         .build_server(true)
         .compile_fds(fds)?;

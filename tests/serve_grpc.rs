@@ -29,7 +29,7 @@ fn summary(dets: &[pb::Detection]) -> Vec<(u32, f32, Vec<f64>)> {
 fn frame(camera: &str, image: &str) -> pb::Frame {
     pb::Frame {
         camera: camera.into(),
-        image: read(&fixture(image)),
+        image: read(&fixture(image)).into(),
     }
 }
 
@@ -65,7 +65,7 @@ async fn unary_calls_return_what_the_library_finds() {
     let r = c
         .detect(pb::DetectRequest {
             model: "polygon".into(),
-            image: read(&fixture("white.png")),
+            image: read(&fixture("white.png")).into(),
             options: Some(pb::Options {
                 masks: pb::MaskFormat::Rle as i32,
                 ..Default::default()
@@ -125,7 +125,7 @@ async fn errors_carry_grpc_codes_and_the_stable_code() {
     let mut c = client(srv.grpc).await;
     let detect = |model: &str, image: &str, masks: i32| pb::DetectRequest {
         model: model.into(),
-        image: read(&fixture(image)),
+        image: read(&fixture(image)).into(),
         options: Some(pb::Options {
             masks,
             ..Default::default()
@@ -180,7 +180,8 @@ async fn errors_carry_grpc_codes_and_the_stable_code() {
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
-    assert!(e.message().contains("this one has 9"), "{e:?}");
+    // Counted on the wire, before the frames are decoded (src/server/grpc/codec.rs).
+    assert!(e.message().contains("at most 8 frames"), "{e:?}");
     // A deadline that cannot be met.
     let mut req = tonic::Request::new(detect("box", "white.png", 0));
     req.set_timeout(std::time::Duration::from_micros(1));

@@ -2,6 +2,7 @@
 //! until every model is warm, and again while shutting down) and server reflection, so grpcurl
 //! and Kubernetes gRPC probes work.
 
+pub mod codec;
 pub mod convert;
 pub mod pb;
 
@@ -53,7 +54,7 @@ async fn run_frames(
         .into_iter()
         .map(|f| FrameInput {
             camera: f.camera,
-            bytes: f.image.into(),
+            bytes: f.image,
         })
         .collect();
     svc.detect_frames(&req.model, frames, opts, deadline).await
@@ -83,7 +84,7 @@ impl Detector for GrpcDetector {
             let opts = options(req.options)?;
             let frames = vec![FrameInput {
                 camera: "image".into(),
-                bytes: req.image.into(),
+                bytes: req.image,
             }];
             let mut r = self
                 .svc
