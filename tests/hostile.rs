@@ -99,3 +99,69 @@ async fn a_worker_panic_is_contained_and_repeated_panics_fail_the_model() {
     assert!(metrics.contains(r#"fisheyedet_model_ready{model="box"} 0"#));
     srv.shutdown().await;
 }
+
+/// Finding 6: a client that sends a slow-to-decode image and hangs up at once does not free
+/// its admission permit or its decode slot while the decode goes on, so send-and-abort loops
+/// cannot run more decodes than `--preprocess-threads`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn abandoned_requests_keep_their_permits_until_their_decode_ends() {
+    let (srv, _dir) = serve_fixtures(&["box.onnx"], |c| {
+        c.preprocess_threads = 1;
+        c.max_body_bytes = 64 << 20;
+    })
+    .await;
+    // Large and slow to decode (a debug build inflates and unfilters ~12 Mpx).
+    let big = {
+        let img = image::RgbImage::from_fn(4000, 3000, |x, y| {
+            image::Rgb([(x % 251) as u8, (y % 241) as u8, ((x + y) % 239) as u8])
+        });
+        let mut out = std::io::Cursor::new(Vec::new());
+        img.write_to(&mut out, image::ImageFormat::Png).unwrap();
+        out.into_inner()
+    };
+    let url = format!("http://{}/v1/models/box/detect", srv.http);
+    let c = reqwest::Client::new();
+    let active = srv.service.metrics.preprocess_active.clone();
+    let (mut peak, mut held) = (0, 0);
+    for _ in 0..6 {
+        let send = tokio::spawn({
+            let (c, url, big) = (c.clone(), url.clone(), big.clone());
+            async move { c.post(url).body(big).send().await }
+        });
+        // Until its decode is running (or 5 s), then hang up.
+        let t0 = std::time::Instant::now();
+        while active.get() == 0 && t0.elapsed() < Duration::from_secs(5) {
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        }
+        send.abort();
+        let _ = send.await;
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        peak = peak.max(active.get());
+        held = held.max(srv.service.in_flight("box"));
+    }
+    assert!(
+        peak <= 1,
+        "{peak} decodes at once with --preprocess-threads 1"
+    );
+    assert!(
+        held >= 1,
+        "an abandoned request's decode must keep its admission permit"
+    );
+    // Everything comes back once the decodes end.
+    let t0 = std::time::Instant::now();
+    while srv.service.in_flight("box") > 0 || active.get() > 0 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "permits never came back"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let r = c
+        .post(&url)
+        .body(read(&fixture("white.png")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    srv.shutdown().await;
+}

@@ -2,7 +2,8 @@
 //! start several servers in one process do not share counters). Buckets are defined here once.
 
 use prometheus::{
-    Encoder, HistogramOpts, HistogramVec, IntCounterVec, IntGaugeVec, Opts, Registry, TextEncoder,
+    Encoder, HistogramOpts, HistogramVec, IntCounterVec, IntGauge, IntGaugeVec, Opts, Registry,
+    TextEncoder,
 };
 
 /// Stage and request latencies: 0.5 ms … 10 s.
@@ -30,6 +31,8 @@ pub struct Metrics {
     pub model_ready: IntGaugeVec,
     /// model, reason ([`RejectReason`]).
     pub rejected: IntCounterVec,
+    /// Image decodes running now (bounded by `--preprocess-threads`).
+    pub preprocess_active: IntGauge,
     /// model; batches whose run panicked (contained: the frames were answered `internal`).
     pub worker_panics: IntCounterVec,
 }
@@ -135,13 +138,18 @@ impl Metrics {
                 "Frames or requests refused or dropped, by reason",
                 &["model", "reason"],
             ),
+            preprocess_active: IntGauge::new(
+                "fisheyedet_preprocess_active",
+                "Image decodes running now (at most --preprocess-threads)",
+            )
+            .unwrap_or_else(|e| unreachable!("static metric definition: {e}")),
             worker_panics: counter(
                 "fisheyedet_worker_panics_total",
                 "Batches whose run panicked; their frames were answered internal",
                 &["model"],
             ),
         };
-        let all: [Box<dyn prometheus::core::Collector>; 11] = [
+        let all: [Box<dyn prometheus::core::Collector>; 12] = [
             Box::new(m.requests.clone()),
             Box::new(m.request_duration.clone()),
             Box::new(m.queue_duration.clone()),
@@ -153,6 +161,7 @@ impl Metrics {
             Box::new(m.model_ready.clone()),
             Box::new(m.rejected.clone()),
             Box::new(m.worker_panics.clone()),
+            Box::new(m.preprocess_active.clone()),
         ];
         for c in all {
             m.registry
@@ -203,5 +212,21 @@ impl Metrics {
 impl Default for Metrics {
     fn default() -> Self {
         Self::new()
+    }
+}
+
+/// One unit of a gauge for as long as it is held (also when the holder panics).
+pub struct GaugeGuard(IntGauge);
+
+impl GaugeGuard {
+    pub fn hold(g: &IntGauge) -> GaugeGuard {
+        g.inc();
+        GaugeGuard(g.clone())
+    }
+}
+
+impl Drop for GaugeGuard {
+    fn drop(&mut self) {
+        self.0.dec();
     }
 }

@@ -25,7 +25,7 @@ use crate::engine::pipeline::{PreparedFrame, Timings, ms, prepare_encoded};
 use crate::engine::preprocess::Preprocessor;
 use crate::server::config::ServeConfig;
 use crate::server::error::{ApiError, ErrorKind, StartError};
-use crate::server::metrics::{Metrics, RejectReason};
+use crate::server::metrics::{GaugeGuard, Metrics, RejectReason};
 use crate::server::registry::{ModelEntry, ModelState, discover};
 use crate::server::worker::{FrameOutcome, Job};
 
@@ -62,12 +62,13 @@ pub struct FrameSetResult {
     pub timings: Timings,
 }
 
-/// An admitted frame set: the model's contract, its batcher, and the frames' permits (held
-/// until the answer is back).
+/// An admitted frame set: the model's contract, its batcher, and the frames' permits. The
+/// permits are shared by everything doing the set's work (each decode, each queued or running
+/// job), so they come back when the work ends, not when the client hangs up.
 struct Admitted {
     spec: ModelSpec,
     batches: mpsc::Sender<Vec<Job>>,
-    _permit: OwnedSemaphorePermit,
+    permit: Arc<OwnedSemaphorePermit>,
 }
 
 pub struct Service {
@@ -197,7 +198,9 @@ impl Service {
         let admitted = self.admit(entry, &frames, &opts)?;
         let cameras: Vec<String> = frames.iter().map(|f| f.camera.clone()).collect();
         let t0 = Instant::now();
-        let prepared = self.preprocess(&admitted.spec.input, frames).await?;
+        let prepared = self
+            .preprocess(&admitted.spec.input, frames, &admitted.permit)
+            .await?;
         let preprocess = t0.elapsed();
         self.metrics
             .preprocess_duration
@@ -290,23 +293,29 @@ impl Service {
         Ok(Admitted {
             spec,
             batches,
-            _permit: permit,
+            permit: Arc::new(permit),
         })
     }
 
-    /// Step 2: decodes and resizes every camera in the CPU pool, in parallel.
+    /// Step 2: decodes and resizes every camera in the CPU pool, in parallel. The pool slot
+    /// and the admission permit move into the blocking decode: if the client hangs up, the
+    /// decode still runs to its end and holds both until then, so abandoned requests cannot
+    /// pile up decodes beyond the pool.
     async fn preprocess(
         &self,
         input: &InputSpec,
         frames: Vec<FrameInput>,
+        admitted: &Arc<OwnedSemaphorePermit>,
     ) -> Result<Vec<PreparedFrame>, ApiError> {
         let (max_pixels, dct_scaling) = (self.config.max_pixels, self.config.jpeg_dct_scaling);
         let prepared = futures::future::join_all(frames.into_iter().map(|f| {
             let (input, pool) = (input.clone(), self.preprocess.clone());
+            let (admitted, metrics) = (admitted.clone(), self.metrics.clone());
             async move {
-                let _slot = pool.acquire_owned().await.map_err(ApiError::internal)?;
+                let slot = pool.acquire_owned().await.map_err(ApiError::internal)?;
                 let camera = f.camera;
                 tokio::task::spawn_blocking(move || {
+                    let _held = (slot, admitted, GaugeGuard::hold(&metrics.preprocess_active));
                     let mut pre = Preprocessor::new(&input);
                     prepare_encoded(&mut pre, &f.bytes, max_pixels, dct_scaling)
                 })
@@ -347,6 +356,7 @@ impl Service {
                 deadline,
                 reply,
                 span: tracing::Span::current(),
+                _admitted: admitted.permit.clone(),
             });
         }
         admitted

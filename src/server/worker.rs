@@ -13,7 +13,7 @@ use std::sync::mpsc as std_mpsc;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use tokio::sync::{Semaphore, oneshot};
+use tokio::sync::{OwnedSemaphorePermit, Semaphore, oneshot};
 
 use crate::engine::detection::Detection;
 use crate::engine::options::DetectOptions;
@@ -30,6 +30,8 @@ pub struct Job {
     pub deadline: Option<tokio::time::Instant>,
     pub reply: oneshot::Sender<Result<FrameOutcome, ApiError>>,
     pub span: tracing::Span,
+    /// The frame set's admission permit: it comes back when the last of its jobs is done.
+    pub _admitted: Arc<OwnedSemaphorePermit>,
 }
 
 impl Pending for Job {
