@@ -156,12 +156,7 @@ async fn abandoned_requests_keep_their_permits_until_their_decode_ends() {
         );
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
-    let r = c
-        .post(&url)
-        .body(read(&fixture("white.png")))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 200);
+    let good = c.post(&url).body(read(&fixture("white.png")));
+    assert_eq!(json(good.send().await.unwrap()).await.0, 200);
     srv.shutdown().await;
 }
