@@ -164,7 +164,9 @@ fn bench(c: &mut Criterion) {
                     masks,
                     ..DetectOptions::default()
                 };
-                let n = postprocess(&spec, heads, 0, &place, 1280, 966, &opts).len();
+                let n = postprocess(&spec, heads, 0, &place, 1280, 966, &opts)
+                    .unwrap()
+                    .len();
                 let name = format!(
                     "{rep}/{case}/{}",
                     if masks == MaskFormat::Rle {
@@ -180,7 +182,9 @@ fn bench(c: &mut Criterion) {
                     continue; // keep the run short: the polygon worst case is the one asked for
                 }
                 g.bench_function(BenchmarkId::from_parameter(name), |b| {
-                    b.iter(|| postprocess(&spec, black_box(heads), 0, &place, 1280, 966, &opts))
+                    b.iter(|| {
+                        postprocess(&spec, black_box(heads), 0, &place, 1280, 966, &opts).unwrap()
+                    })
                 });
             }
         }

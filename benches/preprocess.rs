@@ -9,7 +9,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 
 use fisheyedet::engine::contract::{InputSpec, ResizeMode};
-use fisheyedet::engine::preprocess::{DEFAULT_MAX_PIXELS, Preprocessor, decode_for, decode_image};
+use fisheyedet::engine::preprocess::{DEFAULT_LIMITS, Preprocessor, decode_for, decode_image};
 
 fn bench(c: &mut Criterion) {
     let path = concat!(
@@ -28,16 +28,16 @@ fn bench(c: &mut Criterion) {
     };
     let mut pre = Preprocessor::new(&input);
     let mut slot = vec![0.0f32; pre.slot_len()];
-    let img = decode_image(&jpeg, DEFAULT_MAX_PIXELS).expect("sample decodes");
+    let img = decode_image(&jpeg, DEFAULT_LIMITS).expect("sample decodes");
     let mut g = c.benchmark_group("preprocess");
     g.bench_function("decode_resize_normalise_1280x966_jpeg", |b| {
         b.iter(|| {
-            let img = decode_image(black_box(&jpeg), DEFAULT_MAX_PIXELS).expect("decodes");
+            let img = decode_image(black_box(&jpeg), DEFAULT_LIMITS).expect("decodes");
             pre.run(&img, &mut slot).expect("fits")
         })
     });
     g.bench_function("decode_only", |b| {
-        b.iter(|| decode_image(black_box(&jpeg), DEFAULT_MAX_PIXELS).expect("decodes"))
+        b.iter(|| decode_image(black_box(&jpeg), DEFAULT_LIMITS).expect("decodes"))
     });
     g.bench_function("resize_normalise_only", |b| {
         b.iter(|| pre.run(black_box(&img), &mut slot).expect("fits"))
@@ -57,8 +57,7 @@ fn bench(c: &mut Criterion) {
     ] {
         g.bench_function(name, |b| {
             b.iter(|| {
-                let d =
-                    decode_for(black_box(&jpeg), DEFAULT_MAX_PIXELS, &small, dct).expect("decodes");
+                let d = decode_for(black_box(&jpeg), DEFAULT_LIMITS, &small, dct).expect("decodes");
                 pre.run_as(&d.image, d.width, d.height, &mut slot)
                     .expect("fits")
             })

@@ -27,7 +27,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use fisheyedet::engine::model::{Model, SessionOptions};
-use fisheyedet::engine::preprocess::{DEFAULT_MAX_PIXELS, Preprocessor, decode_image};
+use fisheyedet::engine::preprocess::{DEFAULT_LIMITS, Preprocessor, decode_image};
 use fisheyedet::server::config::ServeConfig;
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -61,7 +61,7 @@ fn main() {
         intra_op_spinning: true,
     };
     let mut model = Model::load(&model_path, &raw_opts).unwrap();
-    let img = decode_image(&jpeg, DEFAULT_MAX_PIXELS).unwrap();
+    let img = decode_image(&jpeg, DEFAULT_LIMITS).unwrap();
     let mut pre = Preprocessor::new(&model.spec.input);
     let mut slot = vec![0.0f32; pre.slot_len()];
     pre.run(&img, &mut slot).unwrap();
@@ -107,7 +107,6 @@ fn main() {
             sessions_per_model: sessions,
             preprocess_threads: cores,
             max_body_bytes: 32 << 20,
-            max_pixels: DEFAULT_MAX_PIXELS,
             jpeg_dct_scaling: std::env::var("FISHEYEDET_JPEG_DCT_SCALING")
                 .map_or(true, |v| v != "false"),
             shutdown_timeout: Duration::from_secs(30),

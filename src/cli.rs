@@ -8,7 +8,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use fisheyedet::data::synth::OutFormat;
 use fisheyedet::engine::detection::MaskFormat;
 use fisheyedet::engine::options;
-use fisheyedet::engine::preprocess::DEFAULT_MAX_PIXELS;
+use fisheyedet::engine::preprocess::{DEFAULT_MAX_PIXELS, DEFAULT_MAX_SIDE, ImageLimits};
 
 #[derive(Parser)]
 #[command(
@@ -180,6 +180,9 @@ pub struct DetectArgs {
     /// Refuse images with more pixels than this (checked from the header, before decoding).
     #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
     pub max_pixels: u64,
+    /// Refuse images with a side longer than this (checked from the header).
+    #[arg(long, default_value_t = DEFAULT_MAX_SIDE)]
+    pub max_side: u32,
     /// Decode JPEGs at a reduced DCT scale where the model input allows it, as `serve` does by
     /// default (`false`: full-size decoding).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
@@ -192,6 +195,15 @@ pub enum Masks {
     None,
     Rle,
     Polygon,
+}
+
+impl DetectArgs {
+    pub fn limits(&self) -> ImageLimits {
+        ImageLimits {
+            max_pixels: self.max_pixels,
+            max_side: self.max_side,
+        }
+    }
 }
 
 impl From<Masks> for MaskFormat {

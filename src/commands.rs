@@ -165,6 +165,7 @@ pub fn detect(args: &DetectArgs) -> Result<()> {
             max_detections: args.max_detections,
         },
         masks: args.masks.into(),
+        ..DetectOptions::default()
     };
     opts.validate()?;
     if let Some(d) = &args.draw {
@@ -195,7 +196,7 @@ pub fn detect(args: &DetectArgs) -> Result<()> {
         let bytes =
             std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
         let frame = detector
-            .prepare_encoded(&bytes, args.max_pixels, args.jpeg_dct_scaling)
+            .prepare_encoded(&bytes, args.limits(), args.jpeg_dct_scaling)
             .with_context(|| format!("{}", path.display()))?;
         frames.push(frame);
         files.push(bytes);
@@ -203,7 +204,7 @@ pub fn detect(args: &DetectArgs) -> Result<()> {
     let (results, timings) = detector.run_prepared(&frames, &opts, t0)?;
     if let Some(base) = &args.draw {
         for (i, (bytes, res)) in files.iter().zip(&results).enumerate() {
-            let mut img = decode_image(bytes, args.max_pixels)?;
+            let mut img = decode_image(bytes, args.limits())?;
             fisheyedet::engine::draw::draw_detections(&mut img, &res.detections);
             let out = draw_path(base, i, args.images.len());
             img.save(&out)

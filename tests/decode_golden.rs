@@ -69,7 +69,7 @@ fn rust_and_python_reference_decoders_agree_on_the_bundled_graphs() {
             score_threshold: SCORE,
             ..DetectOptions::default()
         };
-        let ours = postprocess(&spec, &heads, 0, &placement, w, h, &opts);
+        let ours = postprocess(&spec, &heads, 0, &placement, w, h, &opts).unwrap();
         let theirs = reference["detections"].as_array().unwrap();
         assert!(
             !ours.is_empty(),

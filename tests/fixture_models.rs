@@ -12,7 +12,7 @@ use fisheyedet::engine::detection::{Detection, MaskFormat, Segmentation};
 use fisheyedet::engine::model::{Model, SessionOptions};
 use fisheyedet::engine::options::DetectOptions;
 use fisheyedet::engine::pipeline::Pipeline;
-use fisheyedet::engine::preprocess::{DEFAULT_MAX_PIXELS, decode_image};
+use fisheyedet::engine::preprocess::{DEFAULT_LIMITS, decode_image};
 use fisheyedet::geometry::mask::Rle;
 use serde_json::Value;
 
@@ -33,7 +33,7 @@ fn detector(rep: &str) -> Pipeline {
 fn images() -> Vec<image::RgbImage> {
     ["black.png", "white.png"]
         .iter()
-        .map(|n| decode_image(&read(&fixture(n)), DEFAULT_MAX_PIXELS).unwrap())
+        .map(|n| decode_image(&read(&fixture(n)), DEFAULT_LIMITS).unwrap())
         .collect()
 }
 
@@ -320,7 +320,7 @@ fn outputs_whose_runtime_shape_breaks_the_contract_fail_the_run_not_the_process(
 #[test]
 fn bundled_models_load_and_run() {
     // A held-out synthetic frame (synth seed 4242, scene 3, FV), never seen in training.
-    let img = decode_image(&read(&fixture("synth_fv_1280x966.jpg")), DEFAULT_MAX_PIXELS).unwrap();
+    let img = decode_image(&read(&fixture("synth_fv_1280x966.jpg")), DEFAULT_LIMITS).unwrap();
     for (file, rep) in [
         ("box.onnx", Representation::Box),
         ("oriented_box.onnx", Representation::OrientedBox),

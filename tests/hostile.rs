@@ -160,3 +160,81 @@ async fn abandoned_requests_keep_their_permits_until_their_decode_ends() {
     assert_eq!(json(good.send().await.unwrap()).await.0, 200);
     srv.shutdown().await;
 }
+
+/// Finding 4: an image with an extreme side is refused from its header (it passed the pixel
+/// limit before), and the mask work of one image is bounded with a clear 422.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn extreme_sides_and_unbounded_mask_work_are_refused() {
+    let (srv, _dir) = serve_fixtures(&["polygon.onnx"], |c| {
+        c.max_body_bytes = 16 << 20;
+        c.max_mask_columns = 20_000;
+    })
+    .await;
+    let base = format!("http://{}/v1/models/polygon/detect", srv.http);
+    let c = reqwest::Client::new();
+    // 400,000 × 16: 6.4 Mpx, under the pixel limit; a side 49× the default --max-side.
+    let long = {
+        let img = image::GrayImage::from_pixel(400_000, 16, image::Luma([128]));
+        let mut out = std::io::Cursor::new(Vec::new());
+        img.write_to(&mut out, image::ImageFormat::Png).unwrap();
+        out.into_inner()
+    };
+    let t0 = std::time::Instant::now();
+    let (status, body) = json(c.post(&base).body(long).send().await.unwrap()).await;
+    assert_eq!(
+        (status, &body["error"]["code"]),
+        (413, &Value::from("image_too_large")),
+        "{body}"
+    );
+    assert!(
+        body["error"]["message"].as_str().unwrap().contains("8192"),
+        "{body}"
+    );
+    assert!(
+        t0.elapsed() < Duration::from_secs(5),
+        "refused from the header, not decoded"
+    );
+
+    // Every candidate kept, each with an RLE mask: over the mask budget, refused with 422.
+    let img = read(&fixture("synth_fv_1280x966.jpg"));
+    let all = "score_threshold=0&iou_threshold=1&max_detections=10000";
+    let r = c.post(format!("{base}?{all}&masks=rle")).body(img.clone());
+    let (status, body) = json(r.send().await.unwrap()).await;
+    assert_eq!(
+        (status, &body["error"]["code"]),
+        (422, &Value::from("response_too_large")),
+        "{body}"
+    );
+    assert!(
+        body["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("over the limit of 20000"),
+        "{body}"
+    );
+    // The same detections as polygons are cheap and served; default options with RLE too.
+    let (status, body) = json(
+        c.post(format!("{base}?{all}&masks=polygon"))
+            .body(img.clone())
+            .send()
+            .await
+            .unwrap(),
+    )
+    .await;
+    assert_eq!(status, 200);
+    assert!(
+        body["detections"].as_array().unwrap().len() > 100,
+        "{}",
+        body["detections"].as_array().unwrap().len()
+    );
+    let (status, _) = json(
+        c.post(format!("{base}?masks=rle"))
+            .body(img)
+            .send()
+            .await
+            .unwrap(),
+    )
+    .await;
+    assert_eq!(status, 200);
+    srv.shutdown().await;
+}

@@ -11,7 +11,7 @@ use std::path::Path;
 
 use common::{Rng, fixture, read};
 use fisheyedet::engine::model::{Model, SessionOptions};
-use fisheyedet::engine::preprocess::{DEFAULT_MAX_PIXELS, Preprocessor, decode_image};
+use fisheyedet::engine::preprocess::{DEFAULT_LIMITS, Preprocessor, decode_image};
 use serde_json::json;
 
 fn write_f32(path: &Path, data: &[f32]) {
@@ -78,7 +78,7 @@ fn preprocessing_matches_pillow_bilinear() {
         &SessionOptions::default(),
     )
     .unwrap();
-    let img = decode_image(&read(&fixture("sample_1280x966.jpg")), DEFAULT_MAX_PIXELS).unwrap();
+    let img = decode_image(&read(&fixture("sample_1280x966.jpg")), DEFAULT_LIMITS).unwrap();
     let mut pre = Preprocessor::new(&model.spec.input);
     let mut slot = vec![0.0f32; pre.slot_len()];
     pre.run(&img, &mut slot).unwrap();

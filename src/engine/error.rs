@@ -24,6 +24,16 @@ pub enum Error {
         height: u32,
         max_pixels: u64,
     },
+    /// An image whose header declares a side longer than allowed (refused before decoding).
+    #[error("image is {width}x{height}, a side over the limit of {max_side} pixels")]
+    ImageSideTooLong {
+        width: u32,
+        height: u32,
+        max_side: u32,
+    },
+    /// A request whose answer would exceed a limit on work or size (e.g. mask columns).
+    #[error("{0}")]
+    ResponseTooLarge(String),
     /// An option value outside its allowed range.
     #[error("{0}")]
     InvalidParameter(String),
@@ -39,8 +49,9 @@ impl Error {
             Error::Runtime(_) => "runtime_unavailable",
             Error::InvalidModel { .. } => "invalid_model",
             Error::InvalidImage(_) => "invalid_image",
-            Error::ImageTooLarge { .. } => "image_too_large",
+            Error::ImageTooLarge { .. } | Error::ImageSideTooLong { .. } => "image_too_large",
             Error::InvalidParameter(_) => "invalid_parameter",
+            Error::ResponseTooLarge(_) => "response_too_large",
             Error::Inference(_) => "inference_failed",
         }
     }

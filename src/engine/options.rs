@@ -15,6 +15,11 @@ pub const DEFAULT_MAX_DETECTIONS: usize = 300;
 pub const DEFAULT_MAX_CANDIDATES: usize = 30_000;
 /// Upper bound on `max_detections` a caller may ask for.
 pub const MAX_DETECTIONS_LIMIT: usize = 10_000;
+/// Most image columns one image's RLE masks may cover together (the sum of their widths).
+/// The rasteriser walks every column of a mask and its RLE holds about two counts per
+/// column, so this bounds both the work and the response: about 2 M counts, a few MB of
+/// JSON per image. 300 masks as wide as a 1280-pixel image take 0.38 M.
+pub const DEFAULT_MAX_MASK_COLUMNS: u64 = 1 << 20;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NmsOptions {
@@ -41,6 +46,9 @@ pub struct DetectOptions {
     pub score_threshold: f32,
     pub nms: NmsOptions,
     pub masks: MaskFormat,
+    /// Most columns the RLE masks of one image may cover (set by whoever runs the pipeline,
+    /// not by a request): past it the image fails with `response_too_large`.
+    pub max_mask_columns: u64,
 }
 
 impl Default for DetectOptions {
@@ -49,6 +57,7 @@ impl Default for DetectOptions {
             score_threshold: DEFAULT_SCORE_THRESHOLD,
             nms: NmsOptions::default(),
             masks: MaskFormat::None,
+            max_mask_columns: DEFAULT_MAX_MASK_COLUMNS,
         }
     }
 }
@@ -71,6 +80,7 @@ impl DetectOptions {
                 ..d.nms
             },
             masks: masks.unwrap_or(d.masks),
+            ..d
         }
     }
 

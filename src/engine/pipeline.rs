@@ -10,13 +10,14 @@ use image::RgbImage;
 use serde::{Deserialize, Serialize};
 
 use crate::engine::contract::ModelSpec;
-use crate::engine::decode::decode;
-use crate::engine::detection::{Detection, to_detection};
-use crate::engine::error::Result;
+use crate::engine::decode::{Candidate, decode};
+use crate::engine::detection::{Detection, MaskFormat, to_detection};
+use crate::engine::error::{Error, Result};
 use crate::engine::model::{HeadOutput, Model};
 use crate::engine::nms::nms;
 use crate::engine::options::DetectOptions;
-use crate::engine::preprocess::{Placement, Preprocessor, decode_for};
+use crate::engine::preprocess::{ImageLimits, Placement, Preprocessor, decode_for};
+use crate::geometry::shape::Transform;
 
 /// One frame ready for the model: its slot of the batch tensor (3·H·W floats) and how the
 /// model's pixels map back to the original image.
@@ -40,15 +41,15 @@ pub fn prepare(pre: &mut Preprocessor, img: &RgbImage) -> Result<PreparedFrame> 
     })
 }
 
-/// Decodes a JPEG or PNG (refusing more than `max_pixels` from its header; JPEGs at a reduced
+/// Decodes a JPEG or PNG (refusing what exceeds `limits` from its header; JPEGs at a reduced
 /// DCT scale when `dct_scaling` and the model input allows it) and prepares it.
 pub fn prepare_encoded(
     pre: &mut Preprocessor,
     bytes: &[u8],
-    max_pixels: u64,
+    limits: ImageLimits,
     dct_scaling: bool,
 ) -> Result<PreparedFrame> {
-    let d = decode_for(bytes, max_pixels, pre.input(), dct_scaling)?;
+    let d = decode_for(bytes, limits, pre.input(), dct_scaling)?;
     let mut tensor = vec![0.0f32; pre.slot_len()];
     let placement = pre.run_as(&d.image, d.width, d.height, &mut tensor)?;
     Ok(PreparedFrame {
@@ -134,8 +135,8 @@ impl Pipeline {
         i: usize,
         frame: &PreparedFrame,
         opts: &DetectOptions,
-    ) -> ImageDetections {
-        ImageDetections {
+    ) -> Result<ImageDetections> {
+        Ok(ImageDetections {
             width: frame.width,
             height: frame.height,
             detections: postprocess(
@@ -146,8 +147,8 @@ impl Pipeline {
                 frame.width,
                 frame.height,
                 opts,
-            ),
-        }
+            )?,
+        })
     }
 
     /// Runs decoded `images` through the model as one batch: every stage, in this thread.
@@ -164,12 +165,12 @@ impl Pipeline {
     pub fn detect_encoded(
         &mut self,
         images: &[&[u8]],
-        max_pixels: u64,
+        limits: ImageLimits,
         dct_scaling: bool,
         opts: &DetectOptions,
     ) -> Result<(Vec<ImageDetections>, Timings)> {
         self.detect_each(images, opts, |pre, b| {
-            prepare_encoded(pre, b, max_pixels, dct_scaling)
+            prepare_encoded(pre, b, limits, dct_scaling)
         })
     }
 
@@ -193,10 +194,10 @@ impl Pipeline {
     pub fn prepare_encoded(
         &mut self,
         bytes: &[u8],
-        max_pixels: u64,
+        limits: ImageLimits,
         dct_scaling: bool,
     ) -> Result<PreparedFrame> {
-        prepare_encoded(&mut self.pre, bytes, max_pixels, dct_scaling)
+        prepare_encoded(&mut self.pre, bytes, limits, dct_scaling)
     }
 
     /// Inference and postprocessing of frames prepared since `t0` (their preprocessing time).
@@ -217,7 +218,7 @@ impl Pipeline {
             .iter()
             .enumerate()
             .map(|(i, f)| self.postprocess(&heads, i, f, opts))
-            .collect();
+            .collect::<Result<Vec<_>>>()?;
         let timings = Timings {
             queue_ms: 0.0,
             preprocess_ms: ms(t1 - t0),
@@ -239,11 +240,40 @@ pub fn postprocess(
     width: u32,
     height: u32,
     opts: &DetectOptions,
-) -> Vec<Detection> {
+) -> Result<Vec<Detection>> {
     let views: Vec<_> = heads.iter().map(|h| h.view(i)).collect();
     let cands = decode(spec, &views, opts.score_threshold);
-    nms(cands, &opts.nms)
+    let kept = nms(cands, &opts.nms);
+    if opts.masks == MaskFormat::Rle {
+        check_mask_columns(&kept, &placement.to_original, width, opts.max_mask_columns)?;
+    }
+    Ok(kept
         .iter()
         .map(|c| to_detection(spec, c, &placement.to_original, width, height, opts.masks))
-        .collect()
+        .collect())
+}
+
+/// Refuses an image whose RLE masks would cover more than `limit` columns in all, before any
+/// is rasterised (the work and the RLE size both grow with the columns).
+fn check_mask_columns(
+    kept: &[Candidate],
+    to_original: &Transform,
+    width: u32,
+    limit: u64,
+) -> Result<()> {
+    let w = width as f64;
+    let columns: f64 = kept
+        .iter()
+        .map(|c| {
+            let env = c.shape.transformed(to_original).envelope();
+            (env[2].clamp(0.0, w) - env[0].clamp(0.0, w)).ceil() + 1.0
+        })
+        .sum();
+    if columns > limit as f64 {
+        return Err(Error::ResponseTooLarge(format!(
+            "the masks of {} detections would cover {columns:.0} image columns, over the limit of {limit} per image; ask for fewer (max_detections, score_threshold) or masks=polygon",
+            kept.len()
+        )));
+    }
+    Ok(())
 }

@@ -15,13 +15,36 @@ use crate::engine::contract::{InputSpec, ResizeMode};
 use crate::engine::error::{Error, Result};
 use crate::geometry::shape::Transform;
 
-/// Default pixel limit: 64 MP, far above any automotive camera, far below a decompression bomb.
-pub const DEFAULT_MAX_PIXELS: u64 = 64 * 1024 * 1024;
+/// Default pixel limit: 20 MiP (21 MP), above any automotive camera (1280×966 to 20 MP), far
+/// below a decompression bomb.
+pub const DEFAULT_MAX_PIXELS: u64 = 20 * 1024 * 1024;
+
+/// Default limit on each side: 8192 pixels. Without it a 4,000,000×16 image passes the pixel
+/// limit and costs seconds of resizing and mask work per detection column.
+pub const DEFAULT_MAX_SIDE: u32 = 8192;
+
+/// What an image may declare in its header before any pixel is decoded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ImageLimits {
+    pub max_pixels: u64,
+    pub max_side: u32,
+}
+
+pub const DEFAULT_LIMITS: ImageLimits = ImageLimits {
+    max_pixels: DEFAULT_MAX_PIXELS,
+    max_side: DEFAULT_MAX_SIDE,
+};
+
+impl Default for ImageLimits {
+    fn default() -> Self {
+        DEFAULT_LIMITS
+    }
+}
 
 /// Decodes a JPEG or PNG image to RGB. The header is read first: an image that declares more
-/// than `max_pixels` pixels is refused before its pixels are decoded.
-pub fn decode_image(bytes: &[u8], max_pixels: u64) -> Result<RgbImage> {
-    let (format, width, height) = header(bytes, max_pixels)?;
+/// than the limits allow is refused before its pixels are decoded.
+pub fn decode_image(bytes: &[u8], limits: ImageLimits) -> Result<RgbImage> {
+    let (format, width, height) = header(bytes, limits)?;
     decode_full(bytes, format, width, height)
 }
 
@@ -41,11 +64,11 @@ pub struct Decoded {
 /// decodes at full size.
 pub fn decode_for(
     bytes: &[u8],
-    max_pixels: u64,
+    limits: ImageLimits,
     input: &InputSpec,
     dct_scaling: bool,
 ) -> Result<Decoded> {
-    let (format, width, height) = header(bytes, max_pixels)?;
+    let (format, width, height) = header(bytes, limits)?;
     let p = placement(input, width, height);
     let denom = [8u32, 4, 2]
         .into_iter()
@@ -67,8 +90,12 @@ pub fn decode_for(
 }
 
 /// The format and size from the header, refusing other formats, empty images and more than
-/// `max_pixels` pixels.
-fn header(bytes: &[u8], max_pixels: u64) -> Result<(ImageFormat, u32, u32)> {
+/// the limits.
+fn header(bytes: &[u8], limits: ImageLimits) -> Result<(ImageFormat, u32, u32)> {
+    let ImageLimits {
+        max_pixels,
+        max_side,
+    } = limits;
     let r = reader(bytes)?;
     let format = r.format().unwrap_or(ImageFormat::Png);
     let (width, height) = r
@@ -76,6 +103,13 @@ fn header(bytes: &[u8], max_pixels: u64) -> Result<(ImageFormat, u32, u32)> {
         .map_err(|e| Error::InvalidImage(format!("could not read the image header: {e}")))?;
     if width == 0 || height == 0 {
         return Err(Error::InvalidImage(format!("image is {width}x{height}")));
+    }
+    if width > max_side || height > max_side {
+        return Err(Error::ImageSideTooLong {
+            width,
+            height,
+            max_side,
+        });
     }
     if width as u64 * height as u64 > max_pixels {
         return Err(Error::ImageTooLarge {
@@ -341,22 +375,30 @@ mod tests {
 
     #[test]
     fn bad_bytes_are_refused_with_a_reason() {
-        let e = decode_image(b"hello world, not an image", DEFAULT_MAX_PIXELS).unwrap_err();
+        let e = decode_image(b"hello world, not an image", DEFAULT_LIMITS).unwrap_err();
         assert_eq!(e.code(), "invalid_image");
-        // A PNG header declaring 100000 x 100000 pixels and no data: refused as too large
-        // before any decoding.
-        let mut ihdr = b"IHDR".to_vec();
-        ihdr.extend_from_slice(&100_000u32.to_be_bytes());
-        ihdr.extend_from_slice(&100_000u32.to_be_bytes());
-        ihdr.extend_from_slice(&[8, 2, 0, 0, 0]);
-        let mut png = b"\x89PNG\r\n\x1a\n\x00\x00\x00\x0d".to_vec();
-        png.extend_from_slice(&ihdr);
-        png.extend_from_slice(&crc32(&ihdr).to_be_bytes());
-        // An empty IDAT: the decoder reads the header up to the first image data.
-        png.extend_from_slice(&[0, 0, 0, 0]);
-        png.extend_from_slice(b"IDAT");
-        png.extend_from_slice(&crc32(b"IDAT").to_be_bytes());
-        let e = decode_image(&png, DEFAULT_MAX_PIXELS).unwrap_err();
+        // PNG headers declaring huge sizes and no data: refused before any decoding, by the
+        // side limit or by the pixel limit.
+        let header_only = |w: u32, h: u32| {
+            let mut ihdr = b"IHDR".to_vec();
+            ihdr.extend_from_slice(&w.to_be_bytes());
+            ihdr.extend_from_slice(&h.to_be_bytes());
+            ihdr.extend_from_slice(&[8, 2, 0, 0, 0]);
+            let mut png = b"\x89PNG\r\n\x1a\n\x00\x00\x00\x0d".to_vec();
+            png.extend_from_slice(&ihdr);
+            png.extend_from_slice(&crc32(&ihdr).to_be_bytes());
+            // An empty IDAT: the decoder reads the header up to the first image data.
+            png.extend_from_slice(&[0, 0, 0, 0]);
+            png.extend_from_slice(b"IDAT");
+            png.extend_from_slice(&crc32(b"IDAT").to_be_bytes());
+            png
+        };
+        for (w, h) in [(100_000, 100_000), (4_000_000, 16), (16, 8193)] {
+            let e = decode_image(&header_only(w, h), DEFAULT_LIMITS).unwrap_err();
+            assert!(matches!(e, Error::ImageSideTooLong { .. }), "{w}x{h}: {e}");
+            assert_eq!(e.code(), "image_too_large");
+        }
+        let e = decode_image(&header_only(8000, 8000), DEFAULT_LIMITS).unwrap_err();
         assert!(matches!(e, Error::ImageTooLarge { .. }), "{e}");
     }
 
@@ -367,11 +409,11 @@ mod tests {
             let mut buf = Cursor::new(Vec::new());
             img.write_to(&mut buf, format).unwrap();
             let bytes = buf.into_inner();
-            assert!(decode_image(&bytes, DEFAULT_MAX_PIXELS).is_ok());
+            assert!(decode_image(&bytes, DEFAULT_LIMITS).is_ok());
             let mut padded = bytes.clone();
             padded.extend_from_slice(&[0; 16]);
             if format == ImageFormat::Jpeg {
-                assert!(decode_image(&padded, DEFAULT_MAX_PIXELS).is_ok());
+                assert!(decode_image(&padded, DEFAULT_LIMITS).is_ok());
             }
             // A PNG cut inside its final IEND chunk still holds every pixel; a JPEG cut there
             // has lost its end marker.
@@ -380,7 +422,7 @@ mod tests {
                 cuts.push(bytes.len() - 2);
             }
             for keep in cuts {
-                let e = decode_image(&bytes[..keep], DEFAULT_MAX_PIXELS).err();
+                let e = decode_image(&bytes[..keep], DEFAULT_LIMITS).err();
                 let code = e.as_ref().map(Error::code);
                 assert_eq!(
                     code,
@@ -426,16 +468,16 @@ mod tests {
             ((700, 288), (1280, 966)), // none: full size
         ] {
             (inp.width, inp.height) = (w, h);
-            let d = decode_for(&jpeg, DEFAULT_MAX_PIXELS, &inp, true).unwrap();
+            let d = decode_for(&jpeg, DEFAULT_LIMITS, &inp, true).unwrap();
             assert_eq!(d.image.dimensions(), got, "for {w}x{h}");
             assert_eq!((d.width, d.height), (1280, 966), "the original's size");
-            let full = decode_for(&jpeg, DEFAULT_MAX_PIXELS, &inp, false).unwrap();
+            let full = decode_for(&jpeg, DEFAULT_LIMITS, &inp, false).unwrap();
             assert_eq!(full.image.dimensions(), (1280, 966));
         }
         // Letterbox: the scaled image, not the whole input, must be covered.
         let mut lb = input(ResizeMode::Letterbox);
         (lb.width, lb.height) = (320, 320);
-        let d = decode_for(&jpeg, DEFAULT_MAX_PIXELS, &lb, true).unwrap();
+        let d = decode_for(&jpeg, DEFAULT_LIMITS, &lb, true).unwrap();
         assert_eq!(d.image.dimensions(), (320, 242));
         // PNGs have no DCT: full size.
         let png = std::fs::read(concat!(
@@ -443,7 +485,7 @@ mod tests {
             "/tests/fixtures/white.png"
         ))
         .unwrap();
-        let d = decode_for(&png, DEFAULT_MAX_PIXELS, &inp, true).unwrap();
+        let d = decode_for(&png, DEFAULT_LIMITS, &inp, true).unwrap();
         assert_eq!(d.image.dimensions(), (d.width, d.height));
     }
 
@@ -454,7 +496,7 @@ mod tests {
         (inp.width, inp.height) = (272, 144);
         let mut pre = Preprocessor::new(&inp);
         let mut run = |dct| {
-            let d = decode_for(&jpeg, DEFAULT_MAX_PIXELS, &inp, dct).unwrap();
+            let d = decode_for(&jpeg, DEFAULT_LIMITS, &inp, dct).unwrap();
             let mut out = vec![0.0f32; pre.slot_len()];
             let p = pre.run_as(&d.image, d.width, d.height, &mut out).unwrap();
             (out, p)

@@ -12,6 +12,7 @@ use crate::data::DataError;
 use crate::data::coco::CocoSegmentation;
 use crate::data::dataset::{Dataset, ImageInfo, rle_bbox, segmentation_mask};
 use crate::engine::detection::{Detection, EllipseParams, Segmentation};
+use crate::engine::preprocess::ImageLimits;
 use crate::eval::EvalError;
 use crate::eval::detections::Prediction;
 use crate::geometry::mask::{Rle, rasterize};
@@ -287,7 +288,15 @@ pub fn predict(
     for chunk in ds.images.chunks(4) {
         let bytes = read_images(ds, chunk)?;
         let bytes: Vec<&[u8]> = bytes.iter().map(Vec::as_slice).collect();
-        let (results, _) = detector.detect_encoded(&bytes, u64::MAX, o.dct_scaling, &opts)?;
+        let (results, _) = detector.detect_encoded(
+            &bytes,
+            ImageLimits {
+                max_pixels: u64::MAX,
+                max_side: u32::MAX,
+            },
+            o.dct_scaling,
+            &opts,
+        )?;
         for (info, r) in chunk.iter().zip(results) {
             if (r.width, r.height) != (info.width, info.height) {
                 return Err(format!(

@@ -7,7 +7,8 @@ use std::time::Duration;
 
 use clap::{Args, ValueEnum};
 
-use crate::engine::preprocess::DEFAULT_MAX_PIXELS;
+use crate::engine::options::DEFAULT_MAX_MASK_COLUMNS;
+use crate::engine::preprocess::{DEFAULT_MAX_PIXELS, DEFAULT_MAX_SIDE, ImageLimits};
 use crate::server::error::StartError;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -55,6 +56,13 @@ pub struct ServeArgs {
     /// Largest image accepted, in pixels (checked from the header, before decoding).
     #[arg(long, env = "FISHEYEDET_MAX_PIXELS", default_value_t = DEFAULT_MAX_PIXELS)]
     pub max_pixels: u64,
+    /// Longest image side accepted, in pixels (checked from the header, before decoding).
+    #[arg(long, env = "FISHEYEDET_MAX_SIDE", default_value_t = DEFAULT_MAX_SIDE)]
+    pub max_side: u32,
+    /// Most image columns the RLE masks of one image may cover together (the sum of their
+    /// widths; it bounds the mask work and the response size). Past it: 422 response_too_large.
+    #[arg(long, env = "FISHEYEDET_MAX_MASK_COLUMNS", default_value_t = DEFAULT_MAX_MASK_COLUMNS)]
+    pub max_mask_columns: u64,
     /// Decode JPEGs at the smallest DCT scale (1/8, 1/4, 1/2) that still covers the model's
     /// input, then resize (`false`: always decode at full size).
     #[arg(long, env = "FISHEYEDET_JPEG_DCT_SCALING", default_value_t = true, action = clap::ArgAction::Set)]
@@ -84,6 +92,8 @@ pub struct ServeConfig {
     pub preprocess_threads: usize,
     pub max_body_bytes: usize,
     pub max_pixels: u64,
+    pub max_side: u32,
+    pub max_mask_columns: u64,
     pub jpeg_dct_scaling: bool,
     pub shutdown_timeout: Duration,
     pub stuck_worker: Duration,
@@ -96,6 +106,14 @@ fn cores() -> usize {
 }
 
 impl ServeConfig {
+    /// What an image's header may declare.
+    pub fn image_limits(&self) -> ImageLimits {
+        ImageLimits {
+            max_pixels: self.max_pixels,
+            max_side: self.max_side,
+        }
+    }
+
     /// The configuration with every flag at its default or its `FISHEYEDET_*` variable (for
     /// embedding and tests, which then set the fields they care about).
     pub fn defaults() -> ServeConfig {
@@ -148,6 +166,9 @@ impl ServeArgs {
         if self.max_pixels == 0 {
             return bad("--max-pixels must be positive".into());
         }
+        if self.max_side == 0 {
+            return bad("--max-side must be positive".into());
+        }
         if !(self.shutdown_timeout_s.is_finite() && self.shutdown_timeout_s >= 0.0) {
             return bad(format!(
                 "--shutdown-timeout-s must be ≥ 0, got {}",
@@ -180,6 +201,8 @@ impl ServeArgs {
             },
             max_body_bytes: self.max_body_bytes,
             max_pixels: self.max_pixels,
+            max_side: self.max_side,
+            max_mask_columns: self.max_mask_columns,
             jpeg_dct_scaling: self.jpeg_dct_scaling,
             shutdown_timeout: Duration::from_secs_f64(self.shutdown_timeout_s),
             stuck_worker: Duration::from_secs_f64(self.stuck_worker_s),

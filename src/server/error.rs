@@ -11,6 +11,7 @@ pub enum ErrorKind {
     InvalidImage,
     ImageTooLarge,
     PayloadTooLarge,
+    ResponseTooLarge,
     InvalidParameter,
     InvalidRequest,
     QueueFull,
@@ -28,6 +29,7 @@ impl ErrorKind {
             ErrorKind::InvalidImage => "invalid_image",
             ErrorKind::ImageTooLarge => "image_too_large",
             ErrorKind::PayloadTooLarge => "payload_too_large",
+            ErrorKind::ResponseTooLarge => "response_too_large",
             ErrorKind::InvalidParameter => "invalid_parameter",
             ErrorKind::InvalidRequest => "invalid_request",
             ErrorKind::QueueFull => "queue_full",
@@ -42,7 +44,7 @@ impl ErrorKind {
         match self {
             ErrorKind::NotFound | ErrorKind::ModelNotFound => 404,
             ErrorKind::ModelNotReady | ErrorKind::ShuttingDown => 503,
-            ErrorKind::InvalidImage => 422,
+            ErrorKind::InvalidImage | ErrorKind::ResponseTooLarge => 422,
             ErrorKind::ImageTooLarge | ErrorKind::PayloadTooLarge => 413,
             ErrorKind::InvalidParameter | ErrorKind::InvalidRequest => 400,
             ErrorKind::QueueFull => 429,
@@ -57,7 +59,10 @@ impl ErrorKind {
             ErrorKind::NotFound | ErrorKind::ModelNotFound => 5, // NOT_FOUND
             ErrorKind::ModelNotReady | ErrorKind::ShuttingDown => 14, // UNAVAILABLE
             ErrorKind::InvalidImage | ErrorKind::InvalidParameter | ErrorKind::InvalidRequest => 3, // INVALID_ARGUMENT
-            ErrorKind::ImageTooLarge | ErrorKind::PayloadTooLarge | ErrorKind::QueueFull => 8, // RESOURCE_EXHAUSTED
+            ErrorKind::ImageTooLarge
+            | ErrorKind::PayloadTooLarge
+            | ErrorKind::ResponseTooLarge
+            | ErrorKind::QueueFull => 8, // RESOURCE_EXHAUSTED
             ErrorKind::DeadlineExceeded => 4, // DEADLINE_EXCEEDED
             ErrorKind::Internal => 13,        // INTERNAL
         }
@@ -102,9 +107,10 @@ impl From<crate::Error> for ApiError {
         use crate::Error;
         match e {
             Error::InvalidImage(m) => ApiError::new(ErrorKind::InvalidImage, m),
-            e @ Error::ImageTooLarge { .. } => {
+            e @ (Error::ImageTooLarge { .. } | Error::ImageSideTooLong { .. }) => {
                 ApiError::new(ErrorKind::ImageTooLarge, e.to_string())
             }
+            Error::ResponseTooLarge(m) => ApiError::new(ErrorKind::ResponseTooLarge, m),
             Error::InvalidParameter(m) => ApiError::new(ErrorKind::InvalidParameter, m),
             other => ApiError::internal(other),
         }

@@ -191,10 +191,11 @@ impl Service {
         &self,
         model: &str,
         frames: Vec<FrameInput>,
-        opts: DetectOptions,
+        mut opts: DetectOptions,
         deadline: Option<tokio::time::Instant>,
     ) -> Result<FrameSetResult, ApiError> {
         let entry = self.model(model)?;
+        opts.max_mask_columns = self.config.max_mask_columns;
         let admitted = self.admit(entry, &frames, &opts)?;
         let cameras: Vec<String> = frames.iter().map(|f| f.camera.clone()).collect();
         let t0 = Instant::now();
@@ -307,7 +308,7 @@ impl Service {
         frames: Vec<FrameInput>,
         admitted: &Arc<OwnedSemaphorePermit>,
     ) -> Result<Vec<PreparedFrame>, ApiError> {
-        let (max_pixels, dct_scaling) = (self.config.max_pixels, self.config.jpeg_dct_scaling);
+        let (limits, dct_scaling) = (self.config.image_limits(), self.config.jpeg_dct_scaling);
         let prepared = futures::future::join_all(frames.into_iter().map(|f| {
             let (input, pool) = (input.clone(), self.preprocess.clone());
             let (admitted, metrics) = (admitted.clone(), self.metrics.clone());
@@ -317,7 +318,7 @@ impl Service {
                 tokio::task::spawn_blocking(move || {
                     let _held = (slot, admitted, GaugeGuard::hold(&metrics.preprocess_active));
                     let mut pre = Preprocessor::new(&input);
-                    prepare_encoded(&mut pre, &f.bytes, max_pixels, dct_scaling)
+                    prepare_encoded(&mut pre, &f.bytes, limits, dct_scaling)
                 })
                 .await
                 .map_err(ApiError::internal)?

@@ -291,7 +291,13 @@ impl Worker {
         for (i, j) in jobs.into_iter().enumerate() {
             let _enter = j.span.enter();
             let t1 = Instant::now();
-            let out = self.pipeline.postprocess(&heads, i, &j.frame, &j.opts);
+            let out = match self.pipeline.postprocess(&heads, i, &j.frame, &j.opts) {
+                Ok(out) => out,
+                Err(e) => {
+                    let _ = j.reply.send(Err(e.into()));
+                    continue;
+                }
+            };
             let post = t1.elapsed();
             let queued = started.saturating_duration_since(j.enqueued);
             self.metrics

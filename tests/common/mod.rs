@@ -84,7 +84,6 @@ pub async fn serve_fixtures(
         sessions_per_model: 1,
         preprocess_threads: 2,
         max_body_bytes: 1 << 20,
-        max_pixels: fisheyedet::engine::preprocess::DEFAULT_MAX_PIXELS,
         jpeg_dct_scaling: true,
         shutdown_timeout: std::time::Duration::from_secs(20),
         ..fisheyedet::server::config::ServeConfig::defaults()
@@ -126,14 +125,9 @@ pub fn detections_of(
 ) -> Vec<fisheyedet::engine::detection::Detection> {
     use fisheyedet::engine::options::DetectOptions;
     use fisheyedet::engine::pipeline::Pipeline;
-    use fisheyedet::engine::preprocess::DEFAULT_MAX_PIXELS;
+    use fisheyedet::engine::preprocess::DEFAULT_LIMITS;
     let (mut res, _) = Pipeline::new(model)
-        .detect_encoded(
-            &[bytes],
-            DEFAULT_MAX_PIXELS,
-            true,
-            &DetectOptions::default(),
-        )
+        .detect_encoded(&[bytes], DEFAULT_LIMITS, true, &DetectOptions::default())
         .unwrap();
     res.remove(0).detections
 }

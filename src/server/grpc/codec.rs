@@ -20,11 +20,27 @@ use tonic::codec::{BufferSettings, Codec, DecodeBuf, Decoder, EncodeBuf, Encoder
 
 use crate::server::error::{ApiError, ErrorKind};
 use crate::server::grpc::convert::status;
+use crate::server::grpc::pb;
+use crate::server::service::MAX_CAMERAS;
 
 /// What a message type bounds before it is decoded: (field number, most occurrences, what it
 /// is called in the error) for each repeated field a client could inflate.
 pub trait WireLimits {
     const REPEATED: &'static [(u32, usize, &'static str)] = &[];
+}
+
+impl WireLimits for pb::ListModelsRequest {}
+impl WireLimits for pb::ListModelsResponse {}
+impl WireLimits for pb::DetectRequest {}
+impl WireLimits for pb::DetectResponse {}
+impl WireLimits for pb::DetectFramesResponse {}
+// The limit's message below spells the number out.
+const _: () = assert!(MAX_CAMERAS == 8);
+
+impl WireLimits for pb::DetectFramesRequest {
+    /// `repeated Frame frames = 2`: counted before decoding.
+    const REPEATED: &'static [(u32, usize, &'static str)] =
+        &[(2, MAX_CAMERAS, "frames (a frame set has 1 to 8 cameras)")];
 }
 
 /// `tonic_prost::ProstCodec` plus [`WireLimits`] (named in build.rs as the codec of every
