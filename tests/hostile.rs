@@ -238,3 +238,104 @@ async fn extreme_sides_and_unbounded_mask_work_are_refused() {
     assert_eq!(status, 200);
     srv.shutdown().await;
 }
+
+/// Whether the server closes `s` within `within` (EOF or reset), reading whatever it sends.
+async fn closed_within(s: &mut tokio::net::TcpStream, within: Duration) -> (bool, String) {
+    use tokio::io::AsyncReadExt;
+    let mut got = Vec::new();
+    let mut buf = [0u8; 4096];
+    let end = tokio::time::Instant::now() + within;
+    loop {
+        match tokio::time::timeout_at(end, s.read(&mut buf)).await {
+            Err(_) => return (false, String::from_utf8_lossy(&got).into_owned()),
+            Ok(Ok(0)) | Ok(Err(_)) => return (true, String::from_utf8_lossy(&got).into_owned()),
+            Ok(Ok(n)) => got.extend_from_slice(&buf[..n]),
+        }
+    }
+}
+
+/// Finding 3: connections that only hold a slot are closed (silent ones, a request head that
+/// never ends, a body that never ends, a gRPC connection with no preface), the number open is
+/// capped, and normal clients are served throughout.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn slow_and_silent_connections_are_closed_and_capped() {
+    use tokio::io::AsyncWriteExt;
+    use tokio::net::TcpStream;
+    let (srv, _dir) = serve_fixtures(&["box.onnx"], |c| {
+        c.conn.max_connections = 8;
+        c.conn.header_read_timeout = Duration::from_millis(800);
+        c.conn.idle_timeout = Duration::from_millis(1500);
+        c.conn.body_timeout = Duration::from_millis(1500);
+    })
+    .await;
+    let (http, grpc) = (srv.http, srv.grpc);
+    let mut silent = TcpStream::connect(http).await.unwrap();
+    let mut head = TcpStream::connect(http).await.unwrap();
+    head.write_all(b"POST /v1/models/box/detect HTTP/1.1\r\nHost: x\r\n")
+        .await
+        .unwrap();
+    let mut body = TcpStream::connect(http).await.unwrap();
+    body.write_all(b"POST /v1/models/box/detect HTTP/1.1\r\nHost: x\r\nContent-Type: image/png\r\nContent-Length: 1000000\r\n\r\n").await.unwrap();
+    let mut grpc_silent = TcpStream::connect(grpc).await.unwrap();
+    // The body dribbles in, never idle, never done: the body timeout answers 408.
+    let dribble = tokio::spawn(async move {
+        for _ in 0..40 {
+            if body.write_all(&[0u8; 64]).await.is_err() {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        closed_within(&mut body, Duration::from_secs(3)).await
+    });
+    let t0 = std::time::Instant::now();
+    let (closed, _) = closed_within(&mut silent, Duration::from_secs(5)).await;
+    assert!(closed, "a connection that sends nothing must be closed");
+    let (closed, _) = closed_within(&mut head, Duration::from_secs(5)).await;
+    assert!(closed, "a request head that never ends must be closed");
+    let (closed, _) = closed_within(&mut grpc_silent, Duration::from_secs(5)).await;
+    assert!(
+        closed,
+        "a gRPC connection that sends nothing must be closed"
+    );
+    assert!(t0.elapsed() < Duration::from_secs(5));
+    let (_, answer) = dribble.await.unwrap();
+    assert!(answer.starts_with("HTTP/1.1 408"), "{answer}");
+    assert!(answer.contains("request_timeout"), "{answer}");
+
+    // The cap: 8 open; more are closed at once while those stand.
+    let mut held = Vec::new();
+    for _ in 0..8 {
+        held.push(TcpStream::connect(http).await.unwrap());
+    }
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let mut extra = TcpStream::connect(http).await.unwrap();
+    let (closed, _) = closed_within(&mut extra, Duration::from_millis(500)).await;
+    assert!(
+        closed,
+        "a connection over --max-connections must be closed at once"
+    );
+    let metrics = srv.service.metrics.render();
+    assert!(
+        metrics.contains(r#"fisheyedet_connections{protocol="http"} 8"#),
+        "{}",
+        metrics
+            .lines()
+            .filter(|l| l.contains("connections"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
+    assert!(!metrics.contains(r#"fisheyedet_connections_refused_total{protocol="http"} 0"#));
+    drop(held);
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    // A normal client is served once the slots are free.
+    let c = reqwest::Client::new();
+    let url = format!("http://{http}/v1/models/box/detect");
+    let r = c
+        .post(url)
+        .body(read(&fixture("white.png")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    srv.shutdown().await;
+}

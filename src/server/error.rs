@@ -15,6 +15,7 @@ pub enum ErrorKind {
     InvalidParameter,
     InvalidRequest,
     QueueFull,
+    RequestTimeout,
     DeadlineExceeded,
     ShuttingDown,
     Internal,
@@ -33,6 +34,7 @@ impl ErrorKind {
             ErrorKind::InvalidParameter => "invalid_parameter",
             ErrorKind::InvalidRequest => "invalid_request",
             ErrorKind::QueueFull => "queue_full",
+            ErrorKind::RequestTimeout => "request_timeout",
             ErrorKind::DeadlineExceeded => "deadline_exceeded",
             ErrorKind::ShuttingDown => "shutting_down",
             ErrorKind::Internal => "internal",
@@ -48,6 +50,7 @@ impl ErrorKind {
             ErrorKind::ImageTooLarge | ErrorKind::PayloadTooLarge => 413,
             ErrorKind::InvalidParameter | ErrorKind::InvalidRequest => 400,
             ErrorKind::QueueFull => 429,
+            ErrorKind::RequestTimeout => 408,
             ErrorKind::DeadlineExceeded => 504,
             ErrorKind::Internal => 500,
         }
@@ -63,8 +66,8 @@ impl ErrorKind {
             | ErrorKind::PayloadTooLarge
             | ErrorKind::ResponseTooLarge
             | ErrorKind::QueueFull => 8, // RESOURCE_EXHAUSTED
-            ErrorKind::DeadlineExceeded => 4, // DEADLINE_EXCEEDED
-            ErrorKind::Internal => 13,        // INTERNAL
+            ErrorKind::DeadlineExceeded | ErrorKind::RequestTimeout => 4, // DEADLINE_EXCEEDED
+            ErrorKind::Internal => 13,                                    // INTERNAL
         }
     }
 }

@@ -33,6 +33,10 @@ pub struct Metrics {
     pub rejected: IntCounterVec,
     /// Image decodes running now (bounded by `--preprocess-threads`).
     pub preprocess_active: IntGauge,
+    /// protocol (http, grpc); connections open now.
+    pub connections: IntGaugeVec,
+    /// protocol; connections closed at once because --max-connections were open.
+    pub connections_refused: IntCounterVec,
     /// model; batches whose run panicked (contained: the frames were answered `internal`).
     pub worker_panics: IntCounterVec,
 }
@@ -143,13 +147,26 @@ impl Metrics {
                 "Image decodes running now (at most --preprocess-threads)",
             )
             .unwrap_or_else(|e| unreachable!("static metric definition: {e}")),
+            connections: IntGaugeVec::new(
+                Opts::new(
+                    "fisheyedet_connections",
+                    "Connections open now, by protocol",
+                ),
+                &["protocol"],
+            )
+            .unwrap_or_else(|e| unreachable!("static metric definition: {e}")),
+            connections_refused: counter(
+                "fisheyedet_connections_refused_total",
+                "Connections closed at once because --max-connections were open",
+                &["protocol"],
+            ),
             worker_panics: counter(
                 "fisheyedet_worker_panics_total",
                 "Batches whose run panicked; their frames were answered internal",
                 &["model"],
             ),
         };
-        let all: [Box<dyn prometheus::core::Collector>; 12] = [
+        let all: [Box<dyn prometheus::core::Collector>; 14] = [
             Box::new(m.requests.clone()),
             Box::new(m.request_duration.clone()),
             Box::new(m.queue_duration.clone()),
@@ -162,7 +179,15 @@ impl Metrics {
             Box::new(m.rejected.clone()),
             Box::new(m.worker_panics.clone()),
             Box::new(m.preprocess_active.clone()),
+            Box::new(m.connections.clone()),
+            Box::new(m.connections_refused.clone()),
         ];
+        for protocol in ["http", "grpc"] {
+            m.connections.with_label_values(&[protocol]).set(0);
+            m.connections_refused
+                .with_label_values(&[protocol])
+                .inc_by(0);
+        }
         for c in all {
             m.registry
                 .register(c)

@@ -6,6 +6,7 @@
 
 pub mod batcher;
 pub mod config;
+pub mod conn;
 pub mod error;
 pub mod grpc;
 pub mod http;
@@ -22,6 +23,7 @@ use tokio::sync::watch;
 use tokio::task::JoinHandle;
 
 use crate::server::config::ServeConfig;
+use crate::server::conn::Acceptor;
 use crate::server::error::StartError;
 use crate::server::service::Service;
 
@@ -40,6 +42,17 @@ impl Running {
         let (http, http_addr) = listen("HTTP", config.http).await?;
         let (grpc, grpc_addr) = listen("gRPC", config.grpc).await?;
         let service = Service::start(config)?;
+        let limits = service.config.conn;
+        let accept = |l, protocol| {
+            Acceptor::new(
+                l,
+                protocol,
+                limits.max_connections,
+                limits.idle_timeout,
+                &service.metrics,
+            )
+        };
+        let (http, grpc) = (accept(http, "http"), accept(grpc, "grpc"));
         let (stop, stopped) = watch::channel(false);
         let when_stopped = |mut rx: watch::Receiver<bool>| async move {
             let _ = rx.wait_for(|s| *s).await;
@@ -50,12 +63,7 @@ impl Running {
         let grpc_stop = when_stopped(stopped);
         let grpc_task = tokio::spawn(crate::server::grpc::serve(service.clone(), grpc, grpc_stop));
         let done = tokio::spawn(async move {
-            if let Err(e) = axum::serve(http, router)
-                .with_graceful_shutdown(http_stop)
-                .await
-            {
-                tracing::error!(error = %e, "HTTP server failed");
-            }
+            crate::server::http::serve::serve(http, router, limits, http_stop).await;
             match grpc_task.await {
                 Ok(Err(e)) => tracing::error!(error = %e, "gRPC server failed"),
                 Err(e) => tracing::error!(error = %e, "gRPC server task failed"),

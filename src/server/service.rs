@@ -76,6 +76,8 @@ pub struct Service {
     pub metrics: Arc<Metrics>,
     models: BTreeMap<String, Arc<ModelEntry>>,
     preprocess: Arc<Semaphore>,
+    /// KiB of request bodies being received (`--max-inflight-body-bytes`).
+    body_kib: Arc<Semaphore>,
     shutting_down: AtomicBool,
 }
 
@@ -95,6 +97,7 @@ impl Service {
             .collect::<BTreeMap<_, _>>();
         let service = Arc::new(Service {
             preprocess: Arc::new(Semaphore::new(config.preprocess_threads)),
+            body_kib: Arc::new(Semaphore::new(config.conn.max_inflight_body_bytes / 1024)),
             config,
             metrics,
             models,
@@ -127,6 +130,34 @@ impl Service {
                 format!(
                     "no model named {shown:?} (served: {})",
                     self.models.keys().cloned().collect::<Vec<_>>().join(", ")
+                ),
+            )
+        })
+    }
+
+    /// Reserves room for a request body of `declared` bytes (its Content-Length; unknown
+    /// counts as `--max-body-bytes`) under `--max-inflight-body-bytes`, before it is read.
+    pub fn reserve_body(&self, declared: Option<u64>) -> Result<OwnedSemaphorePermit, ApiError> {
+        let limit = self.config.max_body_bytes;
+        let bytes = match declared {
+            Some(n) if n > limit as u64 => {
+                return Err(ApiError::new(
+                    ErrorKind::PayloadTooLarge,
+                    format!("the request body is over the {limit}-byte limit"),
+                ));
+            }
+            Some(n) => n as usize,
+            None => limit,
+        };
+        let kib = bytes.div_ceil(1024).max(1) as u32;
+        self.body_kib.clone().try_acquire_many_owned(kib).map_err(|_| {
+            let max = self.config.conn.max_inflight_body_bytes;
+            ApiError::new(
+                ErrorKind::QueueFull,
+                format!(
+                    "the server is receiving {} MiB of request bodies (limit {} MiB); retry later",
+                    (max / 1024 - self.body_kib.available_permits()) >> 10,
+                    max >> 20
                 ),
             )
         })

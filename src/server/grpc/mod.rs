@@ -159,7 +159,7 @@ impl Detector for GrpcDetector {
 /// The gRPC server until `shutdown` resolves: the detector, health and reflection.
 pub async fn serve(
     svc: Arc<Service>,
-    listener: tokio::net::TcpListener,
+    acceptor: crate::server::conn::Acceptor,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> Result<(), String> {
     let (reporter, health) = tonic_health::server::health_reporter();
@@ -206,18 +206,21 @@ pub async fn serve(
         .build_v1alpha()
         .map_err(|e| format!("gRPC reflection: {e}"))?;
     let limit = svc.config.max_body_bytes;
+    let conn = svc.config.conn;
     let detector = DetectorServer::new(GrpcDetector { svc })
         .max_decoding_message_size(limit)
         .max_encoding_message_size(256 << 20);
     tonic::transport::Server::builder()
+        .max_concurrent_streams(conn.max_streams)
+        .http2_keepalive_interval(Some(conn.keepalive))
+        .http2_keepalive_timeout(Some(Duration::from_secs(20)))
+        .http2_max_pending_accept_reset_streams(Some(20))
+        .http2_max_header_list_size(64 << 10)
         .add_service(health)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
         .add_service(detector)
-        .serve_with_incoming_shutdown(
-            tokio_stream::wrappers::TcpListenerStream::new(listener),
-            shutdown,
-        )
+        .serve_with_incoming_shutdown(acceptor.into_stream(), shutdown)
         .await
         .map_err(|e| format!("gRPC server: {e}"))
 }

@@ -18,8 +18,8 @@ pub struct ErrorBody {
 #[derive(Serialize, utoipa::ToSchema)]
 pub struct ErrorDetail {
     /// Stable: not_found, model_not_found, model_not_ready, invalid_image, image_too_large,
-    /// payload_too_large, invalid_parameter, invalid_request, queue_full, deadline_exceeded,
-    /// shutting_down, internal.
+    /// payload_too_large, response_too_large, invalid_parameter, invalid_request, queue_full,
+    /// request_timeout, deadline_exceeded, shutting_down, internal.
     pub code: String,
     pub message: String,
 }

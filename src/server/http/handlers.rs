@@ -119,6 +119,32 @@ fn is_multipart(headers: &HeaderMap) -> bool {
         .is_some_and(|v| v.to_ascii_lowercase().starts_with("multipart/form-data"))
 }
 
+/// Reads a request body with `read` under the server's body limits: room for it is reserved
+/// first (`--max-inflight-body-bytes`, by its Content-Length), and it must arrive within
+/// `--body-timeout-s`. The reservation lasts as long as the returned guard.
+async fn receive<T>(
+    svc: &Service,
+    headers: &HeaderMap,
+    read: impl std::future::Future<Output = Result<T, ApiError>>,
+) -> Result<(T, tokio::sync::OwnedSemaphorePermit), ApiError> {
+    let declared = headers
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<u64>().ok());
+    let room = svc.reserve_body(declared)?;
+    let timeout = svc.config.conn.body_timeout;
+    let body = tokio::time::timeout(timeout, read).await.map_err(|_| {
+        ApiError::new(
+            ErrorKind::RequestTimeout,
+            format!(
+                "the request body did not arrive within {} s",
+                timeout.as_secs_f64()
+            ),
+        )
+    })??;
+    Ok((body, room))
+}
+
 /// Reads every part of a multipart body as (name, bytes).
 async fn parts(req: Request, limit: usize) -> Result<Vec<(String, Bytes)>, ApiError> {
     let mut mp = Multipart::from_request(req, &())
@@ -199,19 +225,22 @@ pub async fn detect(
         let opts = query(q)?;
         let deadline = deadline(&headers)?;
         let limit = svc.config.max_body_bytes;
-        let bytes = if is_multipart(&headers) {
-            let mut ps = parts(req, limit).await?;
+        let (bytes, _room) = if is_multipart(&headers) {
+            let (mut ps, room) = receive(&svc, &headers, parts(req, limit)).await?;
             let i = ps.iter().position(|(n, _)| n == "image").ok_or_else(|| {
                 ApiError::new(
                     ErrorKind::InvalidRequest,
                     "the multipart body has no part named \"image\"",
                 )
             })?;
-            ps.swap_remove(i).1
+            (ps.swap_remove(i).1, room)
         } else {
-            Bytes::from_request(req, &())
-                .await
-                .map_err(|e| body_error(e.status(), e.body_text(), limit))?
+            let read = async {
+                Bytes::from_request(req, &())
+                    .await
+                    .map_err(|e| body_error(e.status(), e.body_text(), limit))
+            };
+            receive(&svc, &headers, read).await?
         };
         if bytes.is_empty() {
             return Err(ApiError::new(
@@ -271,8 +300,9 @@ pub async fn frames(
                 "send multipart/form-data with one part per camera (FV, MVL, MVR, RV)",
             ));
         }
-        let frames = parts(req, svc.config.max_body_bytes)
-            .await?
+        let read = parts(req, svc.config.max_body_bytes);
+        let (parts, _room) = receive(&svc, &headers, read).await?;
+        let frames = parts
             .into_iter()
             .map(|(camera, bytes)| FrameInput { camera, bytes })
             .collect();

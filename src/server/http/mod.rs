@@ -3,6 +3,7 @@
 pub mod error;
 pub mod handlers;
 pub mod schema;
+pub mod serve;
 
 use std::sync::Arc;
 
