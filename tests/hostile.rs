@@ -315,15 +315,7 @@ async fn slow_and_silent_connections_are_closed_and_capped() {
         "a connection over --max-connections must be closed at once"
     );
     let metrics = srv.service.metrics.render();
-    assert!(
-        metrics.contains(r#"fisheyedet_connections{protocol="http"} 8"#),
-        "{}",
-        metrics
-            .lines()
-            .filter(|l| l.contains("connections"))
-            .collect::<Vec<_>>()
-            .join("\n")
-    );
+    common::assert_metric(&metrics, r#"fisheyedet_connections{protocol="http"} 8"#);
     assert!(!metrics.contains(r#"fisheyedet_connections_refused_total{protocol="http"} 0"#));
     drop(held);
     tokio::time::sleep(Duration::from_millis(200)).await;

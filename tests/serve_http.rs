@@ -687,16 +687,9 @@ async fn unknown_model_names_add_no_metric_series_and_are_echoed_only_in_part() 
         !metrics.contains("xxxxxxxx"),
         "a client's name became a label"
     );
-    assert!(
-        metrics.contains(
-            r#"fisheyedet_requests_total{endpoint="detect",model="_unknown",status="404"} 5"#
-        ),
-        "{}",
-        metrics
-            .lines()
-            .filter(|l| l.contains("requests_total"))
-            .collect::<Vec<_>>()
-            .join("\n")
+    common::assert_metric(
+        &metrics,
+        r#"fisheyedet_requests_total{endpoint="detect",model="_unknown",status="404"} 5"#,
     );
     srv.shutdown().await;
 }

@@ -131,3 +131,18 @@ pub fn detections_of(
         .unwrap();
     res.remove(0).detections
 }
+
+/// Asserts that the Prometheus text `metrics` has the sample `line`; on failure shows the
+/// samples of the same metric.
+pub fn assert_metric(metrics: &str, line: &str) {
+    let name = line.split(['{', ' ']).next().unwrap_or(line);
+    assert!(
+        metrics.contains(line),
+        "no {line:?} in:\n{}",
+        metrics
+            .lines()
+            .filter(|l| l.starts_with(name))
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
+}
