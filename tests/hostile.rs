@@ -331,3 +331,99 @@ async fn slow_and_silent_connections_are_closed_and_capped() {
     assert_eq!(r.status(), 200);
     srv.shutdown().await;
 }
+
+async fn grpc_client(
+    addr: std::net::SocketAddr,
+) -> fisheyedet::server::grpc::pb::detector_client::DetectorClient<tonic::transport::Channel> {
+    let ch = tonic::transport::Channel::from_shared(format!("http://{addr}"))
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    fisheyedet::server::grpc::pb::detector_client::DetectorClient::new(ch)
+}
+
+fn set(seq: u64, images: &[Vec<u8>]) -> fisheyedet::server::grpc::pb::DetectFramesRequest {
+    use fisheyedet::server::grpc::pb;
+    pb::DetectFramesRequest {
+        model: "box".into(),
+        frames: images
+            .iter()
+            .enumerate()
+            .map(|(i, b)| pb::Frame {
+                camera: format!("C{i}"),
+                image: b.clone().into(),
+            })
+            .collect(),
+        options: None,
+        sequence: seq,
+    }
+}
+
+/// Finding 7: a bad inbound message ends the stream with its error (not OK); each set has a
+/// deadline; at shutdown an open stream ends with UNAVAILABLE once its sets are answered.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn streams_end_with_the_error_have_set_deadlines_and_end_at_shutdown() {
+    const STALL_W: u32 = 334;
+    fault::inject(STALL_W, Fault::Stall(Duration::from_millis(1500)));
+    let (srv, _dir) = serve_fixtures(&["box.onnx"], |c| {
+        c.sessions_per_model = 1;
+        c.stream_set_timeout = Duration::from_millis(500);
+        c.shutdown_timeout = Duration::from_secs(20);
+    })
+    .await;
+    let white = read(&fixture("white.png"));
+    let mut c = grpc_client(srv.grpc).await;
+
+    // A good set, a set of nine frames (refused while being read), a good set never read.
+    let nine: Vec<Vec<u8>> = (0..9).map(|_| white.clone()).collect();
+    let sets = vec![
+        set(1, std::slice::from_ref(&white)),
+        set(2, &nine),
+        set(3, std::slice::from_ref(&white)),
+    ];
+    let mut out = c
+        .stream_frames(futures::stream::iter(sets))
+        .await
+        .unwrap()
+        .into_inner();
+    let first = out.message().await.unwrap().unwrap();
+    assert_eq!((first.sequence, first.error.is_none()), (1, true));
+    let e = out.message().await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::InvalidArgument, "{e:?}");
+    assert!(e.message().contains("at most 8 frames"), "{e:?}");
+
+    // A set that takes longer than its deadline is answered deadline_exceeded; the stream goes on.
+    let (tx, rx) = tokio::sync::mpsc::channel(4);
+    let mut out = c
+        .stream_frames(tokio_stream::wrappers::ReceiverStream::new(rx))
+        .await
+        .unwrap()
+        .into_inner();
+    tx.send(set(10, &[png(STALL_W, 40)])).await.unwrap();
+    let r = out.message().await.unwrap().unwrap();
+    assert_eq!(
+        r.error.map(|e| e.code),
+        Some("deadline_exceeded".to_string())
+    );
+    // Wait out the stalled batch, then a normal set.
+    tokio::time::sleep(Duration::from_millis(1200)).await;
+    tx.send(set(11, std::slice::from_ref(&white)))
+        .await
+        .unwrap();
+    let r = out.message().await.unwrap().unwrap();
+    assert_eq!((r.sequence, r.error), (11, None));
+
+    // Shutdown with the stream still open (the client has not closed its side).
+    let t0 = std::time::Instant::now();
+    let stopping = tokio::spawn(srv.shutdown());
+    let e = out.message().await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::Unavailable, "{e:?}");
+    assert!(
+        t0.elapsed() < Duration::from_secs(5),
+        "the stream must end at shutdown, not at its timeout"
+    );
+    drop(tx);
+    stopping.await.unwrap();
+    assert!(t0.elapsed() < Duration::from_secs(10));
+}

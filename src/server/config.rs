@@ -70,6 +70,10 @@ pub struct ServeArgs {
     /// Seconds to let accepted work finish after SIGTERM/SIGINT.
     #[arg(long, env = "FISHEYEDET_SHUTDOWN_TIMEOUT_S", default_value_t = 30.0)]
     pub shutdown_timeout_s: f64,
+    /// Each frame set of a gRPC StreamFrames call must be answered within this time (or the
+    /// call's own deadline, if sooner); past it the set is answered deadline_exceeded.
+    #[arg(long, env = "FISHEYEDET_STREAM_SET_TIMEOUT_S", default_value_t = 30.0)]
+    pub stream_set_timeout_s: f64,
     /// Liveness fails (503) while a worker has been on one batch longer than this many seconds.
     #[arg(long, env = "FISHEYEDET_STUCK_WORKER_S", default_value_t = 120.0)]
     pub stuck_worker_s: f64,
@@ -179,6 +183,7 @@ pub struct ServeConfig {
     pub jpeg_dct_scaling: bool,
     pub shutdown_timeout: Duration,
     pub stuck_worker: Duration,
+    pub stream_set_timeout: Duration,
     pub conn: ConnConfig,
     pub log_format: LogFormat,
 }
@@ -258,6 +263,12 @@ impl ServeArgs {
                 self.shutdown_timeout_s
             ));
         }
+        if !(self.stream_set_timeout_s.is_finite() && self.stream_set_timeout_s > 0.0) {
+            return bad(format!(
+                "--stream-set-timeout-s must be > 0, got {}",
+                self.stream_set_timeout_s
+            ));
+        }
         if !(self.stuck_worker_s.is_finite() && self.stuck_worker_s > 0.0) {
             return bad(format!(
                 "--stuck-worker-s must be > 0, got {}",
@@ -289,6 +300,7 @@ impl ServeArgs {
             jpeg_dct_scaling: self.jpeg_dct_scaling,
             shutdown_timeout: Duration::from_secs_f64(self.shutdown_timeout_s),
             stuck_worker: Duration::from_secs_f64(self.stuck_worker_s),
+            stream_set_timeout: Duration::from_secs_f64(self.stream_set_timeout_s),
             conn: self.conn.validate(self.max_body_bytes)?,
             log_format: self.log_format,
         })

@@ -79,6 +79,8 @@ pub struct Service {
     /// KiB of request bodies being received (`--max-inflight-body-bytes`).
     body_kib: Arc<Semaphore>,
     shutting_down: AtomicBool,
+    /// Turns true once, at shutdown (for streams that must end then).
+    stopping: tokio::sync::watch::Sender<bool>,
 }
 
 impl Service {
@@ -102,6 +104,7 @@ impl Service {
             metrics,
             models,
             shutting_down: AtomicBool::new(false),
+            stopping: tokio::sync::watch::Sender::new(false),
         });
         for entry in service.models.values() {
             let (entry, svc) = (entry.clone(), service.clone());
@@ -204,6 +207,15 @@ impl Service {
 
     pub fn begin_shutdown(&self) {
         self.shutting_down.store(true, Ordering::SeqCst);
+        self.stopping.send_replace(true);
+    }
+
+    /// Resolves once shutdown has begun.
+    pub fn stopped(&self) -> impl std::future::Future<Output = ()> + Send + 'static {
+        let mut rx = self.stopping.subscribe();
+        async move {
+            let _ = rx.wait_for(|s| *s).await;
+        }
     }
 
     pub fn is_shutting_down(&self) -> bool {

@@ -121,21 +121,37 @@ impl Detector for GrpcDetector {
 
     type StreamFramesStream = FrameStream;
 
+    /// Sets are answered in order, each within `--stream-set-timeout-s` (or the call's
+    /// deadline). A message that cannot be read (too large, not protobuf, too many frames)
+    /// ends the stream with its error status after the sets before it are answered; at
+    /// shutdown no more sets are read, the accepted ones are answered, and the stream ends
+    /// with UNAVAILABLE.
     async fn stream_frames(
         &self,
         req: Request<Streaming<pb::DetectFramesRequest>>,
     ) -> Result<Response<Self::StreamFramesStream>, Status> {
         let svc = self.svc.clone();
+        let call_deadline = deadline(&req);
         let inbound = req.into_inner();
+        let per_set = svc.config.stream_set_timeout;
+        let ending = svc.clone();
+        let tail = futures::stream::once(async move {
+            ending
+                .is_shutting_down()
+                .then(|| Err(Status::unavailable("the server is shutting down")))
+        })
+        .filter_map(std::future::ready);
         let out = inbound
-            .take_while(|item| std::future::ready(item.is_ok()))
-            .filter_map(|item| std::future::ready(item.ok()))
-            .map(move |set| {
+            .take_until(svc.stopped())
+            .map(move |item| {
                 let svc = svc.clone();
                 async move {
+                    let set = item?;
                     let t0 = Instant::now();
+                    let set_deadline = tokio::time::Instant::now() + per_set;
+                    let deadline = call_deadline.map_or(set_deadline, |d| d.min(set_deadline));
                     let (model, seq) = (set.model.clone(), set.sequence);
-                    let r = run_frames(&svc, set, None).await;
+                    let r = run_frames(&svc, set, Some(deadline)).await;
                     record(&svc, &model, "grpc_stream_frames", t0, &r);
                     Ok(match r {
                         Ok(r) => frames_response(r, seq),
@@ -151,7 +167,16 @@ impl Detector for GrpcDetector {
                     })
                 }
             })
-            .buffered(STREAM_PIPELINE);
+            .buffered(STREAM_PIPELINE)
+            .chain(tail)
+            // Nothing after an error status: it ends the stream.
+            .scan(false, |ended, item| {
+                let next = (!*ended).then(|| {
+                    *ended = item.is_err();
+                    item
+                });
+                std::future::ready(next)
+            });
         Ok(Response::new(Box::pin(out)))
     }
 }
