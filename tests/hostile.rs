@@ -427,3 +427,87 @@ async fn streams_end_with_the_error_have_set_deadlines_and_end_at_shutdown() {
     stopping.await.unwrap();
     assert!(t0.elapsed() < Duration::from_secs(10));
 }
+
+/// Finding 8: a graph whose tensors at --max-batch would not fit the memory budget fails
+/// alone, before warm-up, with the estimate; the other graph serves.
+/// Finding 9: public failure reasons carry no paths or ONNX Runtime text; request ids are
+/// kept only when short and plain, else replaced, over HTTP and gRPC.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn oversized_graphs_fail_alone_and_public_text_is_clean() {
+    let (srv, dir) = serve_fixtures(
+        &["box.onnx", "bad_huge_input.onnx", "bad_not_onnx.onnx"],
+        |c| {
+            c.model_memory_mb = 256;
+        },
+    )
+    .await;
+    let folder = dir.path().display().to_string();
+    let base = format!("http://{}", srv.http);
+    let c = reqwest::Client::new();
+    let (_, list) = json(c.get(format!("{base}/v1/models")).send().await.unwrap()).await;
+    let text = list.to_string();
+    assert!(!text.contains(&folder), "a path leaked: {text}");
+    let reason = |name: &str| {
+        list["models"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|m| m["name"] == name)
+            .unwrap()["reason"]
+            .as_str()
+            .unwrap_or_default()
+            .to_string()
+    };
+    let huge = reason("bad_huge_input");
+    assert!(huge.contains("4096x2048") && huge.contains("MiB"), "{huge}");
+    assert_eq!(reason("bad_not_onnx"), "ONNX Runtime could not load it");
+    let (status, ready) = json(c.get(format!("{base}/health/ready")).send().await.unwrap()).await;
+    assert_eq!(status, 200, "{ready}");
+    assert!(!ready.to_string().contains(&folder));
+    let r = c
+        .post(format!("{base}/v1/models/box/detect"))
+        .body(read(&fixture("white.png")));
+    assert_eq!(r.send().await.unwrap().status(), 200);
+
+    // Request ids: plain ones echoed, others replaced by a fresh one.
+    for (sent, kept) in [
+        ("car-17.frame_9", true),
+        ("x\" level=ERROR msg=\"forged", false),
+    ] {
+        let r = c
+            .get(format!("{base}/v1/models"))
+            .header("x-request-id", sent)
+            .send()
+            .await
+            .unwrap();
+        let got = r.headers()["x-request-id"].to_str().unwrap().to_string();
+        assert_eq!(got == sent, kept, "{sent:?} → {got:?}");
+        assert!(!got.is_empty());
+    }
+    let mut g = grpc_client(srv.grpc).await;
+    for (sent, kept) in [("car-17", true), ("two words", false)] {
+        let mut req = tonic::Request::new(fisheyedet::server::grpc::pb::ListModelsRequest {});
+        req.metadata_mut()
+            .insert("x-request-id", sent.parse().unwrap());
+        let r = g.list_models(req).await.unwrap();
+        let got = r
+            .metadata()
+            .get("x-request-id")
+            .unwrap()
+            .to_str()
+            .unwrap()
+            .to_string();
+        assert_eq!(got == sent, kept, "{sent:?} → {got:?}");
+        let text = format!("{:?}", r.into_inner());
+        assert!(!text.contains(&folder), "{text}");
+    }
+    let r = g
+        .list_models(fisheyedet::server::grpc::pb::ListModelsRequest {})
+        .await
+        .unwrap();
+    assert!(
+        r.metadata().get("x-request-id").is_some(),
+        "gRPC responses carry a request id"
+    );
+    srv.shutdown().await;
+}

@@ -88,8 +88,32 @@ pub struct ModelSpec {
     pub outputs: Vec<String>,
 }
 
+/// Caps on what a graph's metadata may declare. A graph is operator-supplied, but a wrong or
+/// hostile one must fail alone with a message, not take the process down while it warms up
+/// (an 8192×8192 input at batch 8 is 6.4 GB of input tensor alone). The paper's graphs are
+/// 544×288 with 3 heads of 3 anchors and ≤ 10 classes; these leave ample room.
+pub mod caps {
+    /// Longest input side, and the most input pixels (4096 × 2048).
+    pub const MAX_INPUT_SIDE: u32 = 4096;
+    pub const MAX_INPUT_PIXELS: u64 = 4096 * 2048;
+    pub const MAX_CLASSES: usize = 1000;
+    pub const MAX_NAME_CHARS: usize = 128;
+    pub const MAX_HEADS: usize = 8;
+    pub const MAX_ANCHORS_PER_HEAD: usize = 16;
+    pub const MAX_RAYS: u32 = 720;
+    /// The metadata JSON text itself.
+    pub const MAX_METADATA_BYTES: usize = 1 << 20;
+}
+
 impl ModelSpec {
     pub fn from_json(text: &str) -> Result<Self, ContractViolation> {
+        if text.len() > caps::MAX_METADATA_BYTES {
+            return Err(violation(format!(
+                "metadata property '{METADATA_KEY}' is {} bytes, over the limit of {}",
+                text.len(),
+                caps::MAX_METADATA_BYTES
+            )));
+        }
         let spec: ModelSpec = serde_json::from_str(text).map_err(|e| {
             violation(format!(
                 "metadata property '{METADATA_KEY}' is not valid: {e}"
@@ -126,6 +150,19 @@ impl ModelSpec {
         self.anchors_per_head() * self.channels_per_anchor()
     }
 
+    /// Bytes of the input and output tensors (f32) of one run at batch `n`: what a session
+    /// holds at least, before ONNX Runtime's intermediate activations.
+    pub fn io_bytes(&self, n: usize) -> u64 {
+        let input = 3 * self.input.width as u64 * self.input.height as u64;
+        let heads: u64 = (0..self.strides.len())
+            .map(|i| {
+                let (h, w) = self.head_size(i);
+                (self.head_channels() * h * w) as u64
+            })
+            .sum();
+        4 * n as u64 * (input + heads)
+    }
+
     /// (height, width) of head `i`: ceil(H / s), ceil(W / s), as stride-2 convolutions with
     /// padding produce.
     pub fn head_size(&self, i: usize) -> (usize, usize) {
@@ -154,20 +191,48 @@ impl ModelSpec {
         if self.classes.is_empty() {
             return Err(violation("classes is empty"));
         }
-        for (i, c) in self.classes.iter().enumerate() {
-            if c.is_empty() || self.classes[..i].contains(c) {
-                return Err(violation(format!("class name {c:?} is empty or repeated")));
-            }
+        if self.classes.len() > caps::MAX_CLASSES {
+            return Err(violation(format!(
+                "{} classes, over the limit of {}",
+                self.classes.len(),
+                caps::MAX_CLASSES
+            )));
+        }
+        let long = |s: &str| s.chars().count() > caps::MAX_NAME_CHARS;
+        if long(&self.name) || self.classes.iter().any(|c| long(c)) {
+            return Err(violation(format!(
+                "the graph name and class names are at most {} characters",
+                caps::MAX_NAME_CHARS
+            )));
+        }
+        // Sorted copy: repeats found in n log n, not n² (1000 classes).
+        let mut sorted: Vec<&String> = self.classes.iter().collect();
+        sorted.sort();
+        if let Some(c) = self.classes.iter().find(|c| c.is_empty()) {
+            return Err(violation(format!("class name {c:?} is empty or repeated")));
+        }
+        if let Some(w) = sorted.windows(2).find(|w| w[0] == w[1]) {
+            return Err(violation(format!(
+                "class name {:?} is empty or repeated",
+                w[0]
+            )));
         }
         Ok(())
     }
 
     fn validate_input(&self) -> Result<(), ContractViolation> {
         let inp = &self.input;
-        if inp.width == 0 || inp.height == 0 || inp.width > 8192 || inp.height > 8192 {
+        let side = 1..=caps::MAX_INPUT_SIDE;
+        if !side.contains(&inp.width)
+            || !side.contains(&inp.height)
+            || inp.width as u64 * inp.height as u64 > caps::MAX_INPUT_PIXELS
+        {
             return Err(violation(format!(
-                "input size {}x{} is out of range (1..=8192)",
-                inp.width, inp.height
+                "input size {}x{} is out of range (sides 1..={}, at most {} pixels)",
+                inp.width,
+                inp.height,
+                caps::MAX_INPUT_SIDE,
+                caps::MAX_INPUT_PIXELS
             )));
         }
         if inp.name.is_empty() {
@@ -186,8 +251,12 @@ impl ModelSpec {
     /// Strides, anchor sets and output names: one of each per head.
     fn validate_heads(&self) -> Result<(), ContractViolation> {
         let inp = &self.input;
-        if self.strides.is_empty() {
-            return Err(violation("strides is empty"));
+        if self.strides.is_empty() || self.strides.len() > caps::MAX_HEADS {
+            return Err(violation(format!(
+                "{} strides (heads); a graph has 1 to {}",
+                self.strides.len(),
+                caps::MAX_HEADS
+            )));
         }
         if let Some(s) = self
             .strides
@@ -206,6 +275,12 @@ impl ModelSpec {
         let a = self.anchors_per_head();
         if a == 0 {
             return Err(violation("anchor sets are empty"));
+        }
+        if a > caps::MAX_ANCHORS_PER_HEAD {
+            return Err(violation(format!(
+                "{a} anchors per head, over the limit of {}",
+                caps::MAX_ANCHORS_PER_HEAD
+            )));
         }
         for (i, set) in self.anchors.iter().enumerate() {
             if set.len() != a {
@@ -241,9 +316,10 @@ impl ModelSpec {
                 "a polygon model needs rays >= 3, not {}",
                 self.rays
             ))),
-            Representation::Polygon if self.rays > 720 => Err(violation(format!(
-                "rays {} is over the limit of 720",
-                self.rays
+            Representation::Polygon if self.rays > caps::MAX_RAYS => Err(violation(format!(
+                "rays {} is over the limit of {}",
+                self.rays,
+                caps::MAX_RAYS
             ))),
             Representation::Box | Representation::OrientedBox | Representation::Ellipse
                 if self.rays != 0 =>
@@ -326,6 +402,50 @@ mod tests {
         let mut s = spec();
         s.anchors[1].pop();
         assert!(s.validate().unwrap_err().0.contains("same count"));
+        // The caps: each names what is over.
+        type Break = fn(&mut ModelSpec);
+        let over: [(Break, &str); 7] = [
+            (|s| s.input.width = 8192, "out of range"),
+            (
+                |s| (s.input.width, s.input.height) = (4096, 4096),
+                "at most",
+            ),
+            (
+                |s| s.classes = (0..1001).map(|i| format!("c{i}")).collect(),
+                "1001 classes",
+            ),
+            (|s| s.classes[1] = "x".repeat(129), "at most 128"),
+            (
+                |s| s.anchors = vec![vec![[10.0, 13.0]; 17]; 3],
+                "17 anchors",
+            ),
+            (|s| s.rays = 721, "over the limit of 720"),
+            (
+                |s| {
+                    s.strides = vec![8; 9];
+                    s.anchors = vec![vec![[10.0, 13.0]; 3]; 9];
+                },
+                "9 strides",
+            ),
+        ];
+        for (make, needle) in over {
+            let mut s = spec();
+            make(&mut s);
+            let e = s.validate().unwrap_err().0;
+            assert!(e.contains(needle), "{needle}: {e}");
+        }
+        let huge = format!("{{\"name\": \"{}\"}}", "x".repeat(2 << 20));
+        assert!(
+            ModelSpec::from_json(&huge)
+                .unwrap_err()
+                .0
+                .contains("over the limit")
+        );
+        // Tensor bytes: 3·272·144 input + 93 channels × (18·34 + 9·17 + 5·9) cells, f32.
+        assert_eq!(
+            spec().io_bytes(2),
+            4 * 2 * (3 * 272 * 144 + 93 * (612 + 153 + 45))
+        );
         assert!(
             ModelSpec::from_json("{\"schema_version\":1}")
                 .unwrap_err()

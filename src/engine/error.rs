@@ -12,8 +12,14 @@ pub enum Error {
     #[error("{0}")]
     Runtime(String),
     /// A model file that does not follow the fisheyedet ONNX contract (models/README.md).
-    #[error("model {path}: {reason}")]
-    InvalidModel { path: PathBuf, reason: String },
+    /// `reason` is this crate's own words (no paths); `detail`, where there is one, is ONNX
+    /// Runtime's text, which may name files.
+    #[error("model {path}: {reason}{}", detail.as_ref().map(|d| format!(": {d}")).unwrap_or_default())]
+    InvalidModel {
+        path: PathBuf,
+        reason: String,
+        detail: Option<String>,
+    },
     /// Bytes that are not a JPEG or PNG image, or a truncated/corrupt one.
     #[error("{0}")]
     InvalidImage(String),
@@ -60,6 +66,18 @@ impl Error {
         Error::InvalidModel {
             path: path.into(),
             reason: reason.into(),
+            detail: None,
+        }
+    }
+
+    /// What a client may be shown: the crate's own words, without file paths or ONNX
+    /// Runtime's text (those go to the server log with [`std::fmt::Display`]).
+    pub fn public_reason(&self) -> String {
+        match self {
+            Error::Runtime(_) => "ONNX Runtime is not available on the server".into(),
+            Error::InvalidModel { reason, .. } => reason.clone(),
+            Error::Inference(_) => "a run of the graph failed (see the server log)".into(),
+            other => other.to_string(),
         }
     }
 }

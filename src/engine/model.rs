@@ -88,12 +88,18 @@ impl Model {
         if !path.is_file() {
             return Err(Error::invalid_model(&path, "no such file"));
         }
-        let session = build_session(&path, opts).map_err(|e| {
-            Error::invalid_model(&path, format!("ONNX Runtime could not load it: {e}"))
+        let session = build_session(&path, opts).map_err(|e| Error::InvalidModel {
+            path: path.clone(),
+            reason: "ONNX Runtime could not load it".into(),
+            detail: Some(e.to_string()),
         })?;
         let meta = session
             .metadata()
-            .map_err(|e| Error::invalid_model(&path, format!("could not read metadata: {e}")))?
+            .map_err(|e| Error::InvalidModel {
+                path: path.clone(),
+                reason: "could not read its metadata".into(),
+                detail: Some(e.to_string()),
+            })?
             .custom(METADATA_KEY)
             .ok_or_else(|| {
                 Error::invalid_model(

@@ -70,6 +70,11 @@ pub struct ServeArgs {
     /// Seconds to let accepted work finish after SIGTERM/SIGINT.
     #[arg(long, env = "FISHEYEDET_SHUTDOWN_TIMEOUT_S", default_value_t = 30.0)]
     pub shutdown_timeout_s: f64,
+    /// Memory budget per model for its tensors at --max-batch in all its sessions, in MiB; a
+    /// graph over it fails to load (alone) with the estimate. 0: half the memory free at load
+    /// time (the cgroup limit included).
+    #[arg(long, env = "FISHEYEDET_MODEL_MEMORY_MB", default_value_t = 0)]
+    pub model_memory_mb: u64,
     /// Each frame set of a gRPC StreamFrames call must be answered within this time (or the
     /// call's own deadline, if sooner); past it the set is answered deadline_exceeded.
     #[arg(long, env = "FISHEYEDET_STREAM_SET_TIMEOUT_S", default_value_t = 30.0)]
@@ -183,6 +188,7 @@ pub struct ServeConfig {
     pub jpeg_dct_scaling: bool,
     pub shutdown_timeout: Duration,
     pub stuck_worker: Duration,
+    pub model_memory_mb: u64,
     pub stream_set_timeout: Duration,
     pub conn: ConnConfig,
     pub log_format: LogFormat,
@@ -301,6 +307,7 @@ impl ServeArgs {
             shutdown_timeout: Duration::from_secs_f64(self.shutdown_timeout_s),
             stuck_worker: Duration::from_secs_f64(self.stuck_worker_s),
             stream_set_timeout: Duration::from_secs_f64(self.stream_set_timeout_s),
+            model_memory_mb: self.model_memory_mb,
             conn: self.conn.validate(self.max_body_bytes)?,
             log_format: self.log_format,
         })

@@ -12,6 +12,7 @@ pub mod grpc;
 pub mod http;
 pub mod metrics;
 pub mod registry;
+pub mod request_id;
 pub mod service;
 pub mod worker;
 

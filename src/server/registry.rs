@@ -18,6 +18,9 @@ use crate::server::error::StartError;
 use crate::server::metrics::Metrics;
 use crate::server::worker::{Job, WorkerHealth, Workers};
 
+/// Most characters of a failure reason that clients see.
+const MAX_PUBLIC_REASON: usize = 300;
+
 /// A model's lifecycle.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum ModelState {
@@ -143,9 +146,20 @@ impl ModelEntry {
         write(&self.batches).take();
     }
 
-    fn fail(&self, why: String) {
-        tracing::error!(model = %self.name, error = %why, "model failed to load");
-        *write(&self.state) = ModelState::Failed(why);
+    /// Marks the model failed: `public` is what clients see (no paths, no ONNX Runtime text),
+    /// `full` goes to the log.
+    fn fail(&self, public: String, full: &dyn std::fmt::Display) {
+        tracing::error!(model = %self.name, error = %full, "model failed to load");
+        // Graph-supplied names can be long: clients get the start.
+        let mut public: String = public.chars().take(MAX_PUBLIC_REASON).collect();
+        if public.len() < full.to_string().len() && public.chars().count() == MAX_PUBLIC_REASON {
+            public.push('…');
+        }
+        *write(&self.state) = ModelState::Failed(public);
+    }
+
+    fn fail_with(&self, e: &crate::Error) {
+        self.fail(e.public_reason(), e);
     }
 
     /// Loads and warms `--sessions-per-model` pipelines, starts their workers and the batcher,
@@ -156,12 +170,22 @@ impl ModelEntry {
             intra_threads: cfg.intra_threads,
             intra_op_spinning: false,
         };
-        let pipelines = match (0..cfg.sessions_per_model)
-            .map(|_| Model::load(&self.path, &opts).and_then(|m| warm_up(m, cfg.max_batch)))
+        // The first session tells the contract; its tensors must fit before anything warms.
+        let first = match Model::load(&self.path, &opts) {
+            Ok(m) => m,
+            Err(e) => return self.fail_with(&e),
+        };
+        if let Err(why) = fits_in_memory(&first.spec, cfg) {
+            return self.fail(why.clone(), &why);
+        }
+        let rest = (1..cfg.sessions_per_model).map(|_| Model::load(&self.path, &opts));
+        let pipelines = match std::iter::once(Ok(first))
+            .chain(rest)
+            .map(|m| m.and_then(|m| warm_up(m, cfg.max_batch)))
             .collect::<crate::Result<Vec<_>>>()
         {
             Ok(p) => p,
-            Err(e) => return self.fail(e.to_string()),
+            Err(e) => return self.fail_with(&e),
         };
         let spec = pipelines[0].spec().clone();
         let idle = Arc::new(Semaphore::new(pipelines.len()));
@@ -175,7 +199,12 @@ impl ModelEntry {
         );
         let workers = match started {
             Ok(w) => w,
-            Err(e) => return self.fail(format!("cannot start a worker: {e}")),
+            Err(e) => {
+                return self.fail(
+                    "could not start its inference workers".into(),
+                    &format!("cannot start a worker: {e}"),
+                );
+            }
         };
         // The queue is bounded by admission; the channel only needs room for what is admitted.
         let (batches, rx) = mpsc::channel::<Vec<Job>>(cfg.max_queue.max(1));
@@ -192,6 +221,57 @@ impl ModelEntry {
         *write(&self.state) = ModelState::Ready;
         metrics.model_ready.with_label_values(&[&self.name]).set(1);
         tracing::info!(model = %self.name, seconds = t0.elapsed().as_secs_f64(), "model ready");
+    }
+}
+
+/// Refuses a graph whose tensors at `--max-batch`, in every session, would not fit in the
+/// model memory budget (`--model-memory-mb`, or half the memory free at load time), so that a
+/// graph too large fails alone instead of the process being killed while it warms up. The
+/// estimate is a lower bound: each session's input and output tensors at the largest batch,
+/// twice (the warm-up input and ONNX Runtime's buffers); intermediate activations come on top.
+fn fits_in_memory(spec: &ModelSpec, cfg: &ServeConfig) -> Result<(), String> {
+    let need = 2 * cfg.sessions_per_model as u64 * spec.io_bytes(cfg.max_batch);
+    let budget = match cfg.model_memory_mb {
+        0 => free_memory().map(|b| b / 2),
+        mb => Some(mb << 20),
+    };
+    match budget {
+        Some(budget) if need > budget => Err(format!(
+            "its {}x{} input at --max-batch {} in {} sessions needs at least {} MiB, over the model memory budget of {} MiB (--model-memory-mb)",
+            spec.input.width,
+            spec.input.height,
+            cfg.max_batch,
+            cfg.sessions_per_model,
+            need >> 20,
+            budget >> 20
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// Memory this process may still use: the smaller of the system's available memory and the
+/// room left under its cgroup (v2) limit. `None` where neither can be read.
+fn free_memory() -> Option<u64> {
+    let meminfo = std::fs::read_to_string("/proc/meminfo").ok().and_then(|s| {
+        let line = s.lines().find(|l| l.starts_with("MemAvailable:"))?;
+        line.split_whitespace()
+            .nth(1)?
+            .parse::<u64>()
+            .ok()
+            .map(|kb| kb << 10)
+    });
+    let read = |f: &str| -> Option<u64> {
+        std::fs::read_to_string(format!("/sys/fs/cgroup/{f}"))
+            .ok()?
+            .trim()
+            .parse()
+            .ok()
+    };
+    let cgroup =
+        read("memory.max").map(|max| max.saturating_sub(read("memory.current").unwrap_or(0)));
+    match (meminfo, cgroup) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
     }
 }
 

@@ -17,7 +17,9 @@ use crate::server::error::ApiError;
 use crate::server::grpc::convert::{
     deadline, detection, frames_response, model, options, status, timings,
 };
+use crate::server::request_id::{REQUEST_ID, drop_bad_request_id};
 use crate::server::service::{FrameInput, FrameSetResult, Service};
+use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
 
 /// Frame sets of one stream in flight at once (results still leave in order).
 const STREAM_PIPELINE: usize = 4;
@@ -236,6 +238,19 @@ pub async fn serve(
         .max_decoding_message_size(limit)
         .max_encoding_message_size(256 << 20);
     tonic::transport::Server::builder()
+        // Request ids as over HTTP: a valid client id is kept, else one is made; every
+        // response carries it, and the call's log span names it.
+        .layer(tower::util::MapRequestLayer::new(drop_bad_request_id))
+        .layer(SetRequestIdLayer::new(REQUEST_ID, MakeRequestUuid))
+        .layer(PropagateRequestIdLayer::new(REQUEST_ID))
+        .trace_fn(|req| {
+            let id = req
+                .headers()
+                .get(&REQUEST_ID)
+                .and_then(|v| v.to_str().ok())
+                .unwrap_or("-");
+            tracing::info_span!("grpc", request_id = %id, path = %req.uri().path())
+        })
         .max_concurrent_streams(conn.max_streams)
         .http2_keepalive_interval(Some(conn.keepalive))
         .http2_keepalive_timeout(Some(Duration::from_secs(20)))

@@ -20,7 +20,6 @@ use crate::server::http::error::{ErrorBody, body_error, status_of};
 use crate::server::registry::ModelInfo;
 use crate::server::service::{FrameInput, FrameSetResult, Service};
 
-pub const REQUEST_ID: HeaderName = HeaderName::from_static("x-request-id");
 /// Relative deadline in milliseconds: past it, the request is dropped, not run.
 pub const REQUEST_TIMEOUT: HeaderName = HeaderName::from_static("x-request-timeout-ms");
 

@@ -24,10 +24,10 @@ use crate::geometry::mask::CocoRle;
 use crate::server::error::{ApiError, ErrorKind};
 use crate::server::http::error::{ErrorBody, ErrorDetail};
 use crate::server::http::handlers::{
-    DetectResponse, Health, ModelList, REQUEST_ID, detect, frames, get_model, list_models, live,
-    metrics, ready,
+    DetectResponse, Health, ModelList, detect, frames, get_model, list_models, live, metrics, ready,
 };
 use crate::server::registry::{ModelInfo, ModelStatus};
+use crate::server::request_id::{REQUEST_ID, drop_bad_request_id};
 use crate::server::service::{CameraResult, FrameSetResult, Service};
 
 #[derive(OpenApi)]
@@ -107,6 +107,7 @@ pub fn router(svc: Arc<Service>) -> Router {
             tracing::info_span!("request", request_id = %id, method = %req.method(), path = %req.uri().path())
         }))
         .layer(SetRequestIdLayer::new(REQUEST_ID, MakeRequestUuid))
+        .layer(tower::util::MapRequestLayer::new(drop_bad_request_id))
         // The last line: a handler that panics answers 500 `internal`, not a dropped connection.
         .layer(CatchPanicLayer::custom(|_: Box<dyn std::any::Any + Send>| {
             tracing::error!("an HTTP handler panicked");
