@@ -92,26 +92,38 @@ pub struct ModelSpec {
 /// hostile one must fail alone with a message, not take the process down while it warms up
 /// (an 8192×8192 input at batch 8 is 6.4 GB of input tensor alone). The paper's graphs are
 /// 544×288 with 3 heads of 3 anchors and ≤ 10 classes; these leave ample room.
-pub mod caps {
-    /// Longest input side, and the most input pixels (4096 × 2048).
-    pub const MAX_INPUT_SIDE: u32 = 4096;
-    pub const MAX_INPUT_PIXELS: u64 = 4096 * 2048;
-    pub const MAX_CLASSES: usize = 1000;
-    pub const MAX_NAME_CHARS: usize = 128;
-    pub const MAX_HEADS: usize = 8;
-    pub const MAX_ANCHORS_PER_HEAD: usize = 16;
-    pub const MAX_RAYS: u32 = 720;
+pub struct Caps {
+    /// Longest input side, and the most input pixels.
+    pub input_side: u32,
+    pub input_pixels: u64,
+    pub classes: usize,
+    /// The graph name and each class name, in characters.
+    pub name_chars: usize,
+    pub heads: usize,
+    pub anchors_per_head: usize,
+    pub rays: u32,
     /// The metadata JSON text itself.
-    pub const MAX_METADATA_BYTES: usize = 1 << 20;
+    pub metadata_bytes: usize,
 }
+
+pub const CAPS: Caps = Caps {
+    input_side: 4096,
+    input_pixels: 4096 * 2048,
+    classes: 1000,
+    name_chars: 128,
+    heads: 8,
+    anchors_per_head: 16,
+    rays: 720,
+    metadata_bytes: 1 << 20,
+};
 
 impl ModelSpec {
     pub fn from_json(text: &str) -> Result<Self, ContractViolation> {
-        if text.len() > caps::MAX_METADATA_BYTES {
+        if text.len() > CAPS.metadata_bytes {
             return Err(violation(format!(
                 "metadata property '{METADATA_KEY}' is {} bytes, over the limit of {}",
                 text.len(),
-                caps::MAX_METADATA_BYTES
+                CAPS.metadata_bytes
             )));
         }
         let spec: ModelSpec = serde_json::from_str(text).map_err(|e| {
@@ -191,18 +203,18 @@ impl ModelSpec {
         if self.classes.is_empty() {
             return Err(violation("classes is empty"));
         }
-        if self.classes.len() > caps::MAX_CLASSES {
+        if self.classes.len() > CAPS.classes {
             return Err(violation(format!(
                 "{} classes, over the limit of {}",
                 self.classes.len(),
-                caps::MAX_CLASSES
+                CAPS.classes
             )));
         }
-        let long = |s: &str| s.chars().count() > caps::MAX_NAME_CHARS;
+        let long = |s: &str| s.chars().count() > CAPS.name_chars;
         if long(&self.name) || self.classes.iter().any(|c| long(c)) {
             return Err(violation(format!(
                 "the graph name and class names are at most {} characters",
-                caps::MAX_NAME_CHARS
+                CAPS.name_chars
             )));
         }
         // Sorted copy: repeats found in n log n, not n² (1000 classes).
@@ -222,17 +234,14 @@ impl ModelSpec {
 
     fn validate_input(&self) -> Result<(), ContractViolation> {
         let inp = &self.input;
-        let side = 1..=caps::MAX_INPUT_SIDE;
+        let side = 1..=CAPS.input_side;
         if !side.contains(&inp.width)
             || !side.contains(&inp.height)
-            || inp.width as u64 * inp.height as u64 > caps::MAX_INPUT_PIXELS
+            || inp.width as u64 * inp.height as u64 > CAPS.input_pixels
         {
             return Err(violation(format!(
                 "input size {}x{} is out of range (sides 1..={}, at most {} pixels)",
-                inp.width,
-                inp.height,
-                caps::MAX_INPUT_SIDE,
-                caps::MAX_INPUT_PIXELS
+                inp.width, inp.height, CAPS.input_side, CAPS.input_pixels
             )));
         }
         if inp.name.is_empty() {
@@ -251,11 +260,11 @@ impl ModelSpec {
     /// Strides, anchor sets and output names: one of each per head.
     fn validate_heads(&self) -> Result<(), ContractViolation> {
         let inp = &self.input;
-        if self.strides.is_empty() || self.strides.len() > caps::MAX_HEADS {
+        if self.strides.is_empty() || self.strides.len() > CAPS.heads {
             return Err(violation(format!(
                 "{} strides (heads); a graph has 1 to {}",
                 self.strides.len(),
-                caps::MAX_HEADS
+                CAPS.heads
             )));
         }
         if let Some(s) = self
@@ -276,10 +285,10 @@ impl ModelSpec {
         if a == 0 {
             return Err(violation("anchor sets are empty"));
         }
-        if a > caps::MAX_ANCHORS_PER_HEAD {
+        if a > CAPS.anchors_per_head {
             return Err(violation(format!(
                 "{a} anchors per head, over the limit of {}",
-                caps::MAX_ANCHORS_PER_HEAD
+                CAPS.anchors_per_head
             )));
         }
         for (i, set) in self.anchors.iter().enumerate() {
@@ -316,10 +325,9 @@ impl ModelSpec {
                 "a polygon model needs rays >= 3, not {}",
                 self.rays
             ))),
-            Representation::Polygon if self.rays > caps::MAX_RAYS => Err(violation(format!(
+            Representation::Polygon if self.rays > CAPS.rays => Err(violation(format!(
                 "rays {} is over the limit of {}",
-                self.rays,
-                caps::MAX_RAYS
+                self.rays, CAPS.rays
             ))),
             Representation::Box | Representation::OrientedBox | Representation::Ellipse
                 if self.rays != 0 =>
