@@ -4,7 +4,8 @@
 #   - ONNX Runtime 1.31.1 (scripts/install-ort.sh, pinned wheel + sha256) into .ort/
 #   - the independent Python checkers (scripts/setup-python.sh) into .venv/
 #   - cargo test: unit tests, the fixture graphs through real ONNX Runtime, the CLI, and the
-#     cross-checks against shapely, pycocotools, Python onnxruntime and Pillow.
+#     cross-checks against shapely, pycocotools, Python onnxruntime and Pillow, and
+#     schemathesis against the OpenAPI document.
 # Extra arguments go to `cargo test` (e.g. ./scripts/test.sh --test cli).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"

@@ -17,6 +17,7 @@ use crate::engine::options::DetectOptions;
 use crate::engine::pipeline::Timings;
 use crate::server::error::{ApiError, ErrorKind};
 use crate::server::http::error::{ErrorBody, body_error, status_of};
+use crate::server::http::schema::{FrameSetForm, ImageBody, ImageForm};
 use crate::server::registry::ModelInfo;
 use crate::server::service::{FrameInput, FrameSetResult, Service};
 
@@ -201,9 +202,10 @@ impl Finish<'_> {
 /// Detect objects in one image: the raw body (image/jpeg, image/png) or a multipart part `image`.
 #[utoipa::path(post, tag = "fisheyedet", path = "/v1/models/{name}/detect",
     params(("name" = String, Path), DetectQuery,
-        ("x-request-timeout-ms" = Option<f64>, Header, exclusive_minimum = 0.0, maximum = 3600000.0,
+        ("x-request-timeout-ms" = Option<f64>, Header, nullable = false, exclusive_minimum = 0.0, maximum = 3600000.0,
             description = "Deadline in milliseconds: the work is dropped, not run, once it passes")),
-    request_body(content = Vec<u8>, content_type = "image/jpeg", description = "A JPEG or PNG image (or multipart/form-data with a part named image)"),
+    request_body(description = "A JPEG or PNG image, or multipart/form-data with a part named image",
+        content((ImageBody = "image/jpeg"), (ImageBody = "image/png"), (ImageForm = "multipart/form-data"))),
     responses((status = 200, body = DetectResponse), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody),
         (status = 413, body = ErrorBody), (status = 422, body = ErrorBody), (status = 429, body = ErrorBody),
         (status = 503, body = ErrorBody), (status = 504, body = ErrorBody)))]
@@ -271,9 +273,9 @@ pub async fn detect(
 /// (FV, MVL, MVR, RV; any 1–8 unique names). The set goes through the model as one batch.
 #[utoipa::path(post, tag = "fisheyedet", path = "/v1/models/{name}/frames",
     params(("name" = String, Path), DetectQuery,
-        ("x-request-timeout-ms" = Option<f64>, Header, exclusive_minimum = 0.0, maximum = 3600000.0,
+        ("x-request-timeout-ms" = Option<f64>, Header, nullable = false, exclusive_minimum = 0.0, maximum = 3600000.0,
             description = "Deadline in milliseconds: the work is dropped, not run, once it passes")),
-    request_body(content_type = "multipart/form-data", description = "One part per camera, each a JPEG or PNG"),
+    request_body(content = FrameSetForm, content_type = "multipart/form-data", description = "One part per camera, each a JPEG or PNG"),
     responses((status = 200, body = FrameSetResult), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody),
         (status = 413, body = ErrorBody), (status = 422, body = ErrorBody), (status = 429, body = ErrorBody),
         (status = 503, body = ErrorBody), (status = 504, body = ErrorBody)))]

@@ -134,6 +134,41 @@ fn timings() -> Value {
     })
 }
 
+/// The body of `detect`: the encoded image (only the server can tell whether bytes are an
+/// image, so the schema says bytes, at least one).
+pub struct ImageBody;
+
+fn image_body() -> Value {
+    json!({"type": "string", "format": "binary", "minLength": 1,
+        "description": "A JPEG or PNG image"})
+}
+
+/// The body of `frames`: one part per camera, 1 to 8, named as cameras are.
+pub struct FrameSetForm;
+
+fn frame_set_form() -> Value {
+    json!({
+        "type": "object",
+        "description": "One part per camera (FV, MVL, MVR, RV; 1 to 8 unique names of [A-Za-z0-9_-]), each a JPEG or PNG image",
+        "minProperties": 1,
+        "maxProperties": 8,
+        "propertyNames": {"type": "string", "pattern": "^[A-Za-z0-9_-]{1,64}$"},
+        "additionalProperties": image_body(),
+    })
+}
+
+/// The multipart form of `detect`: a part named `image`.
+pub struct ImageForm;
+
+fn image_form() -> Value {
+    json!({
+        "type": "object",
+        "required": ["image"],
+        "properties": {"image": image_body()},
+        "additionalProperties": false,
+    })
+}
+
 /// A schema written above; they are literals, so a failure is a bug caught by the tests.
 fn schema(v: Value) -> RefOr<Schema> {
     serde_json::from_value(v).unwrap_or_else(|e| unreachable!("a schema literal is invalid: {e}"))
@@ -163,12 +198,30 @@ described! {
     MaskFormat => mask_format,
     Representation => representation,
     Timings => timings,
+    ImageBody => image_body,
+    FrameSetForm => frame_set_form,
+    ImageForm => image_form,
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use std::collections::BTreeSet;
+
+    #[test]
+    fn request_body_schemas_parse() {
+        for (name, v) in [
+            ("image", image_body()),
+            ("frames", frame_set_form()),
+            ("form", image_form()),
+        ] {
+            let parsed: Result<RefOr<Schema>, _> = serde_json::from_value(v.clone());
+            assert!(parsed.is_ok(), "{name}: {:?}", parsed.err());
+            // Nothing is lost on the way through utoipa's types.
+            let back = serde_json::to_value(parsed.unwrap()).unwrap();
+            assert_eq!(keys(&back), keys(&v), "{name}: {back}");
+        }
+    }
 
     fn keys(v: &Value) -> BTreeSet<String> {
         v.as_object()
