@@ -37,6 +37,9 @@ struct Sandwich {
     outer: Vec<Point>,
 }
 
+/// Coordinates are clamped to ±this before clipping (see [`Prepared::new`]).
+const FAR: f64 = 1e15;
+
 /// Vertex counts of the ellipse bounds tried before the full 128-gon.
 const SANDWICH_LEVELS: [usize; 2] = [16, 64];
 
@@ -79,7 +82,14 @@ enum Kind {
 
 impl Prepared {
     pub fn new(shape: &Shape) -> Self {
-        let outline = shape.outline();
+        // i_overlay maps coordinates onto an integer grid and panics when their range does
+        // not fit it (found by fuzzing at 1e300). Nothing real is that far out: pixels beyond
+        // ±1e15 are clamped, which leaves every meaningful shape as it is.
+        let outline: Vec<Point> = shape
+            .outline()
+            .into_iter()
+            .map(|p| p.map(|v| v.clamp(-FAR, FAR)))
+            .collect();
         let kind = match shape {
             Shape::Box { .. } => Kind::Box,
             s if s.is_convex() => Kind::Convex,
@@ -270,6 +280,22 @@ mod tests {
 
     fn bx(x1: f64, y1: f64, x2: f64, y2: f64) -> Shape {
         Shape::Box { x1, y1, x2, y2 }
+    }
+
+    /// Regression (fuzzing, tests/fixtures/fuzz/geometry-far-coordinates.bin): a
+    /// self-intersecting outline reaching 1e300 made i_overlay panic inside NMS.
+    #[test]
+    fn far_coordinates_do_not_panic_the_clipper() {
+        let bow = Shape::Polygon(vec![[0.0, 0.0], [1e300, 1e300], [1e300, 0.0], [0.0, 1e300]]);
+        let other = Shape::Polygon(vec![[-1e300, 0.0], [1.0, 1.0], [1.0, 0.0], [0.0, 1.0]]);
+        for (a, b) in [
+            (&bow, &other),
+            (&bow, &bow),
+            (&other, &bx(0.0, 0.0, 5.0, 5.0)),
+        ] {
+            let v = shape_iou(a, b);
+            assert!((0.0..=1.0).contains(&v), "{v}");
+        }
     }
 
     #[test]

@@ -181,7 +181,10 @@ fn merge_runs(a: &[u32], b: &[u32], mut f: impl FnMut(bool, bool, u32)) {
 /// Rasterises a closed outline into an RLE of a `width`×`height` image.
 pub fn rasterize(outline: &[Point], width: u32, height: u32) -> Rle {
     let (w, h) = (width as i64, height as i64);
-    if outline.len() < 3 || w == 0 || h == 0 {
+    // A non-finite vertex has no pixels (found by fuzzing: a NaN axis gave an RLE covering
+    // twice the image).
+    let finite = outline.iter().flatten().all(|v| v.is_finite());
+    if outline.len() < 3 || w == 0 || h == 0 || !finite {
         return Rle {
             height,
             width,
@@ -191,7 +194,7 @@ pub fn rasterize(outline: &[Point], width: u32, height: u32) -> Rle {
     let env = crate::geometry::shape::envelope_of(outline);
     // Columns whose centre can fall inside: ceil(x1 − 0.5) ..= ceil(x2 − 0.5) − 1.
     let x_first = ((env[0] - 0.5).ceil() as i64).clamp(0, w);
-    let x_end = ((env[2] - 0.5).ceil() as i64).clamp(0, w);
+    let x_end = ((env[2] - 0.5).ceil() as i64).clamp(x_first, w);
     let mut runs = Runs::default();
     runs.push(false, (x_first * h) as u64);
     let mut pending = column_edges(outline, x_first, x_end).into_iter().peekable();
@@ -337,7 +340,9 @@ pub fn decode_counts(s: &str) -> Result<Vec<u32>, String> {
                     *b as char
                 ));
             }
-            if k > 55 {
+            // A u32 count takes at most 7 groups of 5 bits; 12 keeps every shift below 64
+            // (the old bound of 55 groups let a long value overflow the shift: fuzzing).
+            if k >= 12 {
                 return Err("RLE value too long".into());
             }
             let c = (*b - 48) as i64;
@@ -391,6 +396,10 @@ mod tests {
 
     #[test]
     fn counts_round_trip_including_negative_deltas() {
+        // Regression (fuzzing, tests/fixtures/fuzz/rle-long-value.bin): a value of many
+        // continuation groups is an error, not a shift overflow.
+        let long = "o".repeat(40) + "0";
+        assert!(decode_counts(&long).unwrap_err().contains("too long"));
         let counts = vec![0, 1000, 3, 70000, 2, 5, 123456, 1, 0];
         let s = encode_counts(&counts);
         assert_eq!(decode_counts(&s).unwrap(), counts);
@@ -399,6 +408,12 @@ mod tests {
 
     #[test]
     fn clipped_and_empty_shapes() {
+        // Regression (fuzzing, tests/fixtures/fuzz/geometry-nan-axis.bin): non-finite
+        // vertices give an empty mask of the right size.
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let r = rasterize(&[[1.0, 1.0], [bad, 2.0], [3.0, 4.0]], 3, 2);
+            assert_eq!(r.counts, vec![6], "{bad}");
+        }
         // Entirely outside: one run of zeros.
         let r = rasterize(&[[-10.0, -10.0], [-5.0, -10.0], [-5.0, -5.0]], 8, 6);
         assert_eq!(r.counts, vec![48]);

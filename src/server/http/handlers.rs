@@ -145,8 +145,8 @@ async fn receive<T>(
     Ok((body, room))
 }
 
-/// Reads every part of a multipart body as (name, bytes).
-async fn parts(req: Request, limit: usize) -> Result<Vec<(String, Bytes)>, ApiError> {
+/// Reads every part of a multipart body as (name, bytes) (public for the fuzz harness).
+pub async fn parts(req: Request, limit: usize) -> Result<Vec<(String, Bytes)>, ApiError> {
     let mut mp = Multipart::from_request(req, &())
         .await
         .map_err(|e| ApiError::new(ErrorKind::InvalidRequest, e.body_text()))?;

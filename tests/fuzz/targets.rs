@@ -1,0 +1,439 @@
+//! Fuzz targets on stable Rust (issue 12): each takes one input of bytes, runs one parser or
+//! geometry routine of the crate on it and checks what must hold for any input (no panic,
+//! results within their limits, round trips). A small mutator drives them from a seed corpus
+//! (bit flips, interesting bytes, inserted, deleted, repeated and spliced runs) plus purely
+//! random inputs. Shared by `tests/fuzz.rs` (a short run in CI) and `benches/fuzz.rs` (the long
+//! run: `cargo bench --bench fuzz -- --iterations 1000000`).
+//!
+//! Written by hand rather than with cargo-fuzz, which needs a nightly toolchain this project
+//! does not have; the mutations are the classic AFL ones.
+
+#![allow(dead_code, clippy::unwrap_used)]
+
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::path::{Path, PathBuf};
+
+use fisheyedet::engine::contract::{CAPS, InputSpec, ModelSpec, ResizeMode};
+use fisheyedet::engine::preprocess::{ImageLimits, decode_for, decode_image};
+use fisheyedet::geometry::iou::{Prepared, iou};
+use fisheyedet::geometry::mask::{CocoRle, Rle, decode_counts, encode_counts, rasterize};
+use fisheyedet::geometry::shape::Shape;
+use fisheyedet::server::grpc::codec::{WireLimits, check_repeated};
+use fisheyedet::server::grpc::pb;
+use prost::Message;
+
+/// xorshift64*: reproducible without a dependency.
+pub struct Rng(u64);
+
+impl Rng {
+    pub fn new(seed: u64) -> Self {
+        Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1)
+    }
+    pub fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.next() % n.max(1) as u64) as usize
+    }
+}
+
+/// One fuzz target: its name, its seed inputs, and the check of one input (which panics on
+/// a broken property).
+pub struct Target {
+    pub name: &'static str,
+    pub seeds: Vec<Vec<u8>>,
+    pub check: fn(&[u8]),
+}
+
+/// Limits small enough that a mutated header cannot make each input a 20 MP decode.
+const LIMITS: ImageLimits = ImageLimits {
+    max_pixels: 1 << 20,
+    max_side: 4096,
+};
+
+fn fixture(name: &str) -> Vec<u8> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name);
+    std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+fn small_jpeg() -> Vec<u8> {
+    let img = image::RgbImage::from_fn(40, 24, |x, y| image::Rgb([x as u8 * 6, y as u8 * 9, 77]));
+    let mut out = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut out, image::ImageFormat::Jpeg).unwrap();
+    out.into_inner()
+}
+
+fn input_spec() -> InputSpec {
+    InputSpec {
+        name: "images".into(),
+        width: 32,
+        height: 16,
+        resize: ResizeMode::Letterbox,
+        mean: [0.0; 3],
+        std: [1.0; 3],
+        pad_value: 0.5,
+    }
+}
+
+fn check_image(b: &[u8]) {
+    if let Ok(img) = decode_image(b, LIMITS) {
+        assert!(img.width() <= LIMITS.max_side && img.height() <= LIMITS.max_side);
+        assert!(u64::from(img.width()) * u64::from(img.height()) <= LIMITS.max_pixels);
+    }
+    if let Ok(d) = decode_for(b, LIMITS, &input_spec(), true) {
+        assert!(d.image.width() <= d.width && d.image.height() <= d.height);
+        assert!(d.width <= LIMITS.max_side && d.height <= LIMITS.max_side);
+    }
+}
+
+/// The multipart body parser of the HTTP API, on a body with a fixed boundary.
+fn check_multipart(b: &[u8]) {
+    const LIMIT: usize = 1 << 16;
+    let req = axum::http::Request::builder()
+        .method("POST")
+        .header("content-type", "multipart/form-data; boundary=XyZ")
+        .body(axum::body::Body::from(b.to_vec()))
+        .unwrap();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .build()
+        .unwrap();
+    let parsed = rt.block_on(fisheyedet::server::http::handlers::parts(req, LIMIT));
+    if let Ok(parts) = parsed {
+        let total: usize = parts.iter().map(|(_, p)| p.len()).sum();
+        assert!(total <= b.len(), "parts hold more bytes than the body");
+    }
+}
+
+/// The gRPC request path before the handler: the wire count, then prost, then the options.
+fn check_grpc(b: &[u8]) {
+    let limits = <pb::DetectFramesRequest as WireLimits>::REPEATED;
+    let counted = check_repeated(b, limits);
+    if let Ok(m) = pb::DetectFramesRequest::decode(b) {
+        assert_eq!(
+            counted.is_err(),
+            m.frames.len() > 8,
+            "the wire count and prost disagree on {} frames",
+            m.frames.len()
+        );
+        let _ = fisheyedet::server::grpc::convert::options(m.options);
+    }
+    let _ = pb::DetectRequest::decode(b);
+}
+
+fn check_contract(b: &[u8]) {
+    let text = String::from_utf8_lossy(b);
+    if let Ok(spec) = ModelSpec::from_json(&text) {
+        assert!(spec.validate().is_ok());
+        assert!(spec.classes.len() <= CAPS.classes);
+        assert!(spec.input.width <= CAPS.input_side && spec.input.height <= CAPS.input_side);
+        let _ = spec.io_bytes(8);
+    }
+}
+
+/// Floats from bytes: mostly ordinary coordinates, sometimes the values that break geometry.
+fn floats(b: &[u8]) -> Vec<f64> {
+    b.chunks(2)
+        .map(|c| {
+            let v = u16::from_le_bytes([c[0], *c.get(1).unwrap_or(&0)]);
+            match v % 64 {
+                0 => f64::NAN,
+                1 => f64::INFINITY,
+                2 => -1e300,
+                3 => 0.0,
+                4 => 1e-300,
+                _ => (v >> 6) as f64 / 8.0 - 200.0,
+            }
+        })
+        .collect()
+}
+
+fn shape(kind: u8, f: &[f64]) -> Option<Shape> {
+    let g = |i: usize| f.get(i).copied().unwrap_or(1.0);
+    Some(match kind % 4 {
+        0 => Shape::Box {
+            x1: g(0),
+            y1: g(1),
+            x2: g(0) + g(2).abs(),
+            y2: g(1) + g(3).abs(),
+        },
+        1 => Shape::Quad([[g(0), g(1)], [g(2), g(3)], [g(4), g(5)], [g(6), g(7)]]),
+        2 => Shape::Ellipse {
+            cx: g(0),
+            cy: g(1),
+            a: g(2).abs(),
+            b: g(3).abs(),
+            angle: g(4),
+        },
+        _ => {
+            let pts: Vec<[f64; 2]> = f.chunks_exact(2).take(64).map(|p| [p[0], p[1]]).collect();
+            if pts.len() < 3 {
+                return None;
+            }
+            Shape::Polygon(pts)
+        }
+    })
+}
+
+fn check_geometry(b: &[u8]) {
+    if b.len() < 4 {
+        return;
+    }
+    let (k1, k2, split) = (b[0], b[1], 2 + (b[2] as usize % (b.len() - 2)));
+    let (fa, fb) = (floats(&b[3..split.max(3)]), floats(&b[split.max(3)..]));
+    let (Some(sa), Some(sb)) = (shape(k1, &fa), shape(k2, &fb)) else {
+        return;
+    };
+    if sa.is_finite() && sb.is_finite() {
+        let (pa, pb) = (Prepared::new(&sa), Prepared::new(&sb));
+        let v = iou(&pa, &pb);
+        assert!(
+            v.is_nan() || (-1e-9..=1.0 + 1e-9).contains(&v),
+            "IoU {v} of {sa:?} and {sb:?}"
+        );
+    }
+    // The rasteriser on any outline (non-finite ones included): a full, consistent RLE.
+    let (w, h) = (1 + b[0] as u32 % 64, 1 + b[1] as u32 % 48);
+    let rle = rasterize(&sa.outline(), w, h);
+    let total: u64 = rle.counts.iter().map(|&c| u64::from(c)).sum();
+    assert_eq!(
+        total,
+        u64::from(w) * u64::from(h),
+        "RLE of {sa:?} covers {total} pixels"
+    );
+    let coco = rle.to_coco();
+    assert_eq!(
+        decode_counts(&coco.counts).unwrap(),
+        rle.counts,
+        "RLE round trip"
+    );
+    assert_eq!(Rle::from_coco(&coco).unwrap().counts, rle.counts);
+}
+
+fn check_rle(b: &[u8]) {
+    let s = String::from_utf8_lossy(b);
+    if let Ok(counts) = decode_counts(&s) {
+        assert_eq!(decode_counts(&encode_counts(&counts)).unwrap(), counts);
+    }
+    let h = b.first().map_or(1, |v| u32::from(*v));
+    let _ = Rle::from_coco(&CocoRle {
+        size: [h, 7],
+        counts: s.into_owned(),
+    });
+}
+
+pub fn targets() -> Vec<Target> {
+    let frames = pb::DetectFramesRequest {
+        model: "box".into(),
+        frames: vec![
+            pb::Frame {
+                camera: "FV".into(),
+                image: vec![1, 2, 3].into(),
+            },
+            pb::Frame {
+                camera: "RV".into(),
+                image: vec![].into(),
+            },
+        ],
+        options: Some(pb::Options {
+            score_threshold: Some(0.5),
+            masks: 2,
+            ..Default::default()
+        }),
+        sequence: 9,
+    };
+    let png = fixture("white.png");
+    let multipart = |parts: &[(&str, &[u8])]| {
+        let mut b = Vec::new();
+        for (name, data) in parts {
+            b.extend_from_slice(format!("--XyZ\r\nContent-Disposition: form-data; name=\"{name}\"\r\nContent-Type: image/png\r\n\r\n").as_bytes());
+            b.extend_from_slice(data);
+            b.extend_from_slice(b"\r\n");
+        }
+        b.extend_from_slice(b"--XyZ--\r\n");
+        b
+    };
+    let spec = include_str!("../fixtures/expected/box.json");
+    let meta = serde_json::json!({
+        "schema_version": 1, "name": "m", "representation": "polygon", "classes": ["a", "b"],
+        "input": {"name": "images", "width": 96, "height": 64, "resize": "stretch",
+            "mean": [0, 0, 0], "std": [1, 1, 1]},
+        "strides": [8, 16, 32], "anchors": [[[1, 2]], [[3, 4]], [[5, 6]]], "rays": 12,
+        "outputs": ["a", "b", "c"]
+    });
+    vec![
+        Target {
+            name: "image",
+            seeds: vec![
+                png.clone(),
+                fixture("white.jpg"),
+                small_jpeg(),
+                fixture("corrupt.png"),
+                fixture("black.png"),
+            ],
+            check: check_image,
+        },
+        Target {
+            name: "multipart",
+            seeds: vec![
+                multipart(&[("FV", b"abc"), ("RV", &[0, 1, 2])]),
+                multipart(&[("image", &png[..64])]),
+                multipart(&[]),
+            ],
+            check: check_multipart,
+        },
+        Target {
+            name: "grpc",
+            seeds: vec![
+                frames.encode_to_vec(),
+                pb::DetectRequest {
+                    model: "p".into(),
+                    image: vec![9; 8].into(),
+                    options: None,
+                }
+                .encode_to_vec(),
+            ],
+            check: check_grpc,
+        },
+        Target {
+            name: "contract",
+            seeds: vec![
+                meta.to_string().into_bytes(),
+                spec.as_bytes()[..spec.len().min(2000)].to_vec(),
+            ],
+            check: check_contract,
+        },
+        Target {
+            name: "geometry",
+            seeds: vec![
+                vec![
+                    3, 3, 20, 10, 40, 90, 40, 10, 200, 90, 200, 200, 160, 44, 9, 100, 100, 30, 30,
+                    5, 5,
+                ],
+                vec![
+                    2, 1, 7, 100, 100, 80, 40, 3, 3, 1, 2, 150, 150, 90, 90, 60, 60,
+                ],
+                (0..64).collect(),
+            ],
+            check: check_geometry,
+        },
+        Target {
+            name: "rle",
+            seeds: vec![
+                b"Pjac05Rm0T1_Oa0J5K6J5K".to_vec(),
+                encode_counts(&[5, 3, 0, 9, 100000]).into_bytes(),
+            ],
+            check: check_rle,
+        },
+    ]
+}
+
+/// One mutation of a seed (or a random input, one time in ten).
+pub fn mutate(rng: &mut Rng, seeds: &[Vec<u8>]) -> Vec<u8> {
+    if rng.below(10) == 0 {
+        let n = rng.below(300);
+        return (0..n).map(|_| rng.next() as u8).collect();
+    }
+    let mut b = seeds[rng.below(seeds.len())].clone();
+    for _ in 0..1 + rng.below(8) {
+        let len = b.len();
+        match rng.below(8) {
+            0 if len > 0 => {
+                let i = rng.below(len);
+                b[i] ^= 1 << rng.below(8);
+            }
+            1 if len > 0 => {
+                let i = rng.below(len);
+                b[i] = [0u8, 0xff, 0x7f, 0x80, 0x01, 0x12, b'"', b'9'][rng.below(8)];
+            }
+            2 => {
+                let i = rng.below(len + 1);
+                let n = 1 + rng.below(16);
+                let ins: Vec<u8> = (0..n).map(|_| rng.next() as u8).collect();
+                b.splice(i..i, ins);
+            }
+            3 if len > 1 => {
+                let i = rng.below(len);
+                let n = 1 + rng.below((len - i).min(64));
+                b.drain(i..i + n);
+            }
+            4 if len > 1 => {
+                // Repeat a run: the shape of many amplification bugs.
+                let i = rng.below(len);
+                let n = 1 + rng.below((len - i).min(16));
+                let run = b[i..i + n].to_vec();
+                for _ in 0..1 + rng.below(32) {
+                    b.splice(i..i, run.iter().copied());
+                }
+            }
+            5 if len > 0 => b.truncate(rng.below(len)),
+            6 => {
+                let other = &seeds[rng.below(seeds.len())];
+                if !other.is_empty() {
+                    let i = rng.below(other.len());
+                    let at = rng.below(len + 1);
+                    b.splice(at..at, other[i..].iter().copied().take(64));
+                }
+            }
+            _ if len >= 4 => {
+                // An interesting 32-bit value (sizes and lengths live in such fields).
+                let i = rng.below(len - 3);
+                let v: u32 =
+                    [0, 1, 0x7fff_ffff, 0xffff_ffff, 0x8000_0000, 65535, 4097][rng.below(7)];
+                b[i..i + 4].copy_from_slice(&v.to_be_bytes());
+            }
+            _ => {}
+        }
+    }
+    b
+}
+
+/// What a run found.
+pub struct Report {
+    pub inputs: u64,
+    pub crashes: Vec<(PathBuf, String)>,
+    pub seconds: f64,
+}
+
+/// Runs `target` on its seeds, then on `iterations` mutated inputs. A crashing input is
+/// written to `out/` (for a regression test) and reported; the run goes on.
+pub fn run(target: &Target, iterations: u64, seed: u64, out: &Path) -> Report {
+    let mut rng = Rng::new(seed);
+    let t0 = std::time::Instant::now();
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    let mut crashes = Vec::new();
+    let inputs = target
+        .seeds
+        .iter()
+        .cloned()
+        .chain((0..iterations).map(|_| mutate(&mut rng, &target.seeds)));
+    let mut n = 0;
+    for input in inputs {
+        n += 1;
+        if let Err(p) = catch_unwind(AssertUnwindSafe(|| (target.check)(&input))) {
+            let msg = p
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_default();
+            let _ = std::fs::create_dir_all(out);
+            let path = out.join(format!("{}-{}.bin", target.name, crashes.len()));
+            let _ = std::fs::write(&path, &input);
+            crashes.push((path, msg));
+            if crashes.len() >= 20 {
+                break;
+            }
+        }
+    }
+    std::panic::set_hook(hook);
+    Report {
+        inputs: n,
+        crashes,
+        seconds: t0.elapsed().as_secs_f64(),
+    }
+}
