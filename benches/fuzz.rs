@@ -5,6 +5,11 @@
 //!     cargo bench --bench fuzz                                  # all targets, 10^6 each
 //!     cargo bench --bench fuzz -- image --iterations 200000 --seed 7
 
+#![allow(clippy::unwrap_used)] // test helpers: a panic is a failed run
+
+#[path = "../tests/common/mod.rs"]
+mod common;
+
 #[path = "../tests/fuzz/targets.rs"]
 mod targets;
 

@@ -3,6 +3,8 @@
 
 #![allow(clippy::unwrap_used)] // test code: a panic is a failed test
 
+mod common;
+
 #[path = "fuzz/targets.rs"]
 mod targets;
 

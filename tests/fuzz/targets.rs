@@ -13,7 +13,7 @@
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 
-use fisheyedet::engine::contract::{CAPS, InputSpec, ModelSpec, ResizeMode};
+use fisheyedet::engine::contract::{CAPS, InputSpec, ModelSpec};
 use fisheyedet::engine::preprocess::{ImageLimits, decode_for, decode_image};
 use fisheyedet::geometry::iou::{Prepared, iou};
 use fisheyedet::geometry::mask::{CocoRle, Rle, decode_counts, encode_counts, rasterize};
@@ -22,23 +22,7 @@ use fisheyedet::server::grpc::codec::{WireLimits, check_repeated};
 use fisheyedet::server::grpc::pb;
 use prost::Message;
 
-/// xorshift64*: reproducible without a dependency.
-pub struct Rng(u64);
-
-impl Rng {
-    pub fn new(seed: u64) -> Self {
-        Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1)
-    }
-    pub fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
-    }
-    pub fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
+use crate::common::Rng;
 
 /// One fuzz target: its name, its seed inputs, and the check of one input (which panics on
 /// a broken property).
@@ -69,15 +53,11 @@ fn small_jpeg() -> Vec<u8> {
 }
 
 fn input_spec() -> InputSpec {
-    InputSpec {
-        name: "images".into(),
-        width: 32,
-        height: 16,
-        resize: ResizeMode::Letterbox,
-        mean: [0.0; 3],
-        std: [1.0; 3],
-        pad_value: 0.5,
-    }
+    serde_json::from_value(
+        serde_json::json!({"name": "images", "width": 32, "height": 16,
+        "resize": "letterbox", "mean": [0, 0, 0], "std": [1, 1, 1], "pad_value": 0.5}),
+    )
+    .unwrap()
 }
 
 fn check_image(b: &[u8]) {
@@ -336,7 +316,7 @@ pub fn targets() -> Vec<Target> {
 pub fn mutate(rng: &mut Rng, seeds: &[Vec<u8>]) -> Vec<u8> {
     if rng.below(10) == 0 {
         let n = rng.below(300);
-        return (0..n).map(|_| rng.next() as u8).collect();
+        return (0..n).map(|_| rng.next_u64() as u8).collect();
     }
     let mut b = seeds[rng.below(seeds.len())].clone();
     for _ in 0..1 + rng.below(8) {
@@ -353,7 +333,7 @@ pub fn mutate(rng: &mut Rng, seeds: &[Vec<u8>]) -> Vec<u8> {
             2 => {
                 let i = rng.below(len + 1);
                 let n = 1 + rng.below(16);
-                let ins: Vec<u8> = (0..n).map(|_| rng.next() as u8).collect();
+                let ins: Vec<u8> = (0..n).map(|_| rng.next_u64() as u8).collect();
                 b.splice(i..i, ins);
             }
             3 if len > 1 => {
