@@ -440,12 +440,7 @@ async fn many_clients_at_once_get_their_own_results_in_shared_batches() {
             );
         }
     }
-    let text = reqwest::get(format!("{base}/metrics"))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let text = common::get_text(format!("{base}/metrics")).await;
     let value = |name: &str| -> f64 {
         text.lines()
             .find(|l| l.starts_with(name))
@@ -511,12 +506,7 @@ async fn a_full_queue_answers_429_at_once_and_deadlines_drop_work() {
         assert_eq!(body["error"]["code"], "queue_full");
     }
     // A deadline that passes before inference: dropped with 504, not run.
-    let before = reqwest::get(format!("{base}/metrics"))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let before = common::get_text(format!("{base}/metrics")).await;
     let r = c
         .post(format!("{base}/v1/models/polygon/detect"))
         .header("x-request-timeout-ms", "0.001")
@@ -526,12 +516,7 @@ async fn a_full_queue_answers_429_at_once_and_deadlines_drop_work() {
         .unwrap();
     let (status, code, _) = error_code(r).await;
     assert_eq!((status, code.as_str()), (504, "deadline_exceeded"));
-    let after = reqwest::get(format!("{base}/metrics"))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let after = common::get_text(format!("{base}/metrics")).await;
     let count = |t: &str| {
         t.lines()
             .find(|l| l.starts_with("fisheyedet_batch_size_count"))
@@ -623,12 +608,7 @@ async fn a_request_whose_client_went_away_is_dropped_before_inference() {
     // Wait until its frame sits in the batch queue.
     let t0 = std::time::Instant::now();
     loop {
-        let text = reqwest::get(format!("{base}/metrics"))
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap();
+        let text = common::get_text(format!("{base}/metrics")).await;
         if text.contains("fisheyedet_queue_depth{model=\"polygon\"} 1") {
             break;
         }
@@ -641,12 +621,7 @@ async fn a_request_whose_client_went_away_is_dropped_before_inference() {
     gone.abort(); // the client hangs up while its frame is queued
     let _ = gone.await;
     tokio::time::sleep(std::time::Duration::from_millis(600)).await;
-    let text = reqwest::get(format!("{base}/metrics"))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let text = common::get_text(format!("{base}/metrics")).await;
     assert!(
         text.contains("fisheyedet_rejected_total{model=\"polygon\",reason=\"client_gone\"} 1"),
         "{text}"

@@ -150,3 +150,8 @@ pub fn assert_metric(metrics: &str, line: &str) {
             .join("\n")
     );
 }
+
+/// The body of `GET url` as text.
+pub async fn get_text(url: String) -> String {
+    reqwest::get(url).await.unwrap().text().await.unwrap()
+}
