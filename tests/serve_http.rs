@@ -311,7 +311,7 @@ async fn bad_input_gets_a_stable_code_and_the_server_keeps_serving() {
             c.post(&frames).multipart(nine),
             400,
             "invalid_request",
-            "this one has 9",
+            "the body has more parts",
         ),
         (
             c.post(&frames).multipart(

@@ -240,6 +240,14 @@ pub async fn serve(
     tonic::transport::Server::builder()
         // Request ids as over HTTP: a valid client id is kept, else one is made; every
         // response carries it, and the call's log span names it.
+        // The last line, as on HTTP: a handler that panics answers INTERNAL.
+        .layer(tower_http::catch_panic::CatchPanicLayer::custom(
+            |_: Box<dyn std::any::Any + Send>| {
+                tracing::error!("a gRPC handler panicked");
+                Status::internal("the call failed (logged on the server)")
+                    .into_http::<axum::body::Body>()
+            },
+        ))
         .layer(tower::util::MapRequestLayer::new(drop_bad_request_id))
         .layer(SetRequestIdLayer::new(REQUEST_ID, MakeRequestUuid))
         .layer(PropagateRequestIdLayer::new(REQUEST_ID))

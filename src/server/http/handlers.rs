@@ -167,6 +167,16 @@ pub async fn parts(req: Request, limit: usize) -> Result<Vec<(String, Bytes)>, A
             }
             Err(e) => return Err(body_error(e.status(), e.body_text(), limit)),
         };
+        if out.len() == crate::server::service::MAX_CAMERAS {
+            // Counted as they arrive: a body of 100 000 tiny parts is refused at the ninth.
+            return Err(ApiError::new(
+                ErrorKind::InvalidRequest,
+                format!(
+                    "a frame set has 1 to {} cameras; the body has more parts",
+                    crate::server::service::MAX_CAMERAS
+                ),
+            ));
+        }
         let name = field.name().unwrap_or_default().to_string();
         let bytes = field
             .bytes()
