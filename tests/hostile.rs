@@ -511,3 +511,35 @@ async fn oversized_graphs_fail_alone_and_public_text_is_clean() {
     );
     srv.shutdown().await;
 }
+
+/// Finding 1 over gRPC: a long made-up model name adds no metric series and is echoed only in
+/// part in grpc-message.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn grpc_model_names_add_no_metric_series_and_are_echoed_only_in_part() {
+    let (srv, _dir) = serve_fixtures(&["box.onnx"], |_| {}).await;
+    let mut g = grpc_client(srv.grpc).await;
+    for i in 0..5 {
+        let req = fisheyedet::server::grpc::pb::DetectRequest {
+            model: format!("m{i}{}", "y".repeat(2000)),
+            image: read(&fixture("white.png")).into(),
+            options: None,
+        };
+        let e = g.detect(req).await.unwrap_err();
+        assert_eq!(e.code(), tonic::Code::NotFound);
+        assert!(
+            e.message().len() < 200,
+            "{} bytes echoed",
+            e.message().len()
+        );
+    }
+    let metrics = srv.service.metrics.render();
+    assert!(
+        !metrics.contains("yyyyyyyy"),
+        "a client's name became a label"
+    );
+    common::assert_metric(
+        &metrics,
+        r#"fisheyedet_requests_total{endpoint="grpc_detect",model="_unknown",status="NotFound"} 5"#,
+    );
+    srv.shutdown().await;
+}
