@@ -80,7 +80,15 @@ async fn a_worker_panic_is_contained_and_repeated_panics_fail_the_model() {
         let r = c.post(&url).body(png(PANIC_W, 40)).send().await.unwrap();
         assert_eq!(r.status(), 500);
     }
-    let (_, info) = json(c.get(format!("{base}/v1/models/box")).send().await.unwrap()).await;
+    // The worker counts a panic right after the batch's answers have gone out.
+    let t0 = std::time::Instant::now();
+    let info = loop {
+        let (_, info) = json(c.get(format!("{base}/v1/models/box")).send().await.unwrap()).await;
+        if info["state"] == "failed" || t0.elapsed() > Duration::from_secs(5) {
+            break info;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
     assert_eq!(info["state"], "failed", "{info}");
     assert!(
         info["reason"].as_str().unwrap().contains("panicked"),
@@ -532,13 +540,9 @@ async fn grpc_model_names_add_no_metric_series_and_are_echoed_only_in_part() {
             e.message().len()
         );
     }
-    let metrics = srv.service.metrics.render();
-    assert!(
-        !metrics.contains("yyyyyyyy"),
-        "a client's name became a label"
-    );
-    common::assert_metric(
-        &metrics,
+    common::assert_unknown_names_counted(
+        &srv,
+        "yyyyyyyy",
         r#"fisheyedet_requests_total{endpoint="grpc_detect",model="_unknown",status="NotFound"} 5"#,
     );
     srv.shutdown().await;

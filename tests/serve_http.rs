@@ -657,13 +657,9 @@ async fn unknown_model_names_add_no_metric_series_and_are_echoed_only_in_part() 
         );
     }
     // What GET /metrics serves.
-    let metrics = srv.service.metrics.render();
-    assert!(
-        !metrics.contains("xxxxxxxx"),
-        "a client's name became a label"
-    );
-    common::assert_metric(
-        &metrics,
+    common::assert_unknown_names_counted(
+        &srv,
+        "xxxxxxxx",
         r#"fisheyedet_requests_total{endpoint="detect",model="_unknown",status="404"} 5"#,
     );
     srv.shutdown().await;

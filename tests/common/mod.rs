@@ -155,3 +155,15 @@ pub fn assert_metric(metrics: &str, line: &str) {
 pub async fn get_text(url: String) -> String {
     reqwest::get(url).await.unwrap().text().await.unwrap()
 }
+
+/// Asserts that a client's made-up model names (containing `filler`) became no metric label
+/// and that the requests were counted under `_unknown` as `counted`.
+pub fn assert_unknown_names_counted(
+    running: &fisheyedet::server::Running,
+    filler: &str,
+    counted: &str,
+) {
+    let metrics = running.service.metrics.render();
+    assert!(!metrics.contains(filler), "a client's name became a label");
+    assert_metric(&metrics, counted);
+}
