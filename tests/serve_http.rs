@@ -179,15 +179,11 @@ async fn detect_and_frames_return_what_the_library_finds() {
         );
         // Multipart part `image`.
         let form = Form::new().part("image", part("black.png"));
-        let body: Value = c
-            .post(format!("{base}/v1/models/{graph}/detect"))
-            .multipart(form)
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let body: Value = common::send_json(
+            c.post(format!("{base}/v1/models/{graph}/detect"))
+                .multipart(form),
+        )
+        .await;
         assert_eq!(body["detections"], want_black, "{graph}: multipart");
         // A four-camera frame set: each camera gets its own image's detections, in one batch.
         let form = Form::new()
@@ -218,17 +214,13 @@ async fn detect_and_frames_return_what_the_library_finds() {
             if graph == "box" { "box" } else { "polygon" }
         );
         // Query options reach the decoder.
-        let body: Value = c
-            .post(format!(
+        let body: Value = common::send_json(
+            c.post(format!(
                 "{base}/v1/models/{graph}/detect?max_detections=1&masks=rle&score_threshold=0.3"
             ))
-            .body(read(&fixture("white.png")))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+            .body(read(&fixture("white.png"))),
+        )
+        .await;
         let dets = body["detections"].as_array().unwrap();
         assert_eq!(dets.len(), 1);
         assert_eq!(
@@ -418,15 +410,7 @@ async fn many_clients_at_once_get_their_own_results_in_shared_batches() {
                     part(if *w { "white.png" } else { "black.png" }),
                 );
             }
-            let body: Value = c
-                .post(url)
-                .multipart(form)
-                .send()
-                .await
-                .unwrap()
-                .json()
-                .await
-                .unwrap();
+            let body: Value = common::send_json(c.post(url).multipart(form)).await;
             (pattern, body)
         }
     });

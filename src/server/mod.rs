@@ -11,6 +11,7 @@ pub mod error;
 pub mod grpc;
 pub mod http;
 pub mod metrics;
+pub mod oip;
 pub mod registry;
 pub mod request_id;
 pub mod service;

@@ -258,7 +258,9 @@ impl Service {
                 "the request's deadline passed during preprocessing",
             ));
         }
-        let answers = self.submit(&admitted, prepared, opts, deadline).await?;
+        let answers = self
+            .submit(&admitted, prepared, opts, deadline, false)
+            .await?;
         let outcomes = self.gather(entry, answers, deadline).await?;
         let mut timings = Timings {
             preprocess_ms: ms(preprocess),
@@ -283,6 +285,72 @@ impl Service {
             cameras,
             timings,
         })
+    }
+
+    /// Already preprocessed input tensors (`n` frames of the model's [3, H, W] input, one
+    /// flat batch) through the same admission, batcher and workers as frame sets; answers
+    /// each head's output for the batch, [n, C, h, w], in the contract's head order.
+    pub async fn infer_tensors(
+        &self,
+        model: &str,
+        input: &[f32],
+        n: usize,
+        deadline: Option<tokio::time::Instant>,
+    ) -> Result<(ModelSpec, Vec<Vec<f32>>), ApiError> {
+        let entry = self.model(model)?;
+        if n == 0 || n > self.config.max_batch {
+            return Err(ApiError::new(
+                ErrorKind::InvalidRequest,
+                format!(
+                    "a tensor batch has 1 to {} frames (--max-batch), this one has {n}",
+                    self.config.max_batch
+                ),
+            ));
+        }
+        // One placeholder frame per batch element: admission counts frames.
+        let placeholders: Vec<FrameInput> = (0..n)
+            .map(|i| FrameInput {
+                camera: format!("t{i}"),
+                bytes: Bytes::new(),
+            })
+            .collect();
+        let admitted = self.admit(entry, &placeholders, &DetectOptions::default())?;
+        let spec = admitted.spec.clone();
+        let slot = 3 * spec.input.width as usize * spec.input.height as usize;
+        if input.len() != n * slot {
+            return Err(ApiError::new(
+                ErrorKind::InvalidRequest,
+                format!(
+                    "the tensor has {} values; [{n}, 3, {}, {}] needs {}",
+                    input.len(),
+                    spec.input.height,
+                    spec.input.width,
+                    n * slot
+                ),
+            ));
+        }
+        let placement =
+            crate::engine::preprocess::placement(&spec.input, spec.input.width, spec.input.height);
+        let frames = input
+            .chunks_exact(slot)
+            .map(|t| PreparedFrame {
+                tensor: t.to_vec(),
+                placement,
+                width: spec.input.width,
+                height: spec.input.height,
+            })
+            .collect();
+        let answers = self
+            .submit(&admitted, frames, DetectOptions::default(), deadline, true)
+            .await?;
+        let outcomes = self.gather(entry, answers, deadline).await?;
+        let mut heads: Vec<Vec<f32>> = vec![Vec::new(); spec.outputs.len()];
+        for (_, _, o) in outcomes {
+            for (all, mine) in heads.iter_mut().zip(o.heads) {
+                all.extend_from_slice(&mine);
+            }
+        }
+        Ok((spec, heads))
     }
 
     /// Step 1: refuses the set unless the server is up, the options and cameras are valid,
@@ -382,6 +450,7 @@ impl Service {
         frames: Vec<PreparedFrame>,
         opts: DetectOptions,
         deadline: Option<tokio::time::Instant>,
+        raw: bool,
     ) -> Result<Vec<Answer>, ApiError> {
         let enqueued = tokio::time::Instant::now();
         let mut answers = Vec::with_capacity(frames.len());
@@ -400,6 +469,7 @@ impl Service {
                 deadline,
                 reply,
                 span: tracing::Span::current(),
+                raw,
                 _admitted: admitted.permit.clone(),
             });
         }

@@ -30,6 +30,9 @@ pub struct Job {
     pub deadline: Option<tokio::time::Instant>,
     pub reply: oneshot::Sender<Result<FrameOutcome, ApiError>>,
     pub span: tracing::Span,
+    /// Answer the raw head tensors of this frame instead of detections (the Open Inference
+    /// Protocol's plain-tensor path).
+    pub raw: bool,
     /// The frame set's admission permit: it comes back when the last of its jobs is done.
     pub _admitted: Arc<OwnedSemaphorePermit>,
 }
@@ -47,6 +50,8 @@ impl Pending for Job {
 #[derive(Debug, Clone)]
 pub struct FrameOutcome {
     pub detections: Vec<Detection>,
+    /// For raw jobs: each head's slab of this frame, [channels, h, w] row-major.
+    pub heads: Vec<Vec<f32>>,
     pub timings: Timings,
 }
 
@@ -291,11 +296,18 @@ impl Worker {
         for (i, j) in jobs.into_iter().enumerate() {
             let _enter = j.span.enter();
             let t1 = Instant::now();
-            let out = match self.pipeline.postprocess(&heads, i, &j.frame, &j.opts) {
-                Ok(out) => out,
-                Err(e) => {
-                    let _ = j.reply.send(Err(e.into()));
-                    continue;
+            let (detections, raw) = if j.raw {
+                (
+                    Vec::new(),
+                    heads.iter().map(|h| h.view(i).data.to_vec()).collect(),
+                )
+            } else {
+                match self.pipeline.postprocess(&heads, i, &j.frame, &j.opts) {
+                    Ok(out) => (out.detections, Vec::new()),
+                    Err(e) => {
+                        let _ = j.reply.send(Err(e.into()));
+                        continue;
+                    }
                 }
             };
             let post = t1.elapsed();
@@ -308,10 +320,11 @@ impl Worker {
                 .queue_duration
                 .with_label_values(&label)
                 .observe(queued.as_secs_f64());
-            tracing::debug!(batch = n, detections = out.detections.len(), "frame done");
+            tracing::debug!(batch = n, detections = detections.len(), "frame done");
             // The client may have gone meanwhile; nothing to do then.
             let _ = j.reply.send(Ok(FrameOutcome {
-                detections: out.detections,
+                detections,
+                heads: raw,
                 timings: Timings {
                     queue_ms: ms(queued),
                     preprocess_ms: 0.0,

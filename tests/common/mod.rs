@@ -167,3 +167,8 @@ pub fn assert_unknown_names_counted(
     assert!(!metrics.contains(filler), "a client's name became a label");
     assert_metric(&metrics, counted);
 }
+
+/// Sends a request and reads its JSON body.
+pub async fn send_json(rb: reqwest::RequestBuilder) -> serde_json::Value {
+    rb.send().await.unwrap().json().await.unwrap()
+}

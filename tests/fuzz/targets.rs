@@ -18,7 +18,7 @@ use fisheyedet::engine::preprocess::{ImageLimits, decode_for, decode_image};
 use fisheyedet::geometry::iou::{Prepared, iou};
 use fisheyedet::geometry::mask::{CocoRle, Rle, decode_counts, encode_counts, rasterize};
 use fisheyedet::geometry::shape::Shape;
-use fisheyedet::server::grpc::codec::{WireLimits, check_repeated};
+use fisheyedet::server::grpc::codec::{WireLimits, check_rules};
 use fisheyedet::server::grpc::pb;
 use prost::Message;
 
@@ -91,8 +91,8 @@ fn check_multipart(b: &[u8]) {
 
 /// The gRPC request path before the handler: the wire count, then prost, then the options.
 fn check_grpc(b: &[u8]) {
-    let limits = <pb::DetectFramesRequest as WireLimits>::REPEATED;
-    let counted = check_repeated(b, limits);
+    let limits = <pb::DetectFramesRequest as WireLimits>::RULES;
+    let counted = check_rules(b, limits);
     if let Ok(m) = pb::DetectFramesRequest::decode(b) {
         assert_eq!(
             counted.is_err(),

@@ -23,10 +23,40 @@ use crate::server::grpc::convert::status;
 use crate::server::grpc::pb;
 use crate::server::service::MAX_CAMERAS;
 
-/// What a message type bounds before it is decoded: (field number, most occurrences, what it
-/// is called in the error) for each repeated field a client could inflate.
+/// A bound on one field of an encoded message: at most `most` occurrences (a repeated
+/// field), at most `max_bytes` in each (a packed list, a string), and rules for the fields of
+/// the message it holds (`inner`).
+pub struct Rule {
+    pub field: u32,
+    pub most: usize,
+    pub max_bytes: usize,
+    pub what: &'static str,
+    pub inner: &'static [Rule],
+}
+
+impl Rule {
+    pub const fn repeated(field: u32, most: usize, what: &'static str) -> Rule {
+        Rule {
+            field,
+            most,
+            max_bytes: usize::MAX,
+            what,
+            inner: &[],
+        }
+    }
+    pub const fn with(self, inner: &'static [Rule]) -> Rule {
+        Rule { inner, ..self }
+    }
+    pub const fn bytes(self, max_bytes: usize) -> Rule {
+        Rule { max_bytes, ..self }
+    }
+}
+
+/// What a message type bounds before it is decoded: each field a client could inflate (a
+/// repeated message of 2 bytes on the wire is a 50-byte struct once decoded; a packed list of
+/// 1-byte varints is 8 bytes each as i64).
 pub trait WireLimits {
-    const REPEATED: &'static [(u32, usize, &'static str)] = &[];
+    const RULES: &'static [Rule] = &[];
 }
 
 impl WireLimits for pb::ListModelsRequest {}
@@ -39,8 +69,46 @@ const _: () = assert!(MAX_CAMERAS == 8);
 
 impl WireLimits for pb::DetectFramesRequest {
     /// `repeated Frame frames = 2`: counted before decoding.
-    const REPEATED: &'static [(u32, usize, &'static str)] =
-        &[(2, MAX_CAMERAS, "frames (a frame set has 1 to 8 cameras)")];
+    const RULES: &'static [Rule] = &[Rule::repeated(
+        2,
+        MAX_CAMERAS,
+        "frames (a frame set has 1 to 8 cameras)",
+    )];
+}
+
+mod v2 {
+    use super::{Rule, WireLimits};
+    use crate::server::grpc::pb::inference as v2;
+
+    impl WireLimits for v2::ServerLiveRequest {}
+    impl WireLimits for v2::ServerLiveResponse {}
+    impl WireLimits for v2::ServerReadyRequest {}
+    impl WireLimits for v2::ServerReadyResponse {}
+    impl WireLimits for v2::ModelReadyRequest {}
+    impl WireLimits for v2::ModelReadyResponse {}
+    impl WireLimits for v2::ServerMetadataRequest {}
+    impl WireLimits for v2::ServerMetadataResponse {}
+    impl WireLimits for v2::ModelMetadataRequest {}
+    impl WireLimits for v2::ModelMetadataResponse {}
+    impl WireLimits for v2::ModelInferResponse {}
+
+    /// Parameter maps, tensor lists, shapes and BYTES contents: every field whose decoded
+    /// form is much larger than its encoding.
+    const PARAMETERS: Rule = Rule::repeated(4, 64, "parameters");
+    const INPUT: &[Rule] = &[
+        Rule::repeated(3, 4, "shape dimensions").bytes(40),
+        PARAMETERS,
+        Rule::repeated(5, 1, "contents").with(&[Rule::repeated(8, 8, "BYTES contents")]),
+    ];
+
+    impl WireLimits for v2::ModelInferRequest {
+        const RULES: &'static [Rule] = &[
+            PARAMETERS,
+            Rule::repeated(5, 3, "inputs").with(INPUT),
+            Rule::repeated(6, 16, "outputs").with(&[Rule::repeated(2, 64, "output parameters")]),
+            Rule::repeated(7, 3, "raw input contents"),
+        ];
+    }
 }
 
 /// `tonic_prost::ProstCodec` plus [`WireLimits`] (named in build.rs as the codec of every
@@ -101,7 +169,7 @@ impl<U: Message + Default + WireLimits> Decoder for BoundedDecoder<U> {
     fn decode(&mut self, buf: &mut DecodeBuf<'_>) -> Result<Option<U>, Status> {
         // The whole message is in memory already; taking it as `Bytes` does not copy it.
         let raw = buf.copy_to_bytes(buf.remaining());
-        check_repeated(&raw, U::REPEATED).map_err(status)?;
+        check_rules(&raw, U::RULES).map_err(status)?;
         U::decode(raw).map(Some).map_err(|e| {
             status(ApiError::new(
                 ErrorKind::InvalidRequest,
@@ -115,32 +183,17 @@ impl<U: Message + Default + WireLimits> Decoder for BoundedDecoder<U> {
     }
 }
 
-/// Walks the top-level fields of an encoded message and refuses it once a bounded repeated
-/// field occurs more often than allowed. Malformed bytes are left for prost to report.
-pub fn check_repeated(
-    mut raw: &[u8],
-    limits: &[(u32, usize, &'static str)],
-) -> Result<(), ApiError> {
-    if limits.is_empty() {
+/// Walks the fields of an encoded message (and, where a rule says, of the messages in it)
+/// and refuses it once a field breaks its rule. Malformed bytes are left for prost to report.
+pub fn check_rules(mut raw: &[u8], rules: &[Rule]) -> Result<(), ApiError> {
+    if rules.is_empty() {
         return Ok(());
     }
-    let mut counts = vec![0usize; limits.len()];
+    let mut counts = vec![0usize; rules.len()];
     while raw.has_remaining() {
         let Ok((field, wire)) = decode_key(&mut raw) else {
             return Ok(());
         };
-        if let Some(i) = limits.iter().position(|l| l.0 == field) {
-            counts[i] += 1;
-            let (_, most, what) = limits[i];
-            if counts[i] > most {
-                return Err(ApiError::new(
-                    ErrorKind::InvalidRequest,
-                    format!(
-                        "a message holds at most {most} {what}; this one has more (refused before decoding)"
-                    ),
-                ));
-            }
-        }
         let skip = match wire {
             WireType::Varint => match decode_varint(&mut raw) {
                 Ok(_) => 0,
@@ -158,6 +211,31 @@ pub fn check_repeated(
         if skip > raw.remaining() {
             return Ok(());
         }
+        if let Some(i) = rules.iter().position(|r| r.field == field) {
+            let rule = &rules[i];
+            counts[i] += 1;
+            if counts[i] > rule.most {
+                return Err(ApiError::new(
+                    ErrorKind::InvalidRequest,
+                    format!(
+                        "a message holds at most {} {}; this one has more (refused before decoding)",
+                        rule.most, rule.what
+                    ),
+                ));
+            }
+            if wire == WireType::LengthDelimited {
+                if skip > rule.max_bytes {
+                    return Err(ApiError::new(
+                        ErrorKind::InvalidRequest,
+                        format!(
+                            "{} is over {} bytes (refused before decoding)",
+                            rule.what, rule.max_bytes
+                        ),
+                    ));
+                }
+                check_rules(&raw[..skip], rule.inner)?;
+            }
+        }
         raw.advance(skip);
     }
     Ok(())
@@ -167,7 +245,7 @@ pub fn check_repeated(
 mod tests {
     use super::*;
 
-    const LIMITS: &[(u32, usize, &str)] = &[(2, 8, "frames")];
+    const LIMITS: &[Rule] = &[Rule::repeated(2, 8, "frames")];
 
     fn frames(n: usize) -> Vec<u8> {
         let mut m = vec![0x0a, 0x03, b'b', b'o', b'x']; // model = "box"
@@ -180,13 +258,26 @@ mod tests {
 
     #[test]
     fn counts_top_level_repeats_without_decoding() {
-        assert!(check_repeated(&frames(8), LIMITS).is_ok());
-        let e = check_repeated(&frames(9), LIMITS).unwrap_err();
+        assert!(check_rules(&frames(8), LIMITS).is_ok());
+        let e = check_rules(&frames(9), LIMITS).unwrap_err();
         assert_eq!(e.kind, ErrorKind::InvalidRequest);
         assert!(e.message.contains("at most 8 frames"), "{}", e.message);
         // A field with another number does not count; truncated input is left to prost.
-        assert!(check_repeated(&[0x1a, 0x00, 0x1a, 0x00], &[(2, 1, "frames")]).is_ok());
-        assert!(check_repeated(&[0x12, 0x7f], LIMITS).is_ok());
-        assert!(check_repeated(&[0xff], LIMITS).is_ok());
+        assert!(check_rules(&[0x1a, 0x00, 0x1a, 0x00], &[Rule::repeated(2, 1, "frames")]).is_ok());
+        // Nested: field 1 holds messages whose field 3 is a packed list of at most 4 bytes.
+        const NESTED: &[Rule] =
+            &[Rule::repeated(1, 2, "inputs").with(&[Rule::repeated(3, 1, "shapes").bytes(4)])];
+        assert!(check_rules(&[0x0a, 0x04, 0x1a, 0x02, 0x01, 0x02], NESTED).is_ok());
+        let e = check_rules(&[0x0a, 0x07, 0x1a, 0x05, 1, 2, 3, 4, 5], NESTED).unwrap_err();
+        assert!(e.message.contains("over 4 bytes"), "{}", e.message);
+        let three = [0x0a, 0x00, 0x0a, 0x00, 0x0a, 0x00];
+        assert!(
+            check_rules(&three, NESTED)
+                .unwrap_err()
+                .message
+                .contains("at most 2 inputs")
+        );
+        assert!(check_rules(&[0x12, 0x7f], LIMITS).is_ok());
+        assert!(check_rules(&[0xff], LIMITS).is_ok());
     }
 }

@@ -5,6 +5,7 @@
 pub mod codec;
 pub mod convert;
 pub mod pb;
+pub mod v2;
 
 use std::pin::Pin;
 use std::sync::Arc;
@@ -31,7 +32,7 @@ pub struct GrpcDetector {
 }
 
 /// Counts a finished call by its gRPC code and records its duration.
-fn record(
+pub(crate) fn record(
     svc: &Service,
     model: &str,
     endpoint: &str,
@@ -234,6 +235,12 @@ pub async fn serve(
         .map_err(|e| format!("gRPC reflection: {e}"))?;
     let limit = svc.config.max_body_bytes;
     let conn = svc.config.conn;
+    let v2 =
+        pb::inference::grpc_inference_service_server::GrpcInferenceServiceServer::new(v2::V2 {
+            svc: svc.clone(),
+        })
+        .max_decoding_message_size(limit)
+        .max_encoding_message_size(256 << 20);
     let detector = DetectorServer::new(GrpcDetector { svc })
         .max_decoding_message_size(limit)
         .max_encoding_message_size(256 << 20);
@@ -268,6 +275,7 @@ pub async fn serve(
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
         .add_service(detector)
+        .add_service(v2)
         .serve_with_incoming_shutdown(acceptor.into_stream(), shutdown)
         .await
         .map_err(|e| format!("gRPC server: {e}"))

@@ -58,7 +58,7 @@ fn query(q: Result<Query<DetectQuery>, QueryRejection>) -> Result<DetectOptions,
     Ok(q.options())
 }
 
-fn deadline(headers: &HeaderMap) -> Result<Option<tokio::time::Instant>, ApiError> {
+pub(crate) fn deadline(headers: &HeaderMap) -> Result<Option<tokio::time::Instant>, ApiError> {
     let Some(v) = headers.get(&REQUEST_TIMEOUT) else {
         return Ok(None);
     };
@@ -122,7 +122,7 @@ fn is_multipart(headers: &HeaderMap) -> bool {
 /// Reads a request body with `read` under the server's body limits: room for it is reserved
 /// first (`--max-inflight-body-bytes`, by its Content-Length), and it must arrive within
 /// `--body-timeout-s`. The reservation lasts as long as the returned guard.
-async fn receive<T>(
+pub(crate) async fn receive<T>(
     svc: &Service,
     headers: &HeaderMap,
     read: impl std::future::Future<Output = Result<T, ApiError>>,

@@ -4,6 +4,7 @@ pub mod error;
 pub mod handlers;
 pub mod schema;
 pub mod serve;
+pub mod v2;
 
 use std::sync::Arc;
 
@@ -95,6 +96,7 @@ pub fn router(svc: Arc<Service>) -> Router {
         .route("/health/ready", get(ready))
         .route("/metrics", get(metrics))
         .route("/openapi.json", get(openapi))
+        .merge(v2::routes())
         .fallback(not_found)
         .layer(DefaultBodyLimit::max(limit))
         .layer(PropagateRequestIdLayer::new(REQUEST_ID))

@@ -1,0 +1,480 @@
+//! The Open Inference Protocol (KServe v2, what Triton, KServe and MLServer speak), the part
+//! both transports share: the tensors each model offers, a request's tensors → the service,
+//! and the answer's tensors. `http/v2.rs` and `grpc/v2.rs` only move these in and out of JSON
+//! (with the binary tensor extension) and protobuf.
+//!
+//! Each model offers:
+//! - input `IMAGE` BYTES [N] (encoded JPEG/PNG; N ≤ 8 frames form one frame set, one batch),
+//!   optional input `CAMERA` BYTES [N] (names); outputs `DETECTIONS` BYTES [N] (each the JSON
+//!   of that camera's result, as `/v1` answers it) and `MASKS` BYTES [N] (each the JSON list
+//!   of its detections' COCO RLEs; asking for it turns `masks` to `rle`);
+//! - input `images` FP32 [N, 3, H, W] (already preprocessed), outputs the raw heads by their
+//!   graph names, FP32 [N, C, h, w]: the plain-tensor path perf_analyzer drives.
+//!
+//! Request parameters `score_threshold`, `iou_threshold`, `max_detections`, `masks` are the
+//! detect options. Both paths go through the same admission, batcher and metrics as `/v1`.
+
+use bytes::Bytes;
+
+use crate::engine::contract::ModelSpec;
+use crate::engine::detection::MaskFormat;
+use crate::engine::options::DetectOptions;
+use crate::server::error::{ApiError, ErrorKind};
+use crate::server::registry::ModelEntry;
+use crate::server::service::{FrameInput, MAX_CAMERAS, Service};
+
+pub const IMAGE: &str = "IMAGE";
+pub const CAMERA: &str = "CAMERA";
+pub const DETECTIONS: &str = "DETECTIONS";
+pub const MASKS: &str = "MASKS";
+pub const IMAGES: &str = "images";
+/// The one version each model has until versions come with hot reload.
+pub const VERSION: &str = "1";
+
+/// A tensor's elements.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Data {
+    Bytes(Vec<Bytes>),
+    Fp32(Vec<f32>),
+}
+
+impl Data {
+    pub fn datatype(&self) -> &'static str {
+        match self {
+            Data::Bytes(_) => "BYTES",
+            Data::Fp32(_) => "FP32",
+        }
+    }
+    pub fn len(&self) -> usize {
+        match self {
+            Data::Bytes(v) => v.len(),
+            Data::Fp32(v) => v.len(),
+        }
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct Tensor {
+    pub name: String,
+    pub shape: Vec<i64>,
+    pub data: Data,
+}
+
+/// A parameter value of the protocol (bool, int64 or string; JSON numbers may be floats).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Param {
+    Bool(bool),
+    Int(i64),
+    Float(f64),
+    Str(String),
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct InferRequest {
+    pub id: String,
+    pub parameters: Vec<(String, Param)>,
+    pub inputs: Vec<Tensor>,
+    /// The outputs asked for; empty = all that the inputs produce.
+    pub outputs: Vec<String>,
+}
+
+#[derive(Debug, Clone)]
+pub struct InferResponse {
+    pub model_name: String,
+    pub model_version: String,
+    pub id: String,
+    pub outputs: Vec<Tensor>,
+}
+
+/// A tensor's description in model metadata (−1: any size).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct TensorMeta {
+    pub name: String,
+    pub datatype: &'static str,
+    pub shape: Vec<i64>,
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ModelMetadata {
+    pub name: String,
+    pub versions: Vec<String>,
+    pub platform: &'static str,
+    pub inputs: Vec<TensorMeta>,
+    pub outputs: Vec<TensorMeta>,
+}
+
+fn bad(message: impl Into<String>) -> ApiError {
+    ApiError::new(ErrorKind::InvalidRequest, message)
+}
+
+/// The entry of `name` at `version` (empty: the loaded one).
+pub fn model<'a>(svc: &'a Service, name: &str, version: &str) -> Result<&'a ModelEntry, ApiError> {
+    let entry = svc.model(name)?;
+    if !version.is_empty() && version != VERSION {
+        return Err(ApiError::new(
+            ErrorKind::ModelNotFound,
+            format!(
+                "model {:?} has no version {:?} (it serves version {VERSION})",
+                entry.name,
+                version.chars().take(32).collect::<String>()
+            ),
+        ));
+    }
+    Ok(entry)
+}
+
+/// What a loaded model offers (its contract tells the input size and the heads).
+pub fn metadata(entry: &ModelEntry, spec: &ModelSpec) -> ModelMetadata {
+    let any = || vec![-1];
+    let bytes = |name: &str| TensorMeta {
+        name: name.into(),
+        datatype: "BYTES",
+        shape: any(),
+    };
+    let mut outputs = vec![bytes(DETECTIONS), bytes(MASKS)];
+    for (i, name) in spec.outputs.iter().enumerate() {
+        let (h, w) = spec.head_size(i);
+        outputs.push(TensorMeta {
+            name: name.clone(),
+            datatype: "FP32",
+            shape: vec![-1, spec.head_channels() as i64, h as i64, w as i64],
+        });
+    }
+    ModelMetadata {
+        name: entry.name.clone(),
+        versions: vec![VERSION.into()],
+        platform: "onnxruntime_onnx",
+        inputs: vec![
+            bytes(IMAGE),
+            bytes(CAMERA),
+            TensorMeta {
+                name: IMAGES.into(),
+                datatype: "FP32",
+                shape: vec![-1, 3, spec.input.height as i64, spec.input.width as i64],
+            },
+        ],
+        outputs,
+    }
+}
+
+/// The element count a shape declares, checked (no negative or overflowing dimensions).
+pub fn elements(shape: &[i64]) -> Result<usize, ApiError> {
+    if shape.is_empty() || shape.len() > 4 {
+        return Err(bad(format!(
+            "a tensor shape has 1 to 4 dimensions, not {}",
+            shape.len()
+        )));
+    }
+    shape.iter().try_fold(1usize, |acc, &d| {
+        usize::try_from(d)
+            .ok()
+            .and_then(|d| acc.checked_mul(d))
+            .ok_or_else(|| bad(format!("shape {shape:?} is not a valid size")))
+    })
+}
+
+fn options(params: &[(String, Param)], masks_asked: bool) -> Result<DetectOptions, ApiError> {
+    let mut o = DetectOptions::default();
+    let num = |k: &str, p: &Param| match p {
+        Param::Float(v) => Ok(*v),
+        Param::Int(v) => Ok(*v as f64),
+        _ => Err(ApiError::new(
+            ErrorKind::InvalidParameter,
+            format!("parameter {k} must be a number"),
+        )),
+    };
+    for (k, p) in params {
+        match k.as_str() {
+            "score_threshold" => o.score_threshold = num(k, p)? as f32,
+            "iou_threshold" => o.nms.iou_threshold = num(k, p)?,
+            "max_detections" => match p {
+                Param::Int(v) if *v > 0 => {
+                    o.nms.max_detections = (*v).min(i64::from(u32::MAX)) as usize
+                }
+                _ => {
+                    return Err(ApiError::new(
+                        ErrorKind::InvalidParameter,
+                        "parameter max_detections must be a positive integer",
+                    ));
+                }
+            },
+            "masks" => {
+                o.masks = match p {
+                    Param::Str(s) if s == "none" => MaskFormat::None,
+                    Param::Str(s) if s == "rle" => MaskFormat::Rle,
+                    Param::Str(s) if s == "polygon" => MaskFormat::Polygon,
+                    _ => {
+                        return Err(ApiError::new(
+                            ErrorKind::InvalidParameter,
+                            "parameter masks must be none, rle or polygon",
+                        ));
+                    }
+                }
+            }
+            // Clients' own bookkeeping (tritonclient sends these) is not ours to refuse.
+            "binary_data_output" | "priority" | "timeout" | "sequence_id" | "sequence_start"
+            | "sequence_end" => {}
+            other => {
+                return Err(ApiError::new(
+                    ErrorKind::InvalidParameter,
+                    format!(
+                        "unknown parameter {:?} (score_threshold, iou_threshold, max_detections, masks)",
+                        other.chars().take(64).collect::<String>()
+                    ),
+                ));
+            }
+        }
+    }
+    if masks_asked && o.masks == MaskFormat::None {
+        o.masks = MaskFormat::Rle;
+    }
+    o.validate()?;
+    Ok(o)
+}
+
+fn find<'a>(req: &'a InferRequest, name: &str) -> Option<&'a Tensor> {
+    req.inputs.iter().find(|t| t.name == name)
+}
+
+/// Runs a request: the frame-set path for `IMAGE`, the plain-tensor path for `images`.
+pub async fn infer(
+    svc: &Service,
+    entry: &ModelEntry,
+    req: InferRequest,
+    deadline: Option<tokio::time::Instant>,
+) -> Result<InferResponse, ApiError> {
+    for t in &req.inputs {
+        if ![IMAGE, CAMERA, IMAGES].contains(&t.name.as_str()) {
+            return Err(bad(format!(
+                "unknown input {:?} (IMAGE, CAMERA or images)",
+                t.name.chars().take(64).collect::<String>()
+            )));
+        }
+        if elements(&t.shape)? != t.data.len() {
+            return Err(bad(format!(
+                "input {}: shape {:?} but {} elements",
+                t.name,
+                t.shape,
+                t.data.len()
+            )));
+        }
+    }
+    let call = Call {
+        svc,
+        entry,
+        req: &req,
+        deadline,
+    };
+    let outputs = if let Some(images) = find(&req, IMAGE) {
+        call.frames(images).await?
+    } else if let Some(tensor) = find(&req, IMAGES) {
+        call.tensors(tensor).await?
+    } else {
+        return Err(bad("the request has neither an IMAGE nor an images input"));
+    };
+    Ok(InferResponse {
+        model_name: entry.name.clone(),
+        model_version: VERSION.into(),
+        id: req.id,
+        outputs,
+    })
+}
+
+fn wanted(req: &InferRequest, name: &str) -> bool {
+    req.outputs.is_empty() || req.outputs.iter().any(|o| o == name)
+}
+
+/// One request on its way through the service.
+struct Call<'a> {
+    svc: &'a Service,
+    entry: &'a ModelEntry,
+    req: &'a InferRequest,
+    deadline: Option<tokio::time::Instant>,
+}
+
+impl Call<'_> {
+    async fn frames(&self, images: &Tensor) -> Result<Vec<Tensor>, ApiError> {
+        let (svc, entry, req, deadline) = (self.svc, self.entry, self.req, self.deadline);
+        let Data::Bytes(images_data) = &images.data else {
+            return Err(bad("input IMAGE is BYTES (encoded JPEG or PNG images)"));
+        };
+        let n = images_data.len();
+        if n == 0 || n > MAX_CAMERAS || images.shape.len() != 1 {
+            return Err(bad(format!(
+                "input IMAGE has shape [N], N of 1 to {MAX_CAMERAS} frames"
+            )));
+        }
+        for o in &req.outputs {
+            if o != DETECTIONS && o != MASKS {
+                return Err(bad(format!(
+                    "with IMAGE the outputs are DETECTIONS and MASKS, not {:?}",
+                    o.chars().take(64).collect::<String>()
+                )));
+            }
+        }
+        let masks_asked = req.outputs.iter().any(|o| o == MASKS);
+        let opts = options(&req.parameters, masks_asked)?;
+        let cameras: Vec<String> = match find(req, CAMERA) {
+            None if n == 4 => ["FV", "MVL", "MVR", "RV"].map(String::from).to_vec(),
+            None => (0..n).map(|i| format!("camera{i}")).collect(),
+            Some(Tensor {
+                data: Data::Bytes(names),
+                ..
+            }) if names.len() == n => names
+                .iter()
+                .map(|b| String::from_utf8(b.to_vec()).map_err(|_| bad("CAMERA names are UTF-8")))
+                .collect::<Result<_, _>>()?,
+            Some(_) => return Err(bad("input CAMERA is BYTES with one name per IMAGE")),
+        };
+        let frames = cameras
+            .into_iter()
+            .zip(images_data.iter().cloned())
+            .map(|(camera, bytes)| FrameInput { camera, bytes })
+            .collect();
+        let result = svc
+            .detect_frames(&entry.name, frames, opts, deadline)
+            .await?;
+        let mut outputs = Vec::new();
+        let shape = vec![n as i64];
+        if wanted(req, DETECTIONS) {
+            let json = result
+                .cameras
+                .iter()
+                .map(|c| {
+                    serde_json::to_vec(c)
+                        .map(Bytes::from)
+                        .map_err(ApiError::internal)
+                })
+                .collect::<Result<_, _>>()?;
+            outputs.push(Tensor {
+                name: DETECTIONS.into(),
+                shape: shape.clone(),
+                data: Data::Bytes(json),
+            });
+        }
+        if masks_asked || (req.outputs.is_empty() && opts.masks == MaskFormat::Rle) {
+            let json = result
+                .cameras
+                .iter()
+                .map(|c| {
+                    let rles: Vec<_> = c.detections.iter().map(|d| &d.segmentation).collect();
+                    serde_json::to_vec(&rles)
+                        .map(Bytes::from)
+                        .map_err(ApiError::internal)
+                })
+                .collect::<Result<_, _>>()?;
+            outputs.push(Tensor {
+                name: MASKS.into(),
+                shape,
+                data: Data::Bytes(json),
+            });
+        }
+        Ok(outputs)
+    }
+
+    async fn tensors(&self, input: &Tensor) -> Result<Vec<Tensor>, ApiError> {
+        let (svc, entry, req, deadline) = (self.svc, self.entry, self.req, self.deadline);
+        let Data::Fp32(values) = &input.data else {
+            return Err(bad("input images is FP32 [N, 3, H, W]"));
+        };
+        if input.shape.len() != 4 {
+            return Err(bad(format!(
+                "input images has shape [N, 3, H, W], not {:?}",
+                input.shape
+            )));
+        }
+        if !req
+            .parameters
+            .iter()
+            .all(|(k, _)| ["binary_data_output", "priority", "timeout"].contains(&k.as_str()))
+        {
+            return Err(ApiError::new(
+                ErrorKind::InvalidParameter,
+                "the images path takes no detect parameters",
+            ));
+        }
+        let n = input.shape[0] as usize;
+        let (spec, heads) = svc.infer_tensors(&entry.name, values, n, deadline).await?;
+        let want_h = [3, i64::from(spec.input.height), i64::from(spec.input.width)];
+        if input.shape[1..] != want_h {
+            return Err(bad(format!(
+                "input images has shape {:?}, the model takes [N, 3, {}, {}]",
+                input.shape, spec.input.height, spec.input.width
+            )));
+        }
+        Ok(spec
+            .outputs
+            .iter()
+            .enumerate()
+            .zip(heads)
+            .filter(|((_, name), _)| wanted(req, name))
+            .map(|((i, name), data)| {
+                let (h, w) = spec.head_size(i);
+                Tensor {
+                    name: name.clone(),
+                    shape: vec![n as i64, spec.head_channels() as i64, h as i64, w as i64],
+                    data: Data::Fp32(data),
+                }
+            })
+            .collect())
+    }
+}
+
+/// A tensor's elements from the protocol's raw form (the binary extension over REST,
+/// `raw_input_contents` over gRPC): FP32 little-endian; BYTES each a u32 LE length, then the
+/// bytes (slices of `raw`, not copies). `n` is the element count the shape declares.
+pub fn raw_data(datatype: &str, raw: &Bytes, n: usize) -> Result<Data, ApiError> {
+    match datatype {
+        "FP32" => {
+            if raw.len() != n.saturating_mul(4) {
+                return Err(bad(format!("{} bytes for {n} FP32 values", raw.len())));
+            }
+            Ok(Data::Fp32(
+                raw.chunks_exact(4)
+                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect(),
+            ))
+        }
+        "BYTES" => {
+            let mut out = Vec::with_capacity(n.min(raw.len() / 4));
+            let mut at = 0;
+            while at < raw.len() {
+                let len = raw
+                    .get(at..at + 4)
+                    .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
+                    .ok_or_else(|| bad("a BYTES element's length is cut off"))?;
+                let end = at + 4 + len;
+                if end > raw.len() || out.len() == n {
+                    return Err(bad(
+                        "the BYTES elements do not fit the tensor's data or shape",
+                    ));
+                }
+                out.push(raw.slice(at + 4..end));
+                at = end;
+            }
+            Ok(Data::Bytes(out))
+        }
+        other => Err(bad(format!(
+            "datatype {:?} is not offered (BYTES, FP32)",
+            other.chars().take(16).collect::<String>()
+        ))),
+    }
+}
+
+/// Appends a tensor's elements in the raw form (see [`raw_data`]).
+pub fn write_raw(data: &Data, out: &mut Vec<u8>) {
+    match data {
+        Data::Bytes(v) => {
+            for b in v {
+                out.extend_from_slice(&(b.len() as u32).to_le_bytes());
+                out.extend_from_slice(b);
+            }
+        }
+        Data::Fp32(v) => v
+            .iter()
+            .for_each(|f| out.extend_from_slice(&f.to_le_bytes())),
+    }
+}
