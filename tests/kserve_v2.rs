@@ -96,3 +96,156 @@ async fn tritonclient_http_and_grpc_get_v1s_detections_and_onnxruntimes_heads() 
     );
     srv.shutdown().await;
 }
+
+/// Hostile v2 requests: every size in them is checked before it is used, and each gets the
+/// protocol's error body with `/v1`'s status code; the server then answers a good request.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_v2_requests_get_the_protocols_error_and_nothing_is_allocated_for_them() {
+    let (srv, _dir) = serve_fixtures(&["polygon.onnx"], |_| {}).await;
+    let url = format!("http://{}/v2/models/polygon/infer", srv.http);
+    let c = reqwest::Client::new();
+    let png = read(&fixture("white.png"));
+    let element = |b: &[u8]| {
+        let mut v = (b.len() as u32).to_le_bytes().to_vec();
+        v.extend_from_slice(b);
+        v
+    };
+    let binary = |head: Value, tail: &[u8]| {
+        let mut body = serde_json::to_vec(&head).unwrap();
+        let len = body.len();
+        body.extend_from_slice(tail);
+        (len, body)
+    };
+    let image = |shape: Value, size: usize| {
+        serde_json::json!({"inputs": [{"name": "IMAGE", "datatype": "BYTES", "shape": shape,
+            "parameters": {"binary_data_size": size}}]})
+    };
+    let one = element(&png);
+    let nine: Vec<u8> = (0..9).flat_map(|_| element(&png)).collect();
+    let cases: Vec<(&str, usize, Vec<u8>, u16, &str)> = vec![
+        {
+            let (len, body) = binary(image(serde_json::json!([1]), one.len()), &one);
+            (
+                "header length past the body",
+                len + 10_000,
+                body,
+                400,
+                "within the body",
+            )
+        },
+        {
+            let (len, body) = binary(image(serde_json::json!([1]), 1 << 30), &one);
+            (
+                "binary size past the body",
+                len,
+                body,
+                400,
+                "left in the body",
+            )
+        },
+        {
+            let (len, body) = binary(
+                image(serde_json::json!([4611686018427387904i64, 4]), one.len()),
+                &one,
+            );
+            ("a shape that overflows", len, body, 400, "not a valid size")
+        },
+        {
+            let mut bad = one.clone();
+            bad[..4].copy_from_slice(&u32::MAX.to_le_bytes());
+            let (len, body) = binary(image(serde_json::json!([1]), bad.len()), &bad);
+            (
+                "an element length past its tensor",
+                len,
+                body,
+                400,
+                "do not fit",
+            )
+        },
+        {
+            let (len, body) = binary(image(serde_json::json!([9]), nine.len()), &nine);
+            ("nine frames", len, body, 400, "1 to 8")
+        },
+        {
+            let mut head = image(serde_json::json!([1]), one.len());
+            head["parameters"] = serde_json::json!({"colour": "blue"});
+            let (len, body) = binary(head, &one);
+            ("an unknown parameter", len, body, 400, "unknown parameter")
+        },
+        {
+            let junk = element(b"not an image");
+            let (len, body) = binary(image(serde_json::json!([1]), junk.len()), &junk);
+            (
+                "bytes that are not an image",
+                len,
+                body,
+                422,
+                "not a JPEG or PNG",
+            )
+        },
+    ];
+    for (what, len, body, status, needle) in cases {
+        let r = c
+            .post(&url)
+            .header("inference-header-content-length", len.to_string())
+            .body(body)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status().as_u16(), status, "{what}");
+        let e: Value = r.json().await.unwrap();
+        let msg = e["error"].as_str().unwrap_or_else(|| panic!("{what}: {e}"));
+        assert!(msg.contains(needle), "{what}: {msg}");
+    }
+    // A gRPC ModelInferRequest whose one input holds 400 000 empty BYTES contents: counted
+    // on the wire (inputs → contents → bytes_contents) and refused before it is decoded.
+    let mut contents = Vec::new();
+    for _ in 0..400_000 {
+        contents.extend_from_slice(&[0x42, 0x00]); // bytes_contents = 8, empty
+    }
+    let mut input = vec![0x0a, 0x05];
+    input.extend_from_slice(b"IMAGE");
+    input.push(0x2a); // contents = 5
+    prost::encoding::encode_varint(contents.len() as u64, &mut input);
+    input.extend_from_slice(&contents);
+    let mut msg = vec![0x0a, 0x07];
+    msg.extend_from_slice(b"polygon");
+    msg.push(0x2a); // inputs = 5
+    prost::encoding::encode_varint(input.len() as u64, &mut msg);
+    msg.extend_from_slice(&input);
+    let mut body = vec![0];
+    body.extend_from_slice(&(msg.len() as u32).to_be_bytes());
+    body.extend_from_slice(&msg);
+    let h2 = reqwest::Client::builder()
+        .http2_prior_knowledge()
+        .build()
+        .unwrap();
+    let r = h2
+        .post(format!(
+            "http://{}/inference.GRPCInferenceService/ModelInfer",
+            srv.grpc
+        ))
+        .header("content-type", "application/grpc")
+        .header("te", "trailers")
+        .body(body)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.headers()["grpc-status"], "3");
+    assert!(
+        r.headers()["grpc-message"]
+            .to_str()
+            .unwrap()
+            .contains("BYTES%20contents")
+    );
+    // Still serving, and the server metadata says what it is.
+    let meta = common::send_json(c.get(format!("http://{}/v2", srv.http))).await;
+    assert_eq!(meta["name"], "fisheyedet");
+    let (len, body) = binary(image(serde_json::json!([1]), one.len()), &one);
+    let r = c
+        .post(&url)
+        .header("inference-header-content-length", len.to_string())
+        .body(body);
+    assert_eq!(r.send().await.unwrap().status(), 200);
+    srv.shutdown().await;
+}

@@ -1,5 +1,6 @@
 # For teams on KServe: fisheyedet as a custom ServingRuntime and one InferenceService per graph
-# folder. KServe routes to the container's HTTP port; fisheyedet's own API is served as is.
+# folder. KServe routes to the container's HTTP port, where fisheyedet speaks the Open
+# Inference Protocol (v2: /v2/models/{name}/infer, health, metadata) beside its own /v1 API.
 apiVersion: serving.kserve.io/v1alpha1
 kind: ServingRuntime
 metadata:
@@ -7,6 +8,7 @@ metadata:
 spec:
   supportedModelFormats:
     - {name: fisheyedet-onnx, version: "1", autoSelect: true}
+  protocolVersions: [v2]
   containers:
     - name: kserve-container
       image: fisheyedet:latest
@@ -26,5 +28,6 @@ spec:
     model:
       modelFormat: {name: fisheyedet-onnx}
       runtime: fisheyedet
+      protocolVersion: v2
       # A folder of contract-conformant .onnx graphs (models/README.md).
       storageUri: pvc://fisheyedet-models/models
