@@ -108,56 +108,6 @@ fn status_kb(pid: u32, key: &str) -> f64 {
     line.split_whitespace().nth(1).unwrap().parse().unwrap()
 }
 
-/// One unary gRPC call with a hand-made message body, over plain HTTP/2; returns grpc-status.
-async fn raw_grpc(addr: &str, method: &str, message: &[u8]) -> (String, String) {
-    let c = reqwest::Client::builder()
-        .http2_prior_knowledge()
-        .build()
-        .unwrap();
-    let mut body = Vec::with_capacity(message.len() + 5);
-    body.push(0);
-    body.extend_from_slice(&(message.len() as u32).to_be_bytes());
-    body.extend_from_slice(message);
-    let r = c
-        .post(format!("http://{addr}/{method}"))
-        .header("content-type", "application/grpc")
-        .header("te", "trailers")
-        .body(body)
-        .send()
-        .await
-        .unwrap();
-    // An error before any response message comes as headers only ("trailers-only").
-    let h = |k: &str| {
-        r.headers()
-            .get(k)
-            .map(|v| v.to_str().unwrap().to_string())
-            .unwrap_or_default()
-    };
-    (h("grpc-status"), percent_decode(&h("grpc-message")))
-}
-
-/// grpc-message is percent-encoded (gRPC over HTTP/2 spec).
-fn percent_decode(s: &str) -> String {
-    let b = s.as_bytes();
-    let (mut out, mut i) = (Vec::new(), 0);
-    while i < b.len() {
-        let hex = b
-            .get(i + 1..i + 3)
-            .and_then(|h| std::str::from_utf8(h).ok());
-        match (b[i], hex.and_then(|h| u8::from_str_radix(h, 16).ok())) {
-            (b'%', Some(v)) => {
-                out.push(v);
-                i += 3;
-            }
-            (c, _) => {
-                out.push(c);
-                i += 1;
-            }
-        }
-    }
-    String::from_utf8_lossy(&out).into_owned()
-}
-
 /// Finding 2: 15 M empty frames in one 30 MB `DetectFrames` are counted on the wire and
 /// refused before any is decoded; the server's peak memory barely moves.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -169,7 +119,8 @@ async fn a_grpc_frame_flood_is_refused_before_it_is_decoded() {
     for _ in 0..15_000_000 {
         msg.extend_from_slice(&[0x12, 0x00]);
     }
-    let (code, message) = raw_grpc(&srv.grpc, "fisheyedet.v1.Detector/DetectFrames", &msg).await;
+    let (code, message) =
+        common::raw_grpc(&srv.grpc, "fisheyedet.v1.Detector/DetectFrames", &msg).await;
     drop(msg);
     let grown = srv.peak_rss_mb() - before;
     eprintln!("peak RSS {before:.0} MB before, +{grown:.0} MB after the flood");
@@ -276,7 +227,8 @@ async fn attacks_together_leave_normal_traffic_served_and_memory_bounded() {
             let mut msg = vec![0x0a, 0x07, b'p', b'o', b'l', b'y', b'g', b'o', b'n'];
             msg.extend(std::iter::repeat_n([0x12u8, 0x00], 12_000_000).flatten());
             for _ in 0..3 {
-                let (code, _) = raw_grpc(&grpc, "fisheyedet.v1.Detector/DetectFrames", &msg).await;
+                let (code, _) =
+                    common::raw_grpc(&grpc, "fisheyedet.v1.Detector/DetectFrames", &msg).await;
                 assert_eq!(code, "3");
             }
             "3 gRPC floods of 12 M frames"

@@ -213,31 +213,11 @@ async fn bad_v2_requests_get_the_protocols_error_and_nothing_is_allocated_for_th
     msg.push(0x2a); // inputs = 5
     prost::encoding::encode_varint(input.len() as u64, &mut msg);
     msg.extend_from_slice(&input);
-    let mut body = vec![0];
-    body.extend_from_slice(&(msg.len() as u32).to_be_bytes());
-    body.extend_from_slice(&msg);
-    let h2 = reqwest::Client::builder()
-        .http2_prior_knowledge()
-        .build()
-        .unwrap();
-    let r = h2
-        .post(format!(
-            "http://{}/inference.GRPCInferenceService/ModelInfer",
-            srv.grpc
-        ))
-        .header("content-type", "application/grpc")
-        .header("te", "trailers")
-        .body(body)
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.headers()["grpc-status"], "3");
-    assert!(
-        r.headers()["grpc-message"]
-            .to_str()
-            .unwrap()
-            .contains("BYTES%20contents")
-    );
+    let grpc = srv.grpc.to_string();
+    let (code, message) =
+        common::raw_grpc(&grpc, "inference.GRPCInferenceService/ModelInfer", &msg).await;
+    assert_eq!(code, "3", "{message}");
+    assert!(message.contains("at most 8 BYTES contents"), "{message}");
     // Still serving, and the server metadata says what it is.
     let meta = common::send_json(c.get(format!("http://{}/v2", srv.http))).await;
     assert_eq!(meta["name"], "fisheyedet");

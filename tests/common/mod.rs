@@ -172,3 +172,53 @@ pub fn assert_unknown_names_counted(
 pub async fn send_json(rb: reqwest::RequestBuilder) -> serde_json::Value {
     rb.send().await.unwrap().json().await.unwrap()
 }
+
+/// One unary gRPC call with a hand-made message body, over plain HTTP/2; returns grpc-status.
+pub async fn raw_grpc(addr: &str, method: &str, message: &[u8]) -> (String, String) {
+    let c = reqwest::Client::builder()
+        .http2_prior_knowledge()
+        .build()
+        .unwrap();
+    let mut body = Vec::with_capacity(message.len() + 5);
+    body.push(0);
+    body.extend_from_slice(&(message.len() as u32).to_be_bytes());
+    body.extend_from_slice(message);
+    let r = c
+        .post(format!("http://{addr}/{method}"))
+        .header("content-type", "application/grpc")
+        .header("te", "trailers")
+        .body(body)
+        .send()
+        .await
+        .unwrap();
+    // An error before any response message comes as headers only ("trailers-only").
+    let h = |k: &str| {
+        r.headers()
+            .get(k)
+            .map(|v| v.to_str().unwrap().to_string())
+            .unwrap_or_default()
+    };
+    (h("grpc-status"), percent_decode(&h("grpc-message")))
+}
+
+/// grpc-message is percent-encoded (gRPC over HTTP/2 spec).
+pub fn percent_decode(s: &str) -> String {
+    let b = s.as_bytes();
+    let (mut out, mut i) = (Vec::new(), 0);
+    while i < b.len() {
+        let hex = b
+            .get(i + 1..i + 3)
+            .and_then(|h| std::str::from_utf8(h).ok());
+        match (b[i], hex.and_then(|h| u8::from_str_radix(h, 16).ok())) {
+            (b'%', Some(v)) => {
+                out.push(v);
+                i += 3;
+            }
+            (c, _) => {
+                out.push(c);
+                i += 1;
+            }
+        }
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
