@@ -218,6 +218,37 @@ async fn bad_v2_requests_get_the_protocols_error_and_nothing_is_allocated_for_th
         common::raw_grpc(&grpc, "inference.GRPCInferenceService/ModelInfer", &msg).await;
     assert_eq!(code, "3", "{message}");
     assert!(message.contains("at most 8 BYTES contents"), "{message}");
+    // JSON tensors both ways (no binary extension): the plain-tensor path.
+    let x: Vec<f32> = (0..2 * 3 * 64 * 96)
+        .map(|i| (i % 17) as f32 / 17.0)
+        .collect();
+    let req = serde_json::json!({"id": "j1", "inputs": [{"name": "images", "datatype": "FP32",
+        "shape": [2, 3, 64, 96], "data": x}], "outputs": [{"name": "head_s8"}]});
+    let r = common::send_json(c.post(&url).json(&req)).await;
+    assert_eq!(r["id"], "j1", "{r}");
+    let out = &r["outputs"][0];
+    assert_eq!(out["name"], "head_s8");
+    let shape: Vec<u64> = out["shape"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect();
+    assert_eq!(shape[0], 2);
+    assert_eq!(
+        out["data"].as_array().unwrap().len() as u64,
+        shape.iter().product::<u64>()
+    );
+    // Version routes: version 1 is the loaded one, others do not exist.
+    let base = format!("http://{}/v2/models/polygon", srv.http);
+    let ok = c
+        .get(format!("{base}/versions/1/ready"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(ok.status(), 200);
+    let missing = c.get(format!("{base}/versions/2")).send().await.unwrap();
+    assert_eq!(missing.status(), 404);
     // Still serving, and the server metadata says what it is.
     let meta = common::send_json(c.get(format!("http://{}/v2", srv.http))).await;
     assert_eq!(meta["name"], "fisheyedet");
