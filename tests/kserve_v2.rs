@@ -66,6 +66,10 @@ async fn tritonclient_http_and_grpc_get_v1s_detections_and_onnxruntimes_heads() 
             "the frames have detections to compare"
         );
         assert!(r["heads_max_abs_diff"].as_f64().unwrap() <= 1e-5, "{r}");
+        assert!(
+            r["masks"].as_u64().unwrap() > 0,
+            "{proto}: MASKS came back empty"
+        );
         assert_eq!(r["heads"].as_array().unwrap().len(), 3);
         let e = &r["errors"];
         assert_ne!(e["unknown_model"], "no error", "{proto}: {e}");

@@ -45,6 +45,18 @@ def run(client, module, graph, images):
     dets = r.as_numpy("DETECTIONS")
     out["detections"] = [json.loads(d) for d in dets]
 
+    # MASKS: asking for it turns masks to RLE; one RLE per detection, matching DETECTIONS.
+    req_out = [module.InferRequestedOutput("DETECTIONS"), module.InferRequestedOutput("MASKS")]
+    r = client.infer(MODEL, [inp], outputs=req_out)
+    masks = [json.loads(m) for m in r.as_numpy("MASKS")]
+    with_masks = [json.loads(d) for d in r.as_numpy("DETECTIONS")]
+    for cam, rles in zip(with_masks, masks):
+        assert len(rles) == len(cam["detections"]), (len(rles), len(cam["detections"]))
+        for rle, det in zip(rles, cam["detections"]):
+            assert rle == det["segmentation"], "MASKS and DETECTIONS disagree"
+            assert rle["size"] == [cam["height"], cam["width"]], rle["size"]
+    out["masks"] = sum(len(m) for m in masks)
+
     # The plain-tensor path against Python onnxruntime.
     rng = np.random.default_rng(7)
     x = rng.standard_normal((2, c, h, w)).astype(np.float32)
