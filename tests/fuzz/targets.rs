@@ -105,6 +105,29 @@ fn check_grpc(b: &[u8]) {
     let _ = pb::DetectRequest::decode(b);
 }
 
+/// The Open Inference Protocol's REST body (JSON header + binary tensors) and gRPC request.
+fn check_v2(b: &[u8]) {
+    // The first byte splits the input into a JSON header and a binary tail.
+    let split = b.first().map_or(0, |v| *v as usize).min(b.len());
+    let mut headers = axum::http::HeaderMap::new();
+    if split > 0 {
+        headers.insert("inference-header-content-length", (b.len() - split).into());
+    }
+    let body = bytes::Bytes::copy_from_slice(&b[split.min(1)..]);
+    if let Ok((req, outputs)) = fisheyedet::server::http::v2::parse(&headers, body.clone()) {
+        assert!(req.inputs.len() <= 3 && outputs.len() <= 17);
+        let total: usize = req.inputs.iter().map(|t| t.data.len()).sum();
+        assert!(total <= body.len(), "more elements than body bytes");
+    }
+    let rules = <pb::inference::ModelInferRequest as WireLimits>::RULES;
+    if check_rules(b, rules).is_ok() {
+        if let Ok(m) = pb::inference::ModelInferRequest::decode(b) {
+            assert!(m.inputs.len() <= 3 && m.raw_input_contents.len() <= 3);
+            let _ = fisheyedet::server::grpc::v2::request(m);
+        }
+    }
+}
+
 fn check_contract(b: &[u8]) {
     let text = String::from_utf8_lossy(b);
     if let Ok(spec) = ModelSpec::from_json(&text) {
@@ -278,6 +301,36 @@ pub fn targets() -> Vec<Target> {
                 .encode_to_vec(),
             ],
             check: check_grpc,
+        },
+        Target {
+            name: "v2",
+            seeds: vec![
+                {
+                    let head = br#"{"inputs":[{"name":"IMAGE","datatype":"BYTES","shape":[1],"parameters":{"binary_data_size":7}}],"outputs":[{"name":"DETECTIONS","parameters":{"binary_data":true}}]}"#;
+                    let mut v = vec![7u8];
+                    v.extend_from_slice(head);
+                    v.extend_from_slice(&[3, 0, 0, 0, 1, 2, 3]);
+                    v
+                },
+                {
+                    let mut v = vec![0u8];
+                    v.extend_from_slice(br#"{"id":"x","parameters":{"masks":"rle"},"inputs":[{"name":"images","datatype":"FP32","shape":[1,3,1,2],"data":[1,2,3,4,5,6]}]}"#);
+                    v
+                },
+                pb::inference::ModelInferRequest {
+                    model_name: "p".into(),
+                    inputs: vec![pb::inference::model_infer_request::InferInputTensor {
+                        name: "IMAGE".into(),
+                        datatype: "BYTES".into(),
+                        shape: vec![1],
+                        ..Default::default()
+                    }],
+                    raw_input_contents: vec![vec![1, 0, 0, 0, 9].into()],
+                    ..Default::default()
+                }
+                .encode_to_vec(),
+            ],
+            check: check_v2,
         },
         Target {
             name: "contract",

@@ -61,7 +61,8 @@ fn param(p: &v2::InferParameter) -> Result<Param, ApiError> {
     })
 }
 
-fn request(r: v2::ModelInferRequest) -> Result<InferRequest, ApiError> {
+/// A decoded ModelInferRequest as the protocol's request (public for the fuzz harness).
+pub fn request(r: v2::ModelInferRequest) -> Result<InferRequest, ApiError> {
     let bad = |m: String| ApiError::new(ErrorKind::InvalidRequest, m);
     if !r.raw_input_contents.is_empty() && r.raw_input_contents.len() != r.inputs.len() {
         return Err(bad(format!(

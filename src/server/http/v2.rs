@@ -249,8 +249,9 @@ fn param(v: &Value) -> Result<Param, ApiError> {
     })
 }
 
-/// The request, and for each output whether it goes back as binary data.
-fn parse(
+/// The request, and for each output whether it goes back as binary data (public for the
+/// fuzz harness).
+pub fn parse(
     headers: &HeaderMap,
     body: Bytes,
 ) -> Result<(InferRequest, Vec<(String, bool)>), ApiError> {
