@@ -120,11 +120,11 @@ fn check_v2(b: &[u8]) {
         assert!(total <= body.len(), "more elements than body bytes");
     }
     let rules = <pb::inference::ModelInferRequest as WireLimits>::RULES;
-    if check_rules(b, rules).is_ok() {
-        if let Ok(m) = pb::inference::ModelInferRequest::decode(b) {
-            assert!(m.inputs.len() <= 3 && m.raw_input_contents.len() <= 3);
-            let _ = fisheyedet::server::grpc::v2::request(m);
-        }
+    if check_rules(b, rules).is_ok()
+        && let Ok(m) = pb::inference::ModelInferRequest::decode(b)
+    {
+        assert!(m.inputs.len() <= 3 && m.raw_input_contents.len() <= 3);
+        let _ = fisheyedet::server::grpc::v2::request(m);
     }
 }
 
