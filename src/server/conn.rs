@@ -19,7 +19,7 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 use tokio::time::{Instant, Sleep};
 
-use crate::server::metrics::Metrics;
+use crate::server::metrics::{GaugeGuard, Metrics};
 
 /// One accepted connection: its slot under the cap, and the idle timer of its reads.
 pub struct Conn {
@@ -28,15 +28,7 @@ pub struct Conn {
     idle: Duration,
     timer: Pin<Box<Sleep>>,
     _slot: OwnedSemaphorePermit,
-    _open: GaugeSlot,
-}
-
-struct GaugeSlot(IntGauge);
-
-impl Drop for GaugeSlot {
-    fn drop(&mut self) {
-        self.0.dec();
-    }
+    _open: GaugeGuard,
 }
 
 impl Conn {
@@ -90,14 +82,13 @@ impl Acceptor {
                 continue;
             };
             let _ = stream.set_nodelay(true);
-            self.open.inc();
             return Conn {
                 stream,
                 peer,
                 idle: self.idle,
                 timer: Box::pin(tokio::time::sleep(self.idle)),
                 _slot: slot,
-                _open: GaugeSlot(self.open.clone()),
+                _open: GaugeGuard::hold(&self.open),
             };
         }
     }

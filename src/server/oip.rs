@@ -31,6 +31,17 @@ pub const IMAGES: &str = "images";
 /// The one version each model has until versions come with hot reload.
 pub const VERSION: &str = "1";
 
+/// Request parameters that are clients' own bookkeeping (tritonclient sends them): accepted
+/// on both paths and not used.
+const CLIENT_PARAMS: &[&str] = &[
+    "binary_data_output",
+    "priority",
+    "timeout",
+    "sequence_id",
+    "sequence_start",
+    "sequence_end",
+];
+
 /// A tensor's elements.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Data {
@@ -126,8 +137,20 @@ pub fn model<'a>(svc: &'a Service, name: &str, version: &str) -> Result<&'a Mode
     Ok(entry)
 }
 
+/// What model `name` at `version` offers; `model_not_ready` until its graph is loaded.
+pub fn model_metadata(svc: &Service, name: &str, version: &str) -> Result<ModelMetadata, ApiError> {
+    let entry = model(svc, name, version)?;
+    let spec = entry.spec().ok_or_else(|| {
+        ApiError::new(
+            ErrorKind::ModelNotReady,
+            format!("model {:?} is not ready", entry.name),
+        )
+    })?;
+    Ok(metadata(entry, &spec))
+}
+
 /// What a loaded model offers (its contract tells the input size and the heads).
-pub fn metadata(entry: &ModelEntry, spec: &ModelSpec) -> ModelMetadata {
+fn metadata(entry: &ModelEntry, spec: &ModelSpec) -> ModelMetadata {
     let any = || vec![-1];
     let bytes = |name: &str| TensorMeta {
         name: name.into(),
@@ -214,9 +237,7 @@ fn options(params: &[(String, Param)], masks_asked: bool) -> Result<DetectOption
                     }
                 }
             }
-            // Clients' own bookkeeping (tritonclient sends these) is not ours to refuse.
-            "binary_data_output" | "priority" | "timeout" | "sequence_id" | "sequence_start"
-            | "sequence_end" => {}
+            k if CLIENT_PARAMS.contains(&k) => {}
             other => {
                 return Err(ApiError::new(
                     ErrorKind::InvalidParameter,
@@ -389,22 +410,25 @@ impl Call<'_> {
         if !req
             .parameters
             .iter()
-            .all(|(k, _)| ["binary_data_output", "priority", "timeout"].contains(&k.as_str()))
+            .all(|(k, _)| CLIENT_PARAMS.contains(&k.as_str()))
         {
             return Err(ApiError::new(
                 ErrorKind::InvalidParameter,
                 "the images path takes no detect parameters",
             ));
         }
-        let n = input.shape[0] as usize;
-        let (spec, heads) = svc.infer_tensors(&entry.name, values, n, deadline).await?;
-        let want_h = [3, i64::from(spec.input.height), i64::from(spec.input.width)];
-        if input.shape[1..] != want_h {
-            return Err(bad(format!(
-                "input images has shape {:?}, the model takes [N, 3, {}, {}]",
-                input.shape, spec.input.height, spec.input.width
-            )));
+        // The shape is checked against the contract before anything runs.
+        if let Some(spec) = entry.spec() {
+            let want = [3, i64::from(spec.input.height), i64::from(spec.input.width)];
+            if input.shape[1..] != want {
+                return Err(bad(format!(
+                    "input images has shape {:?}, the model takes [N, 3, {}, {}]",
+                    input.shape, spec.input.height, spec.input.width
+                )));
+            }
         }
+        let n = usize::try_from(input.shape[0]).unwrap_or(0);
+        let (spec, heads) = svc.infer_tensors(&entry.name, values, n, deadline).await?;
         Ok(spec
             .outputs
             .iter()

@@ -129,6 +129,16 @@ impl ModelEntry {
         }
     }
 
+    /// Ready to take work: loaded, warm, not failed, not closed.
+    pub fn is_ready(&self) -> bool {
+        self.state() == ModelState::Ready && read(&self.batches).is_some()
+    }
+
+    /// The contract, once the graph is loaded.
+    pub fn spec(&self) -> Option<ModelSpec> {
+        read(&self.spec).clone()
+    }
+
     /// How long the model's slowest worker has been on its current batch (zero when idle).
     pub fn longest_busy(&self) -> std::time::Duration {
         read(&self.health)

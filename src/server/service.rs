@@ -11,7 +11,6 @@
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use bytes::Bytes;
@@ -78,8 +77,7 @@ pub struct Service {
     preprocess: Arc<Semaphore>,
     /// KiB of request bodies being received (`--max-inflight-body-bytes`).
     body_kib: Arc<Semaphore>,
-    shutting_down: AtomicBool,
-    /// Turns true once, at shutdown (for streams that must end then).
+    /// Turns true once, at shutdown (read by admission, awaited by streams that must end).
     stopping: tokio::sync::watch::Sender<bool>,
 }
 
@@ -103,7 +101,6 @@ impl Service {
             config,
             metrics,
             models,
-            shutting_down: AtomicBool::new(false),
             stopping: tokio::sync::watch::Sender::new(false),
         });
         for entry in service.models.values() {
@@ -206,7 +203,6 @@ impl Service {
     }
 
     pub fn begin_shutdown(&self) {
-        self.shutting_down.store(true, Ordering::SeqCst);
         self.stopping.send_replace(true);
     }
 
@@ -219,7 +215,7 @@ impl Service {
     }
 
     pub fn is_shutting_down(&self) -> bool {
-        self.shutting_down.load(Ordering::SeqCst)
+        *self.stopping.borrow()
     }
 
     /// Closes every batcher's input so queued work drains and the workers exit.
@@ -239,7 +235,8 @@ impl Service {
     ) -> Result<FrameSetResult, ApiError> {
         let entry = self.model(model)?;
         opts.max_mask_columns = self.config.max_mask_columns;
-        let admitted = self.admit(entry, &frames, &opts)?;
+        check_cameras(&frames)?;
+        let admitted = self.admit(entry, frames.len(), &opts)?;
         let cameras: Vec<String> = frames.iter().map(|f| f.camera.clone()).collect();
         let t0 = Instant::now();
         let prepared = self
@@ -307,14 +304,7 @@ impl Service {
                 ),
             ));
         }
-        // One placeholder frame per batch element: admission counts frames.
-        let placeholders: Vec<FrameInput> = (0..n)
-            .map(|i| FrameInput {
-                camera: format!("t{i}"),
-                bytes: Bytes::new(),
-            })
-            .collect();
-        let admitted = self.admit(entry, &placeholders, &DetectOptions::default())?;
+        let admitted = self.admit(entry, n, &DetectOptions::default())?;
         let spec = admitted.spec.clone();
         let slot = 3 * spec.input.width as usize * spec.input.height as usize;
         if input.len() != n * slot {
@@ -353,12 +343,12 @@ impl Service {
         Ok((spec, heads))
     }
 
-    /// Step 1: refuses the set unless the server is up, the options and cameras are valid,
-    /// the model is ready, and its queue has room for every frame.
+    /// Step 1: refuses the set unless the server is up, the options are valid, the model is
+    /// ready, and its queue has room for all `frames`.
     fn admit(
         &self,
         entry: &ModelEntry,
-        frames: &[FrameInput],
+        frames: usize,
         opts: &DetectOptions,
     ) -> Result<Admitted, ApiError> {
         if self.is_shutting_down() {
@@ -370,7 +360,6 @@ impl Service {
             ));
         }
         opts.validate()?;
-        check_cameras(frames)?;
         let (spec, batches) = match (entry.state(), entry.serving()) {
             (ModelState::Ready, Some(serving)) => serving,
             (ModelState::Failed(why), _) => {
@@ -389,7 +378,7 @@ impl Service {
         let permit = entry
             .admitted
             .clone()
-            .try_acquire_many_owned(frames.len() as u32)
+            .try_acquire_many_owned(frames as u32)
             .map_err(|_| {
                 self.metrics.reject(&entry.name, RejectReason::QueueFull, 1);
                 ApiError::new(

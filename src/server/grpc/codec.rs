@@ -8,7 +8,7 @@
 //! (`build.rs` maps them to `Bytes`), so images are not copied either.
 //!
 //! Written by hand because it is the project's own rule on top of `tonic_prost::ProstCodec`
-//! (which it otherwise mirrors); the wire format walk is protobuf's four wire types.
+//! (whose encoder it uses as is); the wire format walk is protobuf's four wire types.
 
 use std::marker::PhantomData;
 
@@ -16,7 +16,7 @@ use bytes::Buf;
 use prost::Message;
 use prost::encoding::{WireType, decode_key, decode_varint};
 use tonic::Status;
-use tonic::codec::{BufferSettings, Codec, DecodeBuf, Decoder, EncodeBuf, Encoder};
+use tonic::codec::{BufferSettings, Codec, DecodeBuf, Decoder};
 
 use crate::server::error::{ApiError, ErrorKind};
 use crate::server::grpc::convert::status;
@@ -129,33 +129,15 @@ where
 {
     type Encode = T;
     type Decode = U;
-    type Encoder = ProstEncoder<T>;
+    type Encoder = tonic_prost::ProstEncoder<T>;
     type Decoder = BoundedDecoder<U>;
 
     fn encoder(&mut self) -> Self::Encoder {
-        ProstEncoder(PhantomData)
+        tonic_prost::ProstEncoder::default()
     }
 
     fn decoder(&mut self) -> Self::Decoder {
         BoundedDecoder(PhantomData)
-    }
-}
-
-#[derive(Debug)]
-pub struct ProstEncoder<T>(PhantomData<T>);
-
-impl<T: Message> Encoder for ProstEncoder<T> {
-    type Item = T;
-    type Error = Status;
-
-    fn encode(&mut self, item: T, buf: &mut EncodeBuf<'_>) -> Result<(), Status> {
-        // EncodeBuf grows as needed, so encoding cannot run out of room.
-        item.encode(buf)
-            .map_err(|e| Status::internal(format!("encoding the response: {e}")))
-    }
-
-    fn buffer_settings(&self) -> BufferSettings {
-        BufferSettings::default()
     }
 }
 

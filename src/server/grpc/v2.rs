@@ -8,7 +8,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use bytes::Bytes;
-use tonic::{Code, Request, Response, Status};
+use tonic::{Request, Response, Status};
 
 use crate::server::error::{ApiError, ErrorKind};
 use crate::server::grpc::convert::{deadline, status};
@@ -171,7 +171,7 @@ impl GrpcInferenceService for V2 {
         req: Request<v2::ModelReadyRequest>,
     ) -> Result<Response<v2::ModelReadyResponse>, Status> {
         let entry = self.entry(&req.get_ref().name, &req.get_ref().version)?;
-        let ready = entry.serving().is_some() && entry.info().ready;
+        let ready = entry.is_ready();
         Ok(Response::new(v2::ModelReadyResponse { ready }))
     }
 
@@ -190,14 +190,8 @@ impl GrpcInferenceService for V2 {
         &self,
         req: Request<v2::ModelMetadataRequest>,
     ) -> Result<Response<v2::ModelMetadataResponse>, Status> {
-        let entry = self.entry(&req.get_ref().name, &req.get_ref().version)?;
-        let (spec, _) = entry.serving().ok_or_else(|| {
-            Status::new(
-                Code::Unavailable,
-                format!("model {:?} is not ready", entry.name),
-            )
-        })?;
-        let m = oip::metadata(entry, &spec);
+        let r = req.get_ref();
+        let m = oip::model_metadata(&self.svc, &r.name, &r.version).map_err(status)?;
         let tensor = |t: oip::TensorMeta| v2::model_metadata_response::TensorMetadata {
             name: t.name,
             datatype: t.datatype.into(),

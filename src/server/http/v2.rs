@@ -109,14 +109,7 @@ async fn model_metadata_v(
 }
 
 fn metadata(svc: &Service, name: &str, version: &str) -> Result<Json<oip::ModelMetadata>, V2Error> {
-    let entry = oip::model(svc, name, version)?;
-    let (spec, _) = entry.serving().ok_or_else(|| {
-        ApiError::new(
-            ErrorKind::ModelNotReady,
-            format!("model {:?} is not ready", entry.name),
-        )
-    })?;
-    Ok(Json(oip::metadata(entry, &spec)))
+    Ok(Json(oip::model_metadata(svc, name, version)?))
 }
 
 async fn model_ready(
@@ -140,7 +133,7 @@ fn readiness(
     version: &str,
 ) -> Result<(StatusCode, Json<Value>), V2Error> {
     let entry = oip::model(svc, name, version)?;
-    let ready = entry.serving().is_some() && entry.info().ready;
+    let ready = entry.is_ready();
     let code = if ready {
         StatusCode::OK
     } else {
@@ -185,9 +178,9 @@ async fn run(
                 .map_err(|e| body_error(e.status(), e.body_text(), limit))
         };
         let (body, _room) = receive(&svc, &headers, read).await?;
-        let (request, binary_output) = parse(&headers, body)?;
+        let (request, binary) = parse(&headers, body)?;
         let response = oip::infer(&svc, entry, request, deadline).await?;
-        encode(response, &binary_output)
+        encode(response, &binary)
     }
     .await;
     let status = match &r {
@@ -249,12 +242,24 @@ fn param(v: &Value) -> Result<Param, ApiError> {
     })
 }
 
-/// The request, and for each output whether it goes back as binary data (public for the
-/// fuzz harness).
-pub fn parse(
-    headers: &HeaderMap,
-    body: Bytes,
-) -> Result<(InferRequest, Vec<(String, bool)>), ApiError> {
+/// Which outputs go back as binary data: those asked for with `binary_data`, else all when
+/// the request says `binary_data_output`.
+pub struct BinaryOutputs {
+    all: bool,
+    each: Vec<(String, bool)>,
+}
+
+impl BinaryOutputs {
+    pub fn get(&self, name: &str) -> bool {
+        self.each
+            .iter()
+            .find(|(n, _)| n == name)
+            .map_or(self.all, |(_, b)| *b)
+    }
+}
+
+/// The request, and which outputs go back as binary data (public for the fuzz harness).
+pub fn parse(headers: &HeaderMap, body: Bytes) -> Result<(InferRequest, BinaryOutputs), ApiError> {
     let json_len = match headers.get(HEADER_LENGTH) {
         Some(v) => v
             .to_str()
@@ -335,27 +340,19 @@ pub fn parse(
             binary.len()
         )));
     }
-    let all_binary = head
+    let all = head
         .parameters
         .get("binary_data_output")
         .and_then(Value::as_bool)
         .unwrap_or(false);
-    let outputs: Vec<(String, bool)> = head
+    let each: Vec<(String, bool)> = head
         .outputs
         .iter()
-        .map(|o| {
-            let b = o
-                .parameters
-                .get("binary_data")
-                .and_then(Value::as_bool)
-                .unwrap_or(all_binary);
-            (o.name.clone(), b)
+        .filter_map(|o| {
+            let b = o.parameters.get("binary_data").and_then(Value::as_bool)?;
+            Some((o.name.clone(), b))
         })
         .collect();
-    let mut binary_output = outputs.clone();
-    if outputs.is_empty() {
-        binary_output.push((String::new(), all_binary));
-    }
     let parameters = head
         .parameters
         .iter()
@@ -366,9 +363,9 @@ pub fn parse(
             id: head.id,
             parameters,
             inputs,
-            outputs: outputs.into_iter().map(|(n, _)| n).collect(),
+            outputs: head.outputs.into_iter().map(|o| o.name).collect(),
         },
-        binary_output,
+        BinaryOutputs { all, each },
     ))
 }
 
@@ -383,20 +380,14 @@ fn take(rest: &mut Bytes, size: usize) -> Result<Bytes, ApiError> {
     Ok(rest.split_to(size))
 }
 
-fn encode(r: oip::InferResponse, binary_output: &[(String, bool)]) -> Result<Response, ApiError> {
-    let binary_for = |name: &str| {
-        binary_output
-            .iter()
-            .find(|(n, _)| n == name || n.is_empty())
-            .is_some_and(|(_, b)| *b)
-    };
+fn encode(r: oip::InferResponse, binary: &BinaryOutputs) -> Result<Response, ApiError> {
     let mut tail: Vec<u8> = Vec::new();
     let outputs: Vec<Value> = r
         .outputs
         .iter()
         .map(|t| {
             let mut o = json!({"name": t.name, "datatype": t.data.datatype(), "shape": t.shape});
-            if binary_for(&t.name) {
+            if binary.get(&t.name) {
                 let start = tail.len();
                 oip::write_raw(&t.data, &mut tail);
                 o["parameters"] = json!({"binary_data_size": tail.len() - start});
