@@ -133,12 +133,7 @@ async fn a_grpc_frame_flood_is_refused_before_it_is_decoded() {
     );
 
     // The server still serves a normal frame set.
-    let channel = tonic::transport::Channel::from_shared(format!("http://{}", srv.grpc))
-        .unwrap()
-        .connect()
-        .await
-        .unwrap();
-    let mut client = pb::detector_client::DetectorClient::new(channel);
+    let mut client = common::grpc_client(&srv.grpc).await;
     let r = client
         .detect_frames(pb::DetectFramesRequest {
             model: "box".into(),
@@ -156,19 +151,13 @@ async fn a_grpc_frame_flood_is_refused_before_it_is_decoded() {
 }
 
 fn png(w: u32, h: u32) -> Vec<u8> {
-    let img = image::RgbImage::from_fn(w, h, |x, y| {
+    common::encode_png(image::RgbImage::from_fn(w, h, |x, y| {
         image::Rgb([(x % 251) as u8, (y % 241) as u8, 9])
-    });
-    let mut out = std::io::Cursor::new(Vec::new());
-    img.write_to(&mut out, image::ImageFormat::Png).unwrap();
-    out.into_inner()
+    }))
 }
 
 fn gray_png(w: u32, h: u32) -> Vec<u8> {
-    let img = image::GrayImage::from_pixel(w, h, image::Luma([128]));
-    let mut out = std::io::Cursor::new(Vec::new());
-    img.write_to(&mut out, image::ImageFormat::Png).unwrap();
-    out.into_inner()
+    common::encode_png(image::GrayImage::from_pixel(w, h, image::Luma([128])))
 }
 
 /// The attacks of issue 12 together, against the real binary with its default limits, while

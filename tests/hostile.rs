@@ -13,10 +13,7 @@ use serde_json::Value;
 
 /// A PNG of `w`×`h` grey pixels (the width selects an injected fault).
 fn png(w: u32, h: u32) -> Vec<u8> {
-    let img = image::RgbImage::from_pixel(w, h, image::Rgb([90, 90, 90]));
-    let mut out = std::io::Cursor::new(Vec::new());
-    img.write_to(&mut out, image::ImageFormat::Png).unwrap();
-    out.into_inner()
+    common::encode_png(image::RgbImage::from_pixel(w, h, image::Rgb([90, 90, 90])))
 }
 
 async fn json(r: reqwest::Response) -> (u16, Value) {
@@ -119,14 +116,9 @@ async fn abandoned_requests_keep_their_permits_until_their_decode_ends() {
     })
     .await;
     // Large and slow to decode (a debug build inflates and unfilters ~12 Mpx).
-    let big = {
-        let img = image::RgbImage::from_fn(4000, 3000, |x, y| {
-            image::Rgb([(x % 251) as u8, (y % 241) as u8, ((x + y) % 239) as u8])
-        });
-        let mut out = std::io::Cursor::new(Vec::new());
-        img.write_to(&mut out, image::ImageFormat::Png).unwrap();
-        out.into_inner()
-    };
+    let big = common::encode_png(image::RgbImage::from_fn(4000, 3000, |x, y| {
+        image::Rgb([(x % 251) as u8, (y % 241) as u8, ((x + y) % 239) as u8])
+    }));
     let url = format!("http://{}/v1/models/box/detect", srv.http);
     let c = reqwest::Client::new();
     let active = srv.service.metrics.preprocess_active.clone();
@@ -181,12 +173,11 @@ async fn extreme_sides_and_unbounded_mask_work_are_refused() {
     let base = format!("http://{}/v1/models/polygon/detect", srv.http);
     let c = reqwest::Client::new();
     // 400,000 × 16: 6.4 Mpx, under the pixel limit; a side 49× the default --max-side.
-    let long = {
-        let img = image::GrayImage::from_pixel(400_000, 16, image::Luma([128]));
-        let mut out = std::io::Cursor::new(Vec::new());
-        img.write_to(&mut out, image::ImageFormat::Png).unwrap();
-        out.into_inner()
-    };
+    let long = common::encode_png(image::GrayImage::from_pixel(
+        400_000,
+        16,
+        image::Luma([128]),
+    ));
     let t0 = std::time::Instant::now();
     let (status, body) = json(c.post(&base).body(long).send().await.unwrap()).await;
     assert_eq!(
@@ -329,26 +320,10 @@ async fn slow_and_silent_connections_are_closed_and_capped() {
     tokio::time::sleep(Duration::from_millis(200)).await;
     // A normal client is served once the slots are free.
     let c = reqwest::Client::new();
-    let url = format!("http://{http}/v1/models/box/detect");
-    let r = c
-        .post(url)
-        .body(read(&fixture("white.png")))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 200);
+    let good = c.post(format!("http://{http}/v1/models/box/detect"));
+    let good = good.body(read(&fixture("white.png")));
+    assert_eq!(json(good.send().await.unwrap()).await.0, 200);
     srv.shutdown().await;
-}
-
-async fn grpc_client(
-    addr: std::net::SocketAddr,
-) -> fisheyedet::server::grpc::pb::detector_client::DetectorClient<tonic::transport::Channel> {
-    let ch = tonic::transport::Channel::from_shared(format!("http://{addr}"))
-        .unwrap()
-        .connect()
-        .await
-        .unwrap();
-    fisheyedet::server::grpc::pb::detector_client::DetectorClient::new(ch)
 }
 
 fn set(seq: u64, images: &[Vec<u8>]) -> fisheyedet::server::grpc::pb::DetectFramesRequest {
@@ -381,7 +356,7 @@ async fn streams_end_with_the_error_have_set_deadlines_and_end_at_shutdown() {
     })
     .await;
     let white = read(&fixture("white.png"));
-    let mut c = grpc_client(srv.grpc).await;
+    let mut c = common::grpc_client(srv.grpc).await;
 
     // A good set, a set of nine frames (refused while being read), a good set never read.
     let nine: Vec<Vec<u8>> = (0..9).map(|_| white.clone()).collect();
@@ -492,7 +467,7 @@ async fn oversized_graphs_fail_alone_and_public_text_is_clean() {
         assert_eq!(got == sent, kept, "{sent:?} → {got:?}");
         assert!(!got.is_empty());
     }
-    let mut g = grpc_client(srv.grpc).await;
+    let mut g = common::grpc_client(srv.grpc).await;
     for (sent, kept) in [("car-17", true), ("two words", false)] {
         let mut req = tonic::Request::new(fisheyedet::server::grpc::pb::ListModelsRequest {});
         req.metadata_mut()
@@ -525,7 +500,7 @@ async fn oversized_graphs_fail_alone_and_public_text_is_clean() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn grpc_model_names_add_no_metric_series_and_are_echoed_only_in_part() {
     let (srv, _dir) = serve_fixtures(&["box.onnx"], |_| {}).await;
-    let mut g = grpc_client(srv.grpc).await;
+    let mut g = common::grpc_client(srv.grpc).await;
     for i in 0..5 {
         let req = fisheyedet::server::grpc::pb::DetectRequest {
             model: format!("m{i}{}", "y".repeat(2000)),

@@ -7,7 +7,6 @@ mod common;
 
 use common::{fixture, read, serve_fixtures};
 use fisheyedet::server::grpc::pb;
-use fisheyedet::server::grpc::pb::detector_client::DetectorClient;
 use tonic::Code;
 use tonic_health::pb::health_check_response::ServingStatus;
 use tonic_health::pb::health_client::HealthClient;
@@ -41,16 +40,10 @@ async fn channel(addr: std::net::SocketAddr) -> tonic::transport::Channel {
         .unwrap()
 }
 
-async fn client(addr: std::net::SocketAddr) -> DetectorClient<tonic::transport::Channel> {
-    DetectorClient::connect(format!("http://{addr}"))
-        .await
-        .unwrap()
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn unary_calls_return_what_the_library_finds() {
     let (srv, _dir) = serve_fixtures(&["polygon.onnx", "ellipse.onnx"], |_| {}).await;
-    let mut c = client(srv.grpc).await;
+    let mut c = common::grpc_client(srv.grpc).await;
     let models = c
         .list_models(pb::ListModelsRequest {})
         .await
@@ -122,7 +115,7 @@ async fn unary_calls_return_what_the_library_finds() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn errors_carry_grpc_codes_and_the_stable_code() {
     let (srv, _dir) = serve_fixtures(&["box.onnx"], |_| {}).await;
-    let mut c = client(srv.grpc).await;
+    let mut c = common::grpc_client(srv.grpc).await;
     let detect = |model: &str, image: &str, masks: i32| pb::DetectRequest {
         model: model.into(),
         image: read(&fixture(image)).into(),
@@ -198,7 +191,7 @@ async fn errors_carry_grpc_codes_and_the_stable_code() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_stream_of_frame_sets_comes_back_in_order() {
     let (srv, _dir) = serve_fixtures(&["box.onnx"], |_| {}).await;
-    let mut c = client(srv.grpc).await;
+    let mut c = common::grpc_client(srv.grpc).await;
     let white = library("box.onnx", "white.png");
     let black = library("box.onnx", "black.png");
     let sets: Vec<pb::DetectFramesRequest> = (0..20u64)

@@ -222,3 +222,21 @@ pub fn percent_decode(s: &str) -> String {
     }
     String::from_utf8_lossy(&out).into_owned()
 }
+
+/// An image encoded as PNG.
+pub fn encode_png(img: impl Into<image::DynamicImage>) -> Vec<u8> {
+    let mut out = std::io::Cursor::new(Vec::new());
+    img.into()
+        .write_to(&mut out, image::ImageFormat::Png)
+        .unwrap();
+    out.into_inner()
+}
+
+/// A `fisheyedet.v1` gRPC client connected to `addr`.
+pub async fn grpc_client(
+    addr: impl std::fmt::Display,
+) -> fisheyedet::server::grpc::pb::detector_client::DetectorClient<tonic::transport::Channel> {
+    fisheyedet::server::grpc::pb::detector_client::DetectorClient::connect(format!("http://{addr}"))
+        .await
+        .unwrap()
+}

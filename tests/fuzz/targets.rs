@@ -114,8 +114,8 @@ fn check_v2(b: &[u8]) {
         headers.insert("inference-header-content-length", (b.len() - split).into());
     }
     let body = bytes::Bytes::copy_from_slice(&b[split.min(1)..]);
-    if let Ok((req, outputs)) = fisheyedet::server::http::v2::parse(&headers, body.clone()) {
-        assert!(req.inputs.len() <= 3 && outputs.len() <= 17);
+    if let Ok((req, _)) = fisheyedet::server::http::v2::parse(&headers, body.clone()) {
+        assert!(req.inputs.len() <= 3 && req.outputs.len() <= 16);
         let total: usize = req.inputs.iter().map(|t| t.data.len()).sum();
         assert!(total <= body.len(), "more elements than body bytes");
     }
@@ -131,7 +131,9 @@ fn check_v2(b: &[u8]) {
 fn check_contract(b: &[u8]) {
     let text = String::from_utf8_lossy(b);
     if let Ok(spec) = ModelSpec::from_json(&text) {
-        assert!(spec.validate().is_ok());
+        // What is accepted survives a round trip unchanged.
+        let again = ModelSpec::from_json(&serde_json::to_string(&spec).unwrap()).unwrap();
+        assert_eq!(again, spec);
         assert!(spec.classes.len() <= CAPS.classes);
         assert!(spec.input.width <= CAPS.input_side && spec.input.height <= CAPS.input_side);
         let _ = spec.io_bytes(8);
