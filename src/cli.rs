@@ -31,7 +31,7 @@ pub enum Command {
     /// Detect objects in images and print one JSON document.
     Detect(DetectArgs),
     /// Serve every graph of a models folder over HTTP and gRPC.
-    Serve(fisheyedet::server::config::ServeArgs),
+    Serve(Box<fisheyedet::server::config::ServeArgs>),
     /// Render synthetic surround-view fisheye scenes with exact instance masks (COCO JSON).
     Synth(SynthArgs),
     /// Convert a WoodScape folder (rgb_images/, instance_annotations/, calibration/) into a

@@ -40,7 +40,7 @@ fn main() -> ExitCode {
             init_quiet_logs();
             commands::detect(&args)
         }
-        Command::Serve(args) => commands::serve(args),
+        Command::Serve(args) => commands::serve(*args),
         Command::Synth(args) => {
             init_quiet_logs();
             commands::synth(&args)

@@ -5,108 +5,12 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use common::process::Server;
 use common::{fixture, read};
 use fisheyedet::server::grpc::pb;
-use serde_json::Value;
-
-/// `fisheyedet serve` on loopback with copies of fixture graphs; its log lines are kept.
-struct Server {
-    child: Child,
-    http: String,
-    grpc: String,
-    log: Arc<Mutex<Vec<String>>>,
-    _dir: tempfile::TempDir,
-}
-
-impl Server {
-    fn start(graphs: &[&str], args: &[&str]) -> Server {
-        let dir = tempfile::tempdir().unwrap();
-        for g in graphs {
-            std::fs::copy(fixture(g), dir.path().join(g)).unwrap();
-        }
-        let mut child = Command::new(env!("CARGO_BIN_EXE_fisheyedet"))
-            .args(["serve", "--http", "127.0.0.1:0", "--grpc", "127.0.0.1:0"])
-            .args(["--log-format", "json", "--sessions-per-model", "1"])
-            .args(args)
-            .arg("--models")
-            .arg(dir.path())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-        let (http, grpc) = loop {
-            let line = lines
-                .next()
-                .expect("serve exited before listening")
-                .unwrap();
-            let v: Value = serde_json::from_str(&line).unwrap_or_else(|e| panic!("{e}: {line}"));
-            if v["fields"]["message"] == "listening" {
-                let f = &v["fields"];
-                break (
-                    f["http"].as_str().unwrap().to_string(),
-                    f["grpc"].as_str().unwrap().to_string(),
-                );
-            }
-        };
-        let log = Arc::new(Mutex::new(Vec::new()));
-        let keep = log.clone();
-        std::thread::spawn(move || {
-            for l in lines.map_while(Result::ok) {
-                keep.lock().unwrap().push(l);
-            }
-        });
-        Server {
-            child,
-            http,
-            grpc,
-            log,
-            _dir: dir,
-        }
-    }
-
-    async fn wait_ready(&self) {
-        let t0 = Instant::now();
-        loop {
-            let r = reqwest::get(format!("http://{}/health/ready", self.http)).await;
-            if r.is_ok_and(|r| r.status() == 200) {
-                return;
-            }
-            assert!(t0.elapsed() < Duration::from_secs(60), "never ready");
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-    }
-
-    /// Peak resident memory so far (VmHWM), in MB.
-    fn peak_rss_mb(&self) -> f64 {
-        status_kb(self.child.id(), "VmHWM:") / 1024.0
-    }
-
-    fn panicked(&self) -> bool {
-        self.log
-            .lock()
-            .unwrap()
-            .iter()
-            .any(|l| l.contains("panicked"))
-    }
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn status_kb(pid: u32, key: &str) -> f64 {
-    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
-    let line = s.lines().find(|l| l.starts_with(key)).unwrap();
-    line.split_whitespace().nth(1).unwrap().parse().unwrap()
-}
 
 /// Finding 2: 15 M empty frames in one 30 MB `DetectFrames` are counted on the wire and
 /// refused before any is decoded; the server's peak memory barely moves.

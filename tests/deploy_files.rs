@@ -66,7 +66,7 @@ async fn the_dashboard_queries_only_metrics_the_server_exports() {
 #[test]
 fn ports_probes_and_paths_match_the_server() {
     let dockerfile = file("docker/Dockerfile");
-    assert!(dockerfile.contains("EXPOSE 8080 50051"));
+    assert!(dockerfile.contains("EXPOSE 8080 50051 9090"));
     assert!(dockerfile.contains("http://127.0.0.1:8080/health/live"));
     assert!(dockerfile.contains("USER 10001:10001"));
     // The image's library is the one install-ort.sh pins.
@@ -78,10 +78,26 @@ fn ports_probes_and_paths_match_the_server() {
         "containerPort: 8080",
         "containerPort: 50051",
         "runAsUser: 10001",
+        "seccompProfile: {type: RuntimeDefault}",
+        "automountServiceAccountToken: false",
+        // Metrics are scraped on the admin port the deployment sets.
+        "prometheus.io/port: \"9090\"",
+        "{name: FISHEYEDET_ADMIN, value: \"0.0.0.0:9090\"}",
+        "containerPort: 9090",
+        // The keys and the certificate come from the two Secrets.
+        "secretName: fisheyedet-api-keys",
+        "secretName: fisheyedet-tls",
+        "scheme: HTTPS",
     ] {
         assert!(k8s.contains(needle), "deployment.yaml lacks {needle}");
     }
-    assert!(file("docker/prometheus.yml").contains("metrics_path: /metrics"));
+    assert!(file("docker/k8s/secret.yaml").contains("name: fisheyedet-api-keys"));
+    assert!(file("docker/k8s/tls-secret.yaml").contains("type: kubernetes.io/tls"));
+    let prometheus = file("docker/prometheus.yml");
+    assert!(prometheus.contains("metrics_path: /metrics"));
+    // compose's Prometheus scrapes the admin port compose gives fisheyedet.
+    assert!(prometheus.contains("fisheyedet:9091"));
+    assert!(file("docker/compose.yaml").contains("FISHEYEDET_ADMIN: \"0.0.0.0:9091\""));
     assert!(file("docker/compose.yaml").contains("\"8080:8080\""));
     // The env variables the image and the deployment set are flags `serve` reads.
     let help = std::process::Command::new(env!("CARGO_BIN_EXE_fisheyedet"))

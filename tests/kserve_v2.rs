@@ -243,15 +243,19 @@ async fn bad_v2_requests_get_the_protocols_error_and_nothing_is_allocated_for_th
         out["data"].as_array().unwrap().len() as u64,
         shape.iter().product::<u64>()
     );
-    // Version routes: version 1 is the loaded one, others do not exist.
+    // Version routes: the serving version (its graph's sha256 prefix) is the one; others
+    // do not exist.
     let base = format!("http://{}/v2/models/polygon", srv.http);
+    let meta = common::send_json(c.get(base.clone())).await;
+    let version = meta["versions"][0].as_str().unwrap().to_string();
+    assert_eq!(version.len(), 12, "{meta}");
     let ok = c
-        .get(format!("{base}/versions/1/ready"))
+        .get(format!("{base}/versions/{version}/ready"))
         .send()
         .await
         .unwrap();
     assert_eq!(ok.status(), 200);
-    let missing = c.get(format!("{base}/versions/2")).send().await.unwrap();
+    let missing = c.get(format!("{base}/versions/1")).send().await.unwrap();
     assert_eq!(missing.status(), 404);
     // Still serving, and the server metadata says what it is.
     let meta = common::send_json(c.get(format!("http://{}/v2", srv.http))).await;

@@ -69,14 +69,23 @@ fn tensor_info(name: &str, t: &ValueType) -> TensorInfo {
     }
 }
 
-fn build_session(path: &Path, opts: &SessionOptions) -> ort::Result<Session> {
+/// Where a session's graph comes from.
+enum Source<'a> {
+    File,
+    Bytes(&'a [u8]),
+}
+
+fn build_session(path: &Path, source: Source<'_>, opts: &SessionOptions) -> ort::Result<Session> {
     let env = crate::engine::runtime::environment().map_err(|e| ort::Error::new(e.to_string()))?;
     let mut b = Session::builder(env)?.with_optimization_level(GraphOptimizationLevel::Level3)?;
     if opts.intra_threads > 0 {
         b = b.with_intra_threads(opts.intra_threads)?;
     }
     b = b.with_intra_op_spinning(opts.intra_op_spinning)?;
-    b.commit_from_file(path)
+    match source {
+        Source::File => b.commit_from_file(path),
+        Source::Bytes(bytes) => b.commit_from_memory(bytes),
+    }
 }
 
 impl Model {
@@ -84,11 +93,21 @@ impl Model {
     /// declared input and outputs present with compatible types and shapes.
     pub fn load(path: impl AsRef<Path>, opts: &SessionOptions) -> Result<Model> {
         let path = path.as_ref().to_path_buf();
-        crate::engine::runtime::environment()?;
         if !path.is_file() {
             return Err(Error::invalid_model(&path, "no such file"));
         }
-        let session = build_session(&path, opts).map_err(|e| Error::InvalidModel {
+        Self::open(path, Source::File, opts)
+    }
+
+    /// [`Model::load`] from the graph's bytes, read once by the caller (who hashed the same
+    /// bytes: the version it names is the graph it runs); `path` names it in messages.
+    pub fn from_bytes(path: &Path, bytes: &[u8], opts: &SessionOptions) -> Result<Model> {
+        Self::open(path.to_path_buf(), Source::Bytes(bytes), opts)
+    }
+
+    fn open(path: std::path::PathBuf, source: Source<'_>, opts: &SessionOptions) -> Result<Model> {
+        crate::engine::runtime::environment()?;
+        let session = build_session(&path, source, opts).map_err(|e| Error::InvalidModel {
             path: path.clone(),
             reason: "ONNX Runtime could not load it".into(),
             detail: Some(e.to_string()),

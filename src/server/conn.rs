@@ -92,14 +92,6 @@ impl Acceptor {
             };
         }
     }
-
-    /// Connections as a stream (what tonic's `serve_with_incoming` takes).
-    pub fn into_stream(self) -> impl futures::Stream<Item = io::Result<Conn>> {
-        futures::stream::unfold(self, |a| async move {
-            let c = a.accept().await;
-            Some((Ok(c), a))
-        })
-    }
 }
 
 impl AsyncRead for Conn {

@@ -14,10 +14,13 @@ pub enum ErrorKind {
     ResponseTooLarge,
     InvalidParameter,
     InvalidRequest,
+    Unauthenticated,
+    OriginNotAllowed,
     QueueFull,
     RequestTimeout,
     DeadlineExceeded,
     ShuttingDown,
+    ReloadFailed,
     Internal,
 }
 
@@ -33,10 +36,13 @@ impl ErrorKind {
             ErrorKind::ResponseTooLarge => "response_too_large",
             ErrorKind::InvalidParameter => "invalid_parameter",
             ErrorKind::InvalidRequest => "invalid_request",
+            ErrorKind::Unauthenticated => "unauthenticated",
+            ErrorKind::OriginNotAllowed => "origin_not_allowed",
             ErrorKind::QueueFull => "queue_full",
             ErrorKind::RequestTimeout => "request_timeout",
             ErrorKind::DeadlineExceeded => "deadline_exceeded",
             ErrorKind::ShuttingDown => "shutting_down",
+            ErrorKind::ReloadFailed => "reload_failed",
             ErrorKind::Internal => "internal",
         }
     }
@@ -49,10 +55,12 @@ impl ErrorKind {
             ErrorKind::InvalidImage | ErrorKind::ResponseTooLarge => 422,
             ErrorKind::ImageTooLarge | ErrorKind::PayloadTooLarge => 413,
             ErrorKind::InvalidParameter | ErrorKind::InvalidRequest => 400,
+            ErrorKind::Unauthenticated => 401,
+            ErrorKind::OriginNotAllowed => 403,
             ErrorKind::QueueFull => 429,
             ErrorKind::RequestTimeout => 408,
             ErrorKind::DeadlineExceeded => 504,
-            ErrorKind::Internal => 500,
+            ErrorKind::Internal | ErrorKind::ReloadFailed => 500,
         }
     }
 
@@ -67,7 +75,9 @@ impl ErrorKind {
             | ErrorKind::ResponseTooLarge
             | ErrorKind::QueueFull => 8, // RESOURCE_EXHAUSTED
             ErrorKind::DeadlineExceeded | ErrorKind::RequestTimeout => 4, // DEADLINE_EXCEEDED
-            ErrorKind::Internal => 13,                                    // INTERNAL
+            ErrorKind::Unauthenticated => 16,                             // UNAUTHENTICATED
+            ErrorKind::OriginNotAllowed => 7,                             // PERMISSION_DENIED
+            ErrorKind::Internal | ErrorKind::ReloadFailed => 13,          // INTERNAL
         }
     }
 }

@@ -39,6 +39,14 @@ pub struct Metrics {
     pub connections_refused: IntCounterVec,
     /// model; batches whose run panicked (contained: the frames were answered `internal`).
     pub worker_panics: IntCounterVec,
+    /// model, version; 1 for the version serving each model.
+    pub model_version: IntGaugeVec,
+    /// model, result (added, updated, removed, failed); what reloads did.
+    pub model_reloads: IntCounterVec,
+    /// protocol (http, grpc), reason (missing, wrong); calls refused for their API key.
+    pub auth_failures: IntCounterVec,
+    /// result (ok, failed); TLS certificate reloads.
+    pub tls_reloads: IntCounterVec,
 }
 
 /// Why frames or requests were refused or dropped: the `reason` label of `rejected_total`.
@@ -165,8 +173,35 @@ impl Metrics {
                 "Batches whose run panicked; their frames were answered internal",
                 &["model"],
             ),
+            model_version: IntGaugeVec::new(
+                Opts::new(
+                    "fisheyedet_model_version",
+                    "1 for the version (sha256 prefix of the graph) serving each model",
+                ),
+                &["model", "version"],
+            )
+            .unwrap_or_else(|e| unreachable!("static metric definition: {e}")),
+            model_reloads: counter(
+                "fisheyedet_model_reloads_total",
+                "What reloads did to each model: added, updated, removed, failed",
+                &["model", "result"],
+            ),
+            auth_failures: counter(
+                "fisheyedet_auth_failures_total",
+                "Calls refused for a missing or wrong API key",
+                &["protocol", "reason"],
+            ),
+            tls_reloads: counter(
+                "fisheyedet_tls_reloads_total",
+                "TLS certificate reloads, by result",
+                &["result"],
+            ),
         };
-        let all: [Box<dyn prometheus::core::Collector>; 14] = [
+        let all: [Box<dyn prometheus::core::Collector>; 18] = [
+            Box::new(m.model_version.clone()),
+            Box::new(m.model_reloads.clone()),
+            Box::new(m.auth_failures.clone()),
+            Box::new(m.tls_reloads.clone()),
             Box::new(m.requests.clone()),
             Box::new(m.request_duration.clone()),
             Box::new(m.queue_duration.clone()),
@@ -216,6 +251,23 @@ impl Metrics {
                 .with_label_values(&[model, reason.label()])
                 .inc_by(0);
         }
+    }
+
+    /// `version` serves `model` now, in place of `previous` (if any).
+    pub fn serving(&self, model: &str, version: &str, previous: Option<&str>) {
+        if let Some(p) = previous {
+            let _ = self.model_version.remove_label_values(&[model, p]);
+        }
+        self.model_version
+            .with_label_values(&[model, version])
+            .set(1);
+        self.model_ready.with_label_values(&[model]).set(1);
+    }
+
+    /// `model` is no longer served (its graph was removed).
+    pub fn unserved(&self, model: &str, version: &str) {
+        let _ = self.model_version.remove_label_values(&[model, version]);
+        self.model_ready.with_label_values(&[model]).set(0);
     }
 
     /// `frames` of `model` refused or dropped for `reason`.

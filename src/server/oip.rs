@@ -20,6 +20,8 @@ use crate::engine::contract::ModelSpec;
 use crate::engine::detection::MaskFormat;
 use crate::engine::options::DetectOptions;
 use crate::server::error::{ApiError, ErrorKind};
+use std::sync::Arc;
+
 use crate::server::registry::ModelEntry;
 use crate::server::service::{FrameInput, MAX_CAMERAS, Service};
 
@@ -28,8 +30,6 @@ pub const CAMERA: &str = "CAMERA";
 pub const DETECTIONS: &str = "DETECTIONS";
 pub const MASKS: &str = "MASKS";
 pub const IMAGES: &str = "images";
-/// The one version each model has until versions come with hot reload.
-pub const VERSION: &str = "1";
 
 /// Request parameters that are clients' own bookkeeping (tritonclient sends them): accepted
 /// on both paths and not used.
@@ -121,14 +121,16 @@ fn bad(message: impl Into<String>) -> ApiError {
     ApiError::new(ErrorKind::InvalidRequest, message)
 }
 
-/// The entry of `name` at `version` (empty: the loaded one).
-pub fn model<'a>(svc: &'a Service, name: &str, version: &str) -> Result<&'a ModelEntry, ApiError> {
+/// The entry of `name` at `version`: empty asks for the serving one; else it must be the
+/// serving version's id (the sha256 prefix of its graph), since one version serves at a time.
+pub fn model(svc: &Service, name: &str, version: &str) -> Result<Arc<ModelEntry>, ApiError> {
     let entry = svc.model(name)?;
-    if !version.is_empty() && version != VERSION {
+    let serving = entry.current().id.clone();
+    if !version.is_empty() && version != serving {
         return Err(ApiError::new(
             ErrorKind::ModelNotFound,
             format!(
-                "model {:?} has no version {:?} (it serves version {VERSION})",
+                "model {:?} has no version {:?} (it serves version {serving:?})",
                 entry.name,
                 version.chars().take(32).collect::<String>()
             ),
@@ -146,7 +148,7 @@ pub fn model_metadata(svc: &Service, name: &str, version: &str) -> Result<ModelM
             format!("model {:?} is not ready", entry.name),
         )
     })?;
-    Ok(metadata(entry, &spec))
+    Ok(metadata(&entry, &spec))
 }
 
 /// What a loaded model offers (its contract tells the input size and the heads).
@@ -168,7 +170,7 @@ fn metadata(entry: &ModelEntry, spec: &ModelSpec) -> ModelMetadata {
     }
     ModelMetadata {
         name: entry.name.clone(),
-        versions: vec![VERSION.into()],
+        versions: vec![entry.current().id.clone()],
         platform: "onnxruntime_onnx",
         inputs: vec![
             bytes(IMAGE),
@@ -289,7 +291,7 @@ pub async fn infer(
         req: &req,
         deadline,
     };
-    let outputs = if let Some(images) = find(&req, IMAGE) {
+    let (model_version, outputs) = if let Some(images) = find(&req, IMAGE) {
         call.frames(images).await?
     } else if let Some(tensor) = find(&req, IMAGES) {
         call.tensors(tensor).await?
@@ -298,7 +300,7 @@ pub async fn infer(
     };
     Ok(InferResponse {
         model_name: entry.name.clone(),
-        model_version: VERSION.into(),
+        model_version,
         id: req.id,
         outputs,
     })
@@ -317,7 +319,7 @@ struct Call<'a> {
 }
 
 impl Call<'_> {
-    async fn frames(&self, images: &Tensor) -> Result<Vec<Tensor>, ApiError> {
+    async fn frames(&self, images: &Tensor) -> Result<(String, Vec<Tensor>), ApiError> {
         let (svc, entry, req, deadline) = (self.svc, self.entry, self.req, self.deadline);
         let Data::Bytes(images_data) = &images.data else {
             return Err(bad("input IMAGE is BYTES (encoded JPEG or PNG images)"));
@@ -393,10 +395,10 @@ impl Call<'_> {
                 data: Data::Bytes(json),
             });
         }
-        Ok(outputs)
+        Ok((result.model_version, outputs))
     }
 
-    async fn tensors(&self, input: &Tensor) -> Result<Vec<Tensor>, ApiError> {
+    async fn tensors(&self, input: &Tensor) -> Result<(String, Vec<Tensor>), ApiError> {
         let (svc, entry, req, deadline) = (self.svc, self.entry, self.req, self.deadline);
         let Data::Fp32(values) = &input.data else {
             return Err(bad("input images is FP32 [N, 3, H, W]"));
@@ -428,8 +430,8 @@ impl Call<'_> {
             }
         }
         let n = usize::try_from(input.shape[0]).unwrap_or(0);
-        let (spec, heads) = svc.infer_tensors(&entry.name, values, n, deadline).await?;
-        Ok(spec
+        let (spec, version, heads) = svc.infer_tensors(&entry.name, values, n, deadline).await?;
+        let outputs = spec
             .outputs
             .iter()
             .enumerate()
@@ -443,7 +445,8 @@ impl Call<'_> {
                     data: Data::Fp32(data),
                 }
             })
-            .collect())
+            .collect();
+        Ok((version, outputs))
     }
 }
 

@@ -1,10 +1,13 @@
-//! The models being served and their lifecycle: found in the models folder, loaded and warmed
-//! in the background (each of `--sessions-per-model` pipelines at every batch size), then
-//! served by a batcher and its workers. A graph that fails is reported; the others serve.
+//! The models being served and their lifecycle. Each name (a graph's file stem in `--models`)
+//! is a [`ModelEntry`]; what it serves is one [`ModelVersion`]: a graph's bytes, named by the
+//! start of their sha256, loaded and warmed in the background (each of `--sessions-per-model`
+//! pipelines at every batch size), then served by a batcher and its workers. A reload
+//! ([`crate::server::reload`]) loads a changed graph as a new version beside the serving one
+//! and swaps it in; requests already admitted finish on the version that admitted them.
 
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, RwLock};
-use std::time::Instant;
+use std::time::{Instant, SystemTime};
 
 use serde::Serialize;
 use tokio::sync::{Semaphore, mpsc};
@@ -58,6 +61,15 @@ pub struct ModelInfo {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
     pub ready: bool,
+    /// The version serving (or loading, or failed): the first 12 hex digits of the graph
+    /// file's sha256.
+    pub version: String,
+    /// When this version became ready (RFC 3339, UTC).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub loaded_at: Option<String>,
+    /// The last replacement that failed to load while this version kept serving.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rejected: Option<Rejected>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub representation: Option<Representation>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -73,54 +85,123 @@ pub struct ModelInfo {
     pub graph_name: Option<String>,
 }
 
-/// One served graph.
-pub struct ModelEntry {
-    pub name: String,
+/// A replacement graph that failed to load or warm; the version before it still serves.
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+pub struct Rejected {
+    pub version: String,
+    pub reason: String,
+    /// RFC 3339, UTC.
+    pub at: String,
+    #[serde(skip)]
+    pub(crate) file: FileStamp,
+}
+
+/// A graph file's size and modification time: what a reload compares before it hashes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FileStamp {
+    len: u64,
+    modified: Option<SystemTime>,
+}
+
+impl FileStamp {
+    pub fn of(path: &Path) -> std::io::Result<FileStamp> {
+        let m = std::fs::metadata(path)?;
+        Ok(FileStamp {
+            len: m.len(),
+            modified: m.modified().ok(),
+        })
+    }
+}
+
+/// The first 12 hex digits of the sha256 of a graph's bytes: its version.
+pub fn version_of(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    let digest = sha2::Sha256::digest(bytes);
+    digest.iter().take(6).map(|b| format!("{b:02x}")).collect()
+}
+
+/// A graph file read once: its bytes, its version and its stamp.
+pub struct GraphFile {
     pub path: PathBuf,
+    pub bytes: Vec<u8>,
+    pub version: String,
+    pub stamp: FileStamp,
+}
+
+impl GraphFile {
+    pub fn read(path: &Path) -> std::io::Result<GraphFile> {
+        let stamp = FileStamp::of(path)?;
+        let bytes = std::fs::read(path)?;
+        Ok(GraphFile {
+            path: path.to_path_buf(),
+            version: version_of(&bytes),
+            bytes,
+            stamp,
+        })
+    }
+}
+
+pub fn rfc3339(t: SystemTime) -> String {
+    humantime::format_rfc3339_seconds(t).to_string()
+}
+
+/// One version of a model: one graph's bytes, loaded (or loading, or failed), with its
+/// batcher and workers while it serves.
+pub struct ModelVersion {
+    pub id: String,
+    pub path: PathBuf,
+    file: RwLock<FileStamp>,
+    loaded_at: RwLock<Option<SystemTime>>,
     state: RwLock<ModelState>,
     spec: RwLock<Option<ModelSpec>>,
     /// The batcher's input while serving.
     batches: RwLock<Option<mpsc::Sender<Vec<Job>>>>,
-    /// Frames admitted and not yet answered (queued, preprocessing or running).
-    pub(crate) admitted: Arc<Semaphore>,
     /// The workers' heartbeats and panics, while serving.
     health: RwLock<Option<Arc<WorkerHealth>>>,
 }
 
-impl ModelEntry {
-    pub fn new(name: String, path: PathBuf, max_queue: usize) -> Self {
-        ModelEntry {
-            name,
-            path,
+/// What admission needs of a serving version.
+pub struct Serving {
+    pub spec: ModelSpec,
+    pub batches: mpsc::Sender<Vec<Job>>,
+    pub version: String,
+}
+
+impl ModelVersion {
+    /// A version of `file`, loading.
+    pub fn new(file: &GraphFile) -> Self {
+        ModelVersion {
+            id: file.version.clone(),
+            path: file.path.clone(),
+            file: RwLock::new(file.stamp),
+            loaded_at: RwLock::new(None),
             state: RwLock::new(ModelState::Loading),
             spec: RwLock::new(None),
             batches: RwLock::new(None),
-            admitted: Arc::new(Semaphore::new(max_queue)),
             health: RwLock::new(None),
         }
     }
 
-    pub fn info(&self) -> ModelInfo {
-        let spec = read(&self.spec).clone();
-        let (state, reason) = match self.state() {
-            ModelState::Loading => (ModelStatus::Loading, None),
-            ModelState::Ready => (ModelStatus::Ready, None),
-            ModelState::Failed(r) => (ModelStatus::Failed, Some(r)),
+    /// A version that could not even be read.
+    pub fn unreadable(path: &Path, why: String) -> Self {
+        let v = ModelVersion {
+            id: String::new(),
+            path: path.to_path_buf(),
+            file: RwLock::new(FileStamp {
+                len: 0,
+                modified: None,
+            }),
+            loaded_at: RwLock::new(None),
+            state: RwLock::new(ModelState::Loading),
+            spec: RwLock::new(None),
+            batches: RwLock::new(None),
+            health: RwLock::new(None),
         };
-        ModelInfo {
-            name: self.name.clone(),
-            state,
-            reason,
-            ready: state == ModelStatus::Ready,
-            representation: spec.as_ref().map(|s| s.representation),
-            classes: spec.as_ref().map(|s| s.classes.clone()),
-            input_size: spec.as_ref().map(|s| [s.input.width, s.input.height]),
-            rays: spec.as_ref().filter(|s| s.rays > 0).map(|s| s.rays),
-            graph_name: spec.as_ref().map(|s| s.name.clone()),
-        }
+        *write(&v.state) = ModelState::Failed(why);
+        v
     }
 
-    /// The state; a model whose workers kept panicking is failed.
+    /// The state; a version whose workers kept panicking is failed.
     pub fn state(&self) -> ModelState {
         let state = read(&self.state).clone();
         match (&state, read(&self.health).as_ref().and_then(|h| h.failed())) {
@@ -129,80 +210,80 @@ impl ModelEntry {
         }
     }
 
-    /// Ready to take work: loaded, warm, not failed, not closed.
     pub fn is_ready(&self) -> bool {
         self.state() == ModelState::Ready && read(&self.batches).is_some()
     }
 
-    /// The contract, once the graph is loaded.
-    pub fn spec(&self) -> Option<ModelSpec> {
-        read(&self.spec).clone()
+    pub fn stamp(&self) -> FileStamp {
+        *read(&self.file)
     }
 
-    /// How long the model's slowest worker has been on its current batch (zero when idle).
-    pub fn longest_busy(&self) -> std::time::Duration {
-        read(&self.health)
-            .as_ref()
-            .map_or(std::time::Duration::ZERO, |h| h.longest_busy())
+    /// The file changed on disk without changing its bytes (touched, copied over itself).
+    pub fn restamp(&self, stamp: FileStamp) {
+        *write(&self.file) = stamp;
     }
 
-    /// The contract and the batcher's input, while serving.
-    pub fn serving(&self) -> Option<(ModelSpec, mpsc::Sender<Vec<Job>>)> {
-        Some((read(&self.spec).clone()?, read(&self.batches).clone()?))
+    pub fn loaded_at(&self) -> Option<SystemTime> {
+        *read(&self.loaded_at)
     }
 
-    /// Closes the batcher's input so queued work drains and the workers exit.
+    /// Closes the batcher's input: work already admitted drains, then the workers exit and
+    /// the sessions are dropped.
     pub fn close(&self) {
         write(&self.batches).take();
     }
 
-    /// Marks the model failed: `public` is what clients see (no paths, no ONNX Runtime text),
-    /// `full` goes to the log.
-    fn fail(&self, public: String, full: &dyn std::fmt::Display) {
-        tracing::error!(model = %self.name, error = %full, "model failed to load");
-        // Graph-supplied names can be long: clients get the start.
-        let mut public: String = public.chars().take(MAX_PUBLIC_REASON).collect();
-        if public.len() < full.to_string().len() && public.chars().count() == MAX_PUBLIC_REASON {
-            public.push('…');
-        }
-        *write(&self.state) = ModelState::Failed(public);
+    /// Marks the version failed: `public` is what clients see (no paths, no ONNX Runtime
+    /// text), `full` goes to the log.
+    fn fail(&self, name: &str, public: String, full: &dyn std::fmt::Display) {
+        tracing::error!(model = %name, version = %self.id, error = %full, "model failed to load");
+        *write(&self.state) = ModelState::Failed(public_reason(public, full));
     }
 
-    fn fail_with(&self, e: &crate::Error) {
-        self.fail(e.public_reason(), e);
+    fn fail_with(&self, name: &str, e: &crate::Error) {
+        self.fail(name, e.public_reason(), e);
     }
 
-    /// Loads and warms `--sessions-per-model` pipelines, starts their workers and the batcher,
-    /// and marks the model ready (or failed, with the reason). Runs on its own thread.
-    pub fn load(&self, cfg: &ServeConfig, metrics: &Arc<Metrics>, rt: &tokio::runtime::Handle) {
+    /// Loads `bytes` (this version's graph) into `--sessions-per-model` warmed pipelines,
+    /// starts their workers and the batcher, and marks the version ready (or failed, with the
+    /// reason). Blocking: runs on its own thread.
+    pub fn load(
+        &self,
+        name: &str,
+        bytes: &[u8],
+        cfg: &ServeConfig,
+        metrics: &Arc<Metrics>,
+        rt: &tokio::runtime::Handle,
+    ) {
         let t0 = Instant::now();
         let opts = SessionOptions {
             intra_threads: cfg.intra_threads,
             intra_op_spinning: false,
         };
+        let open = || Model::from_bytes(&self.path, bytes, &opts);
         // The first session tells the contract; its tensors must fit before anything warms.
-        let first = match Model::load(&self.path, &opts) {
+        let first = match open() {
             Ok(m) => m,
-            Err(e) => return self.fail_with(&e),
+            Err(e) => return self.fail_with(name, &e),
         };
         if let Err(why) = fits_in_memory(&first.spec, cfg) {
-            return self.fail(why.clone(), &why);
+            return self.fail(name, why.clone(), &why);
         }
-        let rest = (1..cfg.sessions_per_model).map(|_| Model::load(&self.path, &opts));
+        let rest = (1..cfg.sessions_per_model).map(|_| open());
         let pipelines = match std::iter::once(Ok(first))
             .chain(rest)
             .map(|m| m.and_then(|m| warm_up(m, cfg.max_batch)))
             .collect::<crate::Result<Vec<_>>>()
         {
             Ok(p) => p,
-            Err(e) => return self.fail_with(&e),
+            Err(e) => return self.fail_with(name, &e),
         };
         let spec = pipelines[0].spec().clone();
         let idle = Arc::new(Semaphore::new(pipelines.len()));
         let health = Arc::new(WorkerHealth::new(pipelines.len()));
         let started = Workers::start(
             pipelines,
-            &self.name,
+            name,
             idle.clone(),
             metrics.clone(),
             health.clone(),
@@ -211,6 +292,7 @@ impl ModelEntry {
             Ok(w) => w,
             Err(e) => {
                 return self.fail(
+                    name,
                     "could not start its inference workers".into(),
                     &format!("cannot start a worker: {e}"),
                 );
@@ -228,9 +310,134 @@ impl ModelEntry {
         *write(&self.spec) = Some(spec);
         *write(&self.batches) = Some(batches);
         *write(&self.health) = Some(health);
+        *write(&self.loaded_at) = Some(SystemTime::now());
         *write(&self.state) = ModelState::Ready;
-        metrics.model_ready.with_label_values(&[&self.name]).set(1);
-        tracing::info!(model = %self.name, seconds = t0.elapsed().as_secs_f64(), "model ready");
+        tracing::info!(model = %name, version = %self.id, seconds = t0.elapsed().as_secs_f64(), "model version ready");
+    }
+}
+
+/// What clients see of a failure: its start, with no paths.
+fn public_reason(public: String, full: &dyn std::fmt::Display) -> String {
+    // Graph-supplied names can be long: clients get the start.
+    let mut public: String = public.chars().take(MAX_PUBLIC_REASON).collect();
+    if public.len() < full.to_string().len() && public.chars().count() == MAX_PUBLIC_REASON {
+        public.push('…');
+    }
+    public
+}
+
+/// One served name: the version serving it now, the last replacement refused, and the frames
+/// admitted (shared by its versions: `--max-queue` is per model, not per version).
+pub struct ModelEntry {
+    pub name: String,
+    /// Frames admitted and not yet answered (queued, preprocessing or running).
+    pub(crate) admitted: Arc<Semaphore>,
+    /// Registered at start: readiness waits for its first load, not for models added later.
+    pub(crate) initial: bool,
+    current: RwLock<Arc<ModelVersion>>,
+    rejected: RwLock<Option<Rejected>>,
+}
+
+impl ModelEntry {
+    pub fn new(name: String, version: Arc<ModelVersion>, max_queue: usize, initial: bool) -> Self {
+        ModelEntry {
+            name,
+            admitted: Arc::new(Semaphore::new(max_queue)),
+            initial,
+            current: RwLock::new(version),
+            rejected: RwLock::new(None),
+        }
+    }
+
+    /// The version serving now (or loading, or failed).
+    pub fn current(&self) -> Arc<ModelVersion> {
+        read(&self.current).clone()
+    }
+
+    /// Puts `version` in place of the current one (atomically: admission reads one or the
+    /// other) and returns the one it replaced.
+    pub fn swap(&self, version: Arc<ModelVersion>) -> Arc<ModelVersion> {
+        write(&self.rejected).take();
+        std::mem::replace(&mut *write(&self.current), version)
+    }
+
+    /// Records a replacement that failed while the current version serves on.
+    pub fn reject(&self, refused: &ModelVersion) {
+        let reason = match refused.state() {
+            ModelState::Failed(why) => why,
+            other => format!("{other:?}"),
+        };
+        *write(&self.rejected) = Some(Rejected {
+            version: refused.id.clone(),
+            reason,
+            at: rfc3339(SystemTime::now()),
+            file: refused.stamp(),
+        });
+    }
+
+    pub fn rejected(&self) -> Option<Rejected> {
+        read(&self.rejected).clone()
+    }
+
+    pub fn info(&self) -> ModelInfo {
+        let v = self.current();
+        let spec = read(&v.spec).clone();
+        let (state, reason) = match v.state() {
+            ModelState::Loading => (ModelStatus::Loading, None),
+            ModelState::Ready => (ModelStatus::Ready, None),
+            ModelState::Failed(r) => (ModelStatus::Failed, Some(r)),
+        };
+        ModelInfo {
+            name: self.name.clone(),
+            state,
+            reason,
+            ready: state == ModelStatus::Ready,
+            version: v.id.clone(),
+            loaded_at: v.loaded_at().map(rfc3339),
+            rejected: self.rejected(),
+            representation: spec.as_ref().map(|s| s.representation),
+            classes: spec.as_ref().map(|s| s.classes.clone()),
+            input_size: spec.as_ref().map(|s| [s.input.width, s.input.height]),
+            rays: spec.as_ref().filter(|s| s.rays > 0).map(|s| s.rays),
+            graph_name: spec.as_ref().map(|s| s.name.clone()),
+        }
+    }
+
+    /// The current version's state.
+    pub fn state(&self) -> ModelState {
+        self.current().state()
+    }
+
+    /// Ready to take work: loaded, warm, not failed, not closed.
+    pub fn is_ready(&self) -> bool {
+        self.current().is_ready()
+    }
+
+    /// The contract, once the graph is loaded.
+    pub fn spec(&self) -> Option<ModelSpec> {
+        read(&self.current().spec).clone()
+    }
+
+    /// How long the model's slowest worker has been on its current batch (zero when idle).
+    pub fn longest_busy(&self) -> std::time::Duration {
+        read(&self.current().health)
+            .as_ref()
+            .map_or(std::time::Duration::ZERO, |h| h.longest_busy())
+    }
+
+    /// The current version's contract, batcher input and id, while it serves.
+    pub fn serving(&self) -> Option<Serving> {
+        let v = self.current();
+        Some(Serving {
+            spec: read(&v.spec).clone()?,
+            batches: read(&v.batches).clone()?,
+            version: v.id.clone(),
+        })
+    }
+
+    /// Closes the current version's batcher input so queued work drains and the workers exit.
+    pub fn close(&self) {
+        self.current().close();
     }
 }
 

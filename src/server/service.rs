@@ -10,7 +10,7 @@
 //! 4. [`Service::gather`]: one oneshot answer per frame, back into one result.
 
 use std::collections::BTreeMap;
-use std::sync::Arc;
+use std::sync::{Arc, RwLock};
 use std::time::Instant;
 
 use bytes::Bytes;
@@ -25,7 +25,7 @@ use crate::engine::preprocess::Preprocessor;
 use crate::server::config::ServeConfig;
 use crate::server::error::{ApiError, ErrorKind, StartError};
 use crate::server::metrics::{GaugeGuard, Metrics, RejectReason};
-use crate::server::registry::{ModelEntry, ModelState, discover};
+use crate::server::registry::{GraphFile, ModelEntry, ModelState, ModelVersion, discover};
 use crate::server::worker::{FrameOutcome, Job};
 
 /// Most cameras in one frame set.
@@ -55,6 +55,8 @@ pub struct CameraResult {
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct FrameSetResult {
     pub model: String,
+    /// The version that answered (the first 12 hex digits of its graph's sha256).
+    pub model_version: String,
     pub representation: Representation,
     pub cameras: Vec<CameraResult>,
     /// The slowest frame's stage times.
@@ -66,6 +68,7 @@ pub struct FrameSetResult {
 /// job), so they come back when the work ends, not when the client hangs up.
 struct Admitted {
     spec: ModelSpec,
+    version: String,
     batches: mpsc::Sender<Vec<Job>>,
     permit: Arc<OwnedSemaphorePermit>,
 }
@@ -73,10 +76,15 @@ struct Admitted {
 pub struct Service {
     pub config: ServeConfig,
     pub metrics: Arc<Metrics>,
-    models: BTreeMap<String, Arc<ModelEntry>>,
+    /// The served names; a reload adds, replaces and removes entries.
+    pub(crate) models: RwLock<BTreeMap<String, Arc<ModelEntry>>>,
+    /// One reload at a time.
+    pub(crate) reloading: tokio::sync::Mutex<()>,
     preprocess: Arc<Semaphore>,
     /// KiB of request bodies being received (`--max-inflight-body-bytes`).
     body_kib: Arc<Semaphore>,
+    /// The API keys, when `--api-keys-file` is set.
+    pub keys: Option<crate::server::auth::ApiKeys>,
     /// Turns true once, at shutdown (read by admission, awaited by streams that must end).
     stopping: tokio::sync::watch::Sender<bool>,
 }
@@ -87,39 +95,84 @@ impl Service {
     /// inside a Tokio runtime. A graph that fails is reported as failed; the others serve.
     pub fn start(config: ServeConfig) -> Result<Arc<Service>, StartError> {
         let metrics = Arc::new(Metrics::new());
-        let models = discover(&config.models)?
-            .into_iter()
-            .map(|(name, path)| {
-                metrics.register_model(&name);
-                let entry = ModelEntry::new(name.clone(), path, config.max_queue);
-                (name, Arc::new(entry))
-            })
-            .collect::<BTreeMap<_, _>>();
+        let keys = match &config.ops.api_keys_file {
+            Some(f) => Some(crate::server::auth::ApiKeys::load(f).map_err(StartError::Config)?),
+            None => None,
+        };
         let service = Arc::new(Service {
+            keys,
             preprocess: Arc::new(Semaphore::new(config.preprocess_threads)),
             body_kib: Arc::new(Semaphore::new(config.conn.max_inflight_body_bytes / 1024)),
+            models: RwLock::new(BTreeMap::new()),
+            reloading: tokio::sync::Mutex::new(()),
             config,
             metrics,
-            models,
             stopping: tokio::sync::watch::Sender::new(false),
         });
-        for entry in service.models.values() {
-            let (entry, svc) = (entry.clone(), service.clone());
-            let handle = tokio::runtime::Handle::current();
-            std::thread::Builder::new()
-                .name(format!("load-{}", entry.name))
-                .spawn(move || entry.load(&svc.config, &svc.metrics, &handle))
-                .map_err(StartError::Thread)?;
+        for (name, path) in discover(&service.config.models)? {
+            let (entry, file) = service.register(name, &path, true);
+            if let Some(file) = file {
+                let (entry, svc) = (entry.clone(), service.clone());
+                let handle = tokio::runtime::Handle::current();
+                std::thread::Builder::new()
+                    .name(format!("load-{}", entry.name))
+                    .spawn(move || svc.load_version(&entry, &entry.current(), &file, &handle))
+                    .map_err(StartError::Thread)?;
+            }
         }
         Ok(service)
     }
 
-    pub fn models(&self) -> impl Iterator<Item = &Arc<ModelEntry>> {
-        self.models.values()
+    /// Adds the entry of a newly found graph file, loading (or failed, if the file cannot be
+    /// read); returns it and the file to load.
+    pub(crate) fn register(
+        &self,
+        name: String,
+        path: &std::path::Path,
+        initial: bool,
+    ) -> (Arc<ModelEntry>, Option<GraphFile>) {
+        self.metrics.register_model(&name);
+        let (version, file) = match GraphFile::read(path) {
+            Ok(f) => (ModelVersion::new(&f), Some(f)),
+            Err(e) => {
+                tracing::error!(model = %name, error = %e, "cannot read the graph file");
+                let why = format!("its graph file could not be read ({})", e.kind());
+                (ModelVersion::unreadable(path, why), None)
+            }
+        };
+        let entry = Arc::new(ModelEntry::new(
+            name.clone(),
+            Arc::new(version),
+            self.config.max_queue,
+            initial,
+        ));
+        write(&self.models).insert(name, entry.clone());
+        (entry, file)
     }
 
-    pub fn model(&self, name: &str) -> Result<&Arc<ModelEntry>, ApiError> {
-        self.models.get(name).ok_or_else(|| {
+    /// Loads `version` of `entry` from `file` (blocking); once it is ready and current, the
+    /// model's metrics say so.
+    pub(crate) fn load_version(
+        &self,
+        entry: &ModelEntry,
+        version: &ModelVersion,
+        file: &GraphFile,
+        rt: &tokio::runtime::Handle,
+    ) {
+        version.load(&entry.name, &file.bytes, &self.config, &self.metrics, rt);
+        if version.is_ready() && std::ptr::eq(&*entry.current(), version) {
+            self.metrics.serving(&entry.name, &version.id, None);
+        }
+    }
+
+    /// A snapshot of the served models, by name.
+    pub fn models(&self) -> Vec<Arc<ModelEntry>> {
+        read(&self.models).values().cloned().collect()
+    }
+
+    pub fn model(&self, name: &str) -> Result<Arc<ModelEntry>, ApiError> {
+        let models = read(&self.models);
+        models.get(name).cloned().ok_or_else(|| {
             // A client's name is echoed only in part: it may be kilobytes long.
             let mut shown: String = name.chars().take(MAX_SHOWN_NAME).collect();
             if shown.len() < name.len() {
@@ -129,7 +182,7 @@ impl Service {
                 ErrorKind::ModelNotFound,
                 format!(
                     "no model named {shown:?} (served: {})",
-                    self.models.keys().cloned().collect::<Vec<_>>().join(", ")
+                    models.keys().cloned().collect::<Vec<_>>().join(", ")
                 ),
             )
         })
@@ -167,7 +220,7 @@ impl Service {
     /// counted under [`UNKNOWN_MODEL`]: label values come from the URL or the message, and a
     /// client must not be able to add series (memory) to `/metrics` with made-up names.
     pub fn observe_request(&self, model: &str, endpoint: &str, status: &str, seconds: f64) {
-        let label = if self.models.contains_key(model) {
+        let label = if read(&self.models).contains_key(model) {
             model
         } else {
             UNKNOWN_MODEL
@@ -178,27 +231,29 @@ impl Service {
 
     /// Frames of `model` admitted and not yet answered.
     pub fn in_flight(&self, model: &str) -> usize {
-        self.models.get(model).map_or(0, |m| {
+        read(&self.models).get(model).map_or(0, |m| {
             self.config.max_queue - m.admitted.available_permits()
         })
     }
 
-    /// Ready when not shutting down, at least one model loaded, and none still loading.
+    /// Ready when not shutting down, at least one model loaded, and none of those found at
+    /// start still loading (a model added by a reload does not take readiness away while it
+    /// loads; a replaced version is swapped only once its successor is warm).
     pub fn ready(&self) -> bool {
+        let models = read(&self.models);
         !self.is_shutting_down()
-            && self.models.values().any(|m| m.state() == ModelState::Ready)
-            && self
-                .models
+            && models.values().any(|m| m.state() == ModelState::Ready)
+            && models
                 .values()
-                .all(|m| m.state() != ModelState::Loading)
+                .all(|m| !m.initial || m.state() != ModelState::Loading)
     }
 
     /// Live unless a worker has been on one batch longer than `--stuck-worker-s` (a hung
     /// inference: the orchestrator should restart the process). Returns the stuck model.
-    pub fn stuck(&self) -> Option<(&str, std::time::Duration)> {
-        self.models.values().find_map(|m| {
+    pub fn stuck(&self) -> Option<(String, std::time::Duration)> {
+        read(&self.models).values().find_map(|m| {
             let busy = m.longest_busy();
-            (busy > self.config.stuck_worker).then_some((m.name.as_str(), busy))
+            (busy > self.config.stuck_worker).then(|| (m.name.clone(), busy))
         })
     }
 
@@ -220,7 +275,7 @@ impl Service {
 
     /// Closes every batcher's input so queued work drains and the workers exit.
     pub fn close(&self) {
-        for m in self.models.values() {
+        for m in read(&self.models).values() {
             m.close();
         }
     }
@@ -234,6 +289,7 @@ impl Service {
         deadline: Option<tokio::time::Instant>,
     ) -> Result<FrameSetResult, ApiError> {
         let entry = self.model(model)?;
+        let entry = &*entry;
         opts.max_mask_columns = self.config.max_mask_columns;
         check_cameras(&frames)?;
         let admitted = self.admit(entry, frames.len(), &opts)?;
@@ -278,6 +334,7 @@ impl Service {
             .collect();
         Ok(FrameSetResult {
             model: entry.name.clone(),
+            model_version: admitted.version,
             representation: admitted.spec.representation,
             cameras,
             timings,
@@ -293,8 +350,9 @@ impl Service {
         input: &[f32],
         n: usize,
         deadline: Option<tokio::time::Instant>,
-    ) -> Result<(ModelSpec, Vec<Vec<f32>>), ApiError> {
+    ) -> Result<(ModelSpec, String, Vec<Vec<f32>>), ApiError> {
         let entry = self.model(model)?;
+        let entry = &*entry;
         if n == 0 || n > self.config.max_batch {
             return Err(ApiError::new(
                 ErrorKind::InvalidRequest,
@@ -340,7 +398,7 @@ impl Service {
                 all.extend_from_slice(&mine);
             }
         }
-        Ok((spec, heads))
+        Ok((spec, admitted.version.clone(), heads))
     }
 
     /// Step 1: refuses the set unless the server is up, the options are valid, the model is
@@ -360,7 +418,7 @@ impl Service {
             ));
         }
         opts.validate()?;
-        let (spec, batches) = match (entry.state(), entry.serving()) {
+        let serving = match (entry.state(), entry.serving()) {
             (ModelState::Ready, Some(serving)) => serving,
             (ModelState::Failed(why), _) => {
                 return Err(ApiError::new(
@@ -392,8 +450,9 @@ impl Service {
                 )
             })?;
         Ok(Admitted {
-            spec,
-            batches,
+            spec: serving.spec,
+            version: serving.version,
+            batches: serving.batches,
             permit: Arc::new(permit),
         })
     }
@@ -544,4 +603,12 @@ fn check_cameras(frames: &[FrameInput]) -> Result<(), ApiError> {
         }
     }
     Ok(())
+}
+
+pub(crate) fn read<T>(l: &RwLock<T>) -> std::sync::RwLockReadGuard<'_, T> {
+    l.read().unwrap_or_else(|p| p.into_inner())
+}
+
+pub(crate) fn write<T>(l: &RwLock<T>) -> std::sync::RwLockWriteGuard<'_, T> {
+    l.write().unwrap_or_else(|p| p.into_inner())
 }

@@ -1,6 +1,8 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
+pub mod process;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -98,6 +100,7 @@ pub async fn serve_fixtures(
     while running
         .service
         .models()
+        .iter()
         .any(|m| m.state() == fisheyedet::server::registry::ModelState::Loading)
     {
         assert!(t0.elapsed().as_secs() < 60, "models did not load in 60 s");

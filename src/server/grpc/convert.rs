@@ -148,6 +148,7 @@ pub fn frames_response(r: FrameSetResult, sequence: u64) -> pb::DetectFramesResp
         timings: Some(timings(r.timings)),
         sequence,
         error: None,
+        model_version: r.model_version,
     }
 }
 
@@ -167,5 +168,7 @@ pub fn model(i: ModelInfo) -> pb::Model {
         input_height,
         rays: i.rays.unwrap_or_default(),
         graph_name: i.graph_name.unwrap_or_default(),
+        version: i.version,
+        loaded_at: i.loaded_at.unwrap_or_default(),
     }
 }

@@ -4,6 +4,7 @@
 
 pub mod codec;
 pub mod convert;
+pub mod keys;
 pub mod pb;
 pub mod v2;
 
@@ -71,7 +72,7 @@ impl Detector for GrpcDetector {
         &self,
         _req: Request<pb::ListModelsRequest>,
     ) -> Result<Response<pb::ListModelsResponse>, Status> {
-        let models = self.svc.models().map(|m| model(m.info())).collect();
+        let models = self.svc.models().iter().map(|m| model(m.info())).collect();
         Ok(Response::new(pb::ListModelsResponse { models }))
     }
 
@@ -101,6 +102,7 @@ impl Detector for GrpcDetector {
                 height: cam.height,
                 detections: cam.detections.into_iter().map(detection).collect(),
                 timings: Some(timings(r.timings)),
+                model_version: r.model_version,
             })
         }
         .await;
@@ -187,7 +189,7 @@ impl Detector for GrpcDetector {
 /// The gRPC server until `shutdown` resolves: the detector, health and reflection.
 pub async fn serve(
     svc: Arc<Service>,
-    acceptor: crate::server::conn::Acceptor,
+    incoming: impl Stream<Item = std::io::Result<crate::server::tls::Io>> + Send + 'static,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> Result<(), String> {
     let (reporter, health) = tonic_health::server::health_reporter();
@@ -227,11 +229,14 @@ pub async fn serve(
             .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
             .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
     };
-    let reflection_v1 = reflection()
-        .build_v1()
+    let on = svc.config.ops.grpc_reflection;
+    let reflection_v1 = on
+        .then(|| reflection().build_v1())
+        .transpose()
         .map_err(|e| format!("gRPC reflection: {e}"))?;
-    let reflection_v1alpha = reflection()
-        .build_v1alpha()
+    let reflection_v1alpha = on
+        .then(|| reflection().build_v1alpha())
+        .transpose()
         .map_err(|e| format!("gRPC reflection: {e}"))?;
     let limit = svc.config.max_body_bytes;
     let conn = svc.config.conn;
@@ -241,6 +246,7 @@ pub async fn serve(
         })
         .max_decoding_message_size(limit)
         .max_encoding_message_size(256 << 20);
+    let keys = keys::KeyLayer(svc.clone());
     let detector = DetectorServer::new(GrpcDetector { svc })
         .max_decoding_message_size(limit)
         .max_encoding_message_size(256 << 20);
@@ -258,6 +264,8 @@ pub async fn serve(
         .layer(tower::util::MapRequestLayer::new(drop_bad_request_id))
         .layer(SetRequestIdLayer::new(REQUEST_ID, MakeRequestUuid))
         .layer(PropagateRequestIdLayer::new(REQUEST_ID))
+        // After the request id, so that a refused call still carries one.
+        .layer(keys)
         .trace_fn(|req| {
             let id = req
                 .headers()
@@ -272,11 +280,11 @@ pub async fn serve(
         .http2_max_pending_accept_reset_streams(Some(20))
         .http2_max_header_list_size(64 << 10)
         .add_service(health)
-        .add_service(reflection_v1)
-        .add_service(reflection_v1alpha)
+        .add_optional_service(reflection_v1)
+        .add_optional_service(reflection_v1alpha)
         .add_service(detector)
         .add_service(v2)
-        .serve_with_incoming_shutdown(acceptor.into_stream(), shutdown)
+        .serve_with_incoming_shutdown(incoming, shutdown)
         .await
         .map_err(|e| format!("gRPC server: {e}"))
 }

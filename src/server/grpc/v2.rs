@@ -27,7 +27,7 @@ impl V2 {
         &self,
         name: &str,
         version: &str,
-    ) -> Result<&crate::server::registry::ModelEntry, Status> {
+    ) -> Result<Arc<crate::server::registry::ModelEntry>, Status> {
         oip::model(&self.svc, name, version).map_err(status)
     }
 
@@ -39,7 +39,7 @@ impl V2 {
         let entry = oip::model(&self.svc, &r.model_name, &r.model_version)?;
         let request = request(r)?;
         Ok(response(
-            oip::infer(&self.svc, entry, request, deadline).await?,
+            oip::infer(&self.svc, &entry, request, deadline).await?,
         ))
     }
 }

@@ -21,6 +21,22 @@ use crate::server::http::schema::{FrameSetForm, ImageBody, ImageForm};
 use crate::server::registry::ModelInfo;
 use crate::server::service::{FrameInput, FrameSetResult, Service};
 
+/// The response header naming the model version that answered.
+pub const MODEL_VERSION: HeaderName = HeaderName::from_static("x-model-version");
+
+/// A detection response, with the version that answered in [`MODEL_VERSION`].
+pub struct Versioned<T>(String, T);
+
+impl<T: Serialize> IntoResponse for Versioned<T> {
+    fn into_response(self) -> axum::response::Response {
+        let mut r = Json(self.1).into_response();
+        if let Ok(v) = axum::http::HeaderValue::from_str(&self.0) {
+            r.headers_mut().insert(MODEL_VERSION, v);
+        }
+        r
+    }
+}
+
 /// Relative deadline in milliseconds: past it, the request is dropped, not run.
 pub const REQUEST_TIMEOUT: HeaderName = HeaderName::from_static("x-request-timeout-ms");
 
@@ -87,7 +103,7 @@ pub struct ModelList {
 #[utoipa::path(get, tag = "fisheyedet", path = "/v1/models", responses((status = 200, body = ModelList)))]
 pub async fn list_models(State(svc): State<Arc<Service>>) -> Json<ModelList> {
     Json(ModelList {
-        models: svc.models().map(|m| m.info()).collect(),
+        models: svc.models().iter().map(|m| m.info()).collect(),
     })
 }
 
@@ -105,6 +121,8 @@ pub async fn get_model(
 #[derive(Serialize, utoipa::ToSchema)]
 pub struct DetectResponse {
     pub model: String,
+    /// The version that answered (the first 12 hex digits of its graph's sha256).
+    pub model_version: String,
     pub representation: Representation,
     pub width: u32,
     pub height: u32,
@@ -225,7 +243,7 @@ pub async fn detect(
     q: Result<Query<DetectQuery>, QueryRejection>,
     headers: HeaderMap,
     req: Request,
-) -> Result<Json<DetectResponse>, ApiError> {
+) -> Result<Versioned<DetectResponse>, ApiError> {
     let fin = Finish {
         svc: &svc,
         model: name.clone(),
@@ -267,6 +285,7 @@ pub async fn detect(
         let cam = r.cameras.remove(0);
         Ok(DetectResponse {
             model: r.model,
+            model_version: r.model_version,
             representation: r.representation,
             width: cam.width,
             height: cam.height,
@@ -276,7 +295,7 @@ pub async fn detect(
     }
     .await;
     fin.record(&r);
-    r.map(Json)
+    r.map(|r| Versioned(r.model_version.clone(), r))
 }
 
 /// Detect objects in one frame set: multipart with one part per camera, named by the camera
@@ -295,7 +314,7 @@ pub async fn frames(
     q: Result<Query<DetectQuery>, QueryRejection>,
     headers: HeaderMap,
     req: Request,
-) -> Result<Json<FrameSetResult>, ApiError> {
+) -> Result<Versioned<FrameSetResult>, ApiError> {
     let fin = Finish {
         svc: &svc,
         model: name.clone(),
@@ -321,7 +340,7 @@ pub async fn frames(
     }
     .await;
     fin.record(&r);
-    r.map(Json)
+    r.map(|r| Versioned(r.model_version.clone(), r))
 }
 
 #[derive(Serialize, utoipa::ToSchema)]
@@ -341,7 +360,7 @@ pub async fn live(State(svc): State<Arc<Service>>) -> (StatusCode, Json<Health>)
             seconds = busy.as_secs_f64(),
             "an inference worker is stuck"
         );
-        let models = svc.models().map(|m| m.info()).collect();
+        let models = svc.models().iter().map(|m| m.info()).collect();
         return (
             StatusCode::SERVICE_UNAVAILABLE,
             Json(Health {
@@ -362,7 +381,7 @@ pub async fn live(State(svc): State<Arc<Service>>) -> (StatusCode, Json<Health>)
 /// Readiness: 200 once every loaded model is warm; 503 before, and while shutting down.
 #[utoipa::path(get, tag = "fisheyedet", path = "/health/ready", responses((status = 200, body = Health), (status = 503, body = Health)))]
 pub async fn ready(State(svc): State<Arc<Service>>) -> (StatusCode, Json<Health>) {
-    let models = svc.models().map(|m| m.info()).collect();
+    let models = svc.models().iter().map(|m| m.info()).collect();
     let (code, status) = if svc.is_shutting_down() {
         (StatusCode::SERVICE_UNAVAILABLE, "shutting_down")
     } else if svc.ready() {

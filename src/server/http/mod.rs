@@ -1,6 +1,8 @@
 //! The HTTP API (axum): JSON everywhere, errors as `{"error": {"code", "message"}}`.
 
+pub mod admin;
 pub mod error;
+pub mod guard;
 pub mod handlers;
 pub mod schema;
 pub mod serve;
@@ -27,7 +29,7 @@ use crate::server::http::error::{ErrorBody, ErrorDetail};
 use crate::server::http::handlers::{
     DetectResponse, Health, ModelList, detect, frames, get_model, list_models, live, metrics, ready,
 };
-use crate::server::registry::{ModelInfo, ModelStatus};
+use crate::server::registry::{ModelInfo, ModelStatus, Rejected};
 use crate::server::request_id::{REQUEST_ID, drop_bad_request_id};
 use crate::server::service::{CameraResult, FrameSetResult, Service};
 
@@ -60,6 +62,7 @@ use crate::server::service::{CameraResult, FrameSetResult, Service};
         Representation,
         ModelStatus,
         ModelInfo,
+        Rejected,
         ModelList,
         Health,
         ErrorBody,
@@ -87,18 +90,27 @@ async fn not_found() -> ApiError {
 
 pub fn router(svc: Arc<Service>) -> Router {
     let limit = svc.config.max_body_bytes;
-    Router::new()
+    let mut public = Router::new();
+    // With an admin port, metrics are served there only.
+    if svc.config.ops.admin.is_none() {
+        public = public.route("/metrics", get(metrics));
+    }
+    let cors = guard::cors(&svc.config.ops.cors_origins);
+    public
         .route("/v1/models", get(list_models))
         .route("/v1/models/{name}", get(get_model))
         .route("/v1/models/{name}/detect", post(detect))
         .route("/v1/models/{name}/frames", post(frames))
         .route("/health/live", get(live))
         .route("/health/ready", get(ready))
-        .route("/metrics", get(metrics))
         .route("/openapi.json", get(openapi))
         .merge(v2::routes())
         .fallback(not_found)
         .layer(DefaultBodyLimit::max(limit))
+        // Keys and origins before any handler, even the fallback: no probing without a key.
+        .layer(axum::middleware::from_fn_with_state(svc.clone(), guard::check))
+        // Outside the key check: browsers send pre-flights without credentials.
+        .layer(tower::util::option_layer(cors))
         .layer(PropagateRequestIdLayer::new(REQUEST_ID))
         .layer(TraceLayer::new_for_http().make_span_with(|req: &axum::http::Request<_>| {
             let id = req

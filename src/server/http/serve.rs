@@ -1,5 +1,5 @@
-//! The HTTP server loop: hyper (HTTP/1.1 and h2c) over [`crate::server::conn`]'s bounded
-//! connections, with a request-head timeout, HTTP/2 stream and keepalive limits, and graceful
+//! The HTTP server loop: hyper (HTTP/1.1 and h2, in the clear or over TLS) over
+//! [`crate::server::conn`]'s bounded connections, with a TLS handshake and request-head timeout, HTTP/2 stream and keepalive limits, and graceful
 //! shutdown (open connections finish their requests, then close). axum's own `serve` has no
 //! knobs for these, so the loop is here (hyper-util's documented pattern).
 
@@ -11,8 +11,11 @@ use hyper_util::server::conn::auto;
 use hyper_util::server::graceful::GracefulShutdown;
 use hyper_util::service::TowerToHyperService;
 
+use std::sync::Arc;
+
 use crate::server::config::ConnConfig;
 use crate::server::conn::Acceptor;
+use crate::server::tls::{Io, Port, Tls};
 
 /// Serves `router` on `acceptor`'s connections until `shutdown` resolves, then waits for the
 /// open connections to finish.
@@ -20,6 +23,7 @@ pub async fn serve(
     acceptor: Acceptor,
     router: Router,
     limits: ConnConfig,
+    tls: Option<Arc<Tls>>,
     shutdown: impl std::future::Future<Output = ()>,
 ) {
     let mut builder = auto::Builder::new(TokioExecutor::new());
@@ -41,10 +45,18 @@ pub async fn serve(
     loop {
         tokio::select! {
             conn = acceptor.accept() => {
-                let peer = conn.peer();
                 let svc = TowerToHyperService::new(router.clone());
-                let c = graceful.watch(builder.serve_connection(TokioIo::new(conn), svc).into_owned());
+                let (builder, watcher, tls) = (builder.clone(), graceful.watcher(), tls.clone());
                 tokio::spawn(async move {
+                    let io = match tls {
+                        Some(tls) => match tls.handshake(conn, Port::Http, limits.header_read_timeout).await {
+                            Some(io) => io,
+                            None => return,
+                        },
+                        None => Io::Plain(conn),
+                    };
+                    let peer = io.peer();
+                    let c = watcher.watch(builder.serve_connection(TokioIo::new(io), svc).into_owned());
                     if let Err(e) = c.await {
                         tracing::debug!(%peer, error = %e, "HTTP connection ended with an error");
                     }

@@ -179,7 +179,7 @@ async fn run(
         };
         let (body, _room) = receive(&svc, &headers, read).await?;
         let (request, binary) = parse(&headers, body)?;
-        let response = oip::infer(&svc, entry, request, deadline).await?;
+        let response = oip::infer(&svc, &entry, request, deadline).await?;
         encode(response, &binary)
     }
     .await;
