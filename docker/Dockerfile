@@ -1,6 +1,10 @@
 # fisheyedet: build with `docker build -f docker/Dockerfile -t fisheyedet .` from the repository root.
 # Serves every graph in /opt/fisheyedet/models: HTTP on 8080 (/v1, /health/*, /metrics), gRPC on 50051.
 
+# Base images by tag: no registry is reachable from where this file is kept, so their digests
+# are not known here. To pin, replace each tag with tag@sha256:DIGEST, the digest printed by
+# `docker buildx imagetools inspect rust:1.95-slim-bookworm` (and debian:bookworm-slim).
+
 # ---- build: the release binary and the pinned, checksum-verified ONNX Runtime library ----
 FROM rust:1.95-slim-bookworm AS build
 RUN apt-get update \
@@ -36,8 +40,10 @@ ENV ORT_DYLIB_PATH=/opt/fisheyedet/lib/libonnxruntime.so.1.31.1 \
     HOME=/tmp
 USER 10001:10001
 WORKDIR /opt/fisheyedet
-# 8080: HTTP API, /health/live, /health/ready, /metrics (Prometheus). 50051: gRPC (+ health, reflection).
-EXPOSE 8080 50051
+# 8080: HTTP API, /health/live, /health/ready, /metrics (Prometheus) unless FISHEYEDET_ADMIN is set.
+# 50051: gRPC (+ health, reflection). 9090: the admin port when FISHEYEDET_ADMIN=0.0.0.0:9090.
+# With TLS on (FISHEYEDET_TLS_CERT), the health check below needs https:// and curl -k.
+EXPOSE 8080 50051 9090
 HEALTHCHECK --interval=10s --timeout=3s --start-period=30s --retries=3 \
     CMD ["curl", "-fsS", "http://127.0.0.1:8080/health/live"]
 STOPSIGNAL SIGTERM

@@ -1,6 +1,10 @@
 # fisheyedet + Prometheus (+ Grafana with the stage-latency dashboard).
 #   docker compose -f docker/compose.yaml up --build
 # HTTP localhost:8080, gRPC localhost:50051, Prometheus localhost:9090, Grafana localhost:3000.
+# fisheyedet's admin port (metrics, reload) stays on the compose network: Prometheus scrapes
+# fisheyedet:9091. For API keys and TLS, uncomment the lines below and put the files in
+# docker/secrets/ (api-keys, tls.crt, tls.key). Base images: pin by digest for production
+# (image: prom/prometheus:v3.5.0@sha256:… as `docker buildx imagetools inspect` prints it).
 services:
   fisheyedet:
     build:
@@ -14,6 +18,22 @@ services:
       FISHEYEDET_MAX_BATCH: "8"
       FISHEYEDET_MAX_QUEUE_DELAY_MS: "5"
       FISHEYEDET_MAX_QUEUE: "64"
+      FISHEYEDET_ADMIN: "0.0.0.0:9091"
+      # Reload graphs dropped into a mounted models folder (SIGHUP does it too:
+      # docker compose kill -s HUP fisheyedet).
+      # FISHEYEDET_WATCH_MODELS: "true"
+      # FISHEYEDET_API_KEYS_FILE: /run/secrets/api-keys
+      # FISHEYEDET_TLS_CERT: /run/secrets/tls.crt
+      # FISHEYEDET_TLS_KEY: /run/secrets/tls.key
+      # FISHEYEDET_CORS_ORIGINS: "https://fleet-console.example"
+    # secrets: [api-keys, tls.crt, tls.key]
+    expose:
+      - "9091"
+    security_opt:
+      - no-new-privileges:true
+    read_only: true
+    tmpfs:
+      - /tmp
     stop_grace_period: 30s
     restart: unless-stopped
 
@@ -39,3 +59,8 @@ services:
       - "3000:3000"
     depends_on:
       - prometheus
+
+# secrets:
+#   api-keys: {file: ./secrets/api-keys}
+#   tls.crt: {file: ./secrets/tls.crt}
+#   tls.key: {file: ./secrets/tls.key}

@@ -4,4 +4,5 @@ scrape_configs:
   - job_name: fisheyedet
     metrics_path: /metrics
     static_configs:
-      - targets: ["fisheyedet:8080"]
+      # fisheyedet's admin port (FISHEYEDET_ADMIN in compose.yaml), not the public one.
+      - targets: ["fisheyedet:9091"]

@@ -11,10 +11,14 @@ spec:
     metadata:
       labels: {app.kubernetes.io/name: fisheyedet}
       annotations:
+        # The admin port (FISHEYEDET_ADMIN): metrics are served there only, with no key or TLS.
+        # The Service does not expose it; keep it inside the cluster (NetworkPolicy).
         prometheus.io/scrape: "true"
-        prometheus.io/port: "8080"
+        prometheus.io/port: "9090"
         prometheus.io/path: /metrics
     spec:
+      # fisheyedet calls no Kubernetes API.
+      automountServiceAccountToken: false
       # Longer than --shutdown-timeout-s (25 s in the image) plus the preStop pause, so accepted
       # frame sets drain before the kubelet kills the pod.
       terminationGracePeriodSeconds: 40
@@ -22,8 +26,11 @@ spec:
         runAsNonRoot: true
         runAsUser: 10001
         runAsGroup: 10001
+        seccompProfile: {type: RuntimeDefault}
       containers:
         - name: fisheyedet
+          # Pin by digest in production: fisheyedet@sha256:<digest of the image you pushed>
+          # (`docker buildx imagetools inspect REGISTRY/fisheyedet:TAG` prints it).
           image: fisheyedet:latest
           imagePullPolicy: IfNotPresent
           args: ["serve"]
@@ -32,22 +39,31 @@ spec:
             - {name: FISHEYEDET_MAX_QUEUE, value: "64"}
             - {name: FISHEYEDET_INTRA_THREADS, value: "1"}
             - {name: FISHEYEDET_SESSIONS_PER_MODEL, value: "2"}
+            # API keys from the Secret in secret.yaml; rotate by editing it (the file is read
+            # again on SIGHUP: kubectl exec ... -- kill -HUP 1, or roll the pods).
+            - {name: FISHEYEDET_API_KEYS_FILE, value: /etc/fisheyedet/keys/api-keys}
+            # TLS from the kubernetes.io/tls Secret in tls-secret.yaml (or cert-manager's);
+            # a renewed certificate is picked up within 10 s, no restart.
+            - {name: FISHEYEDET_TLS_CERT, value: /etc/fisheyedet/tls/tls.crt}
+            - {name: FISHEYEDET_TLS_KEY, value: /etc/fisheyedet/tls/tls.key}
+            - {name: FISHEYEDET_ADMIN, value: "0.0.0.0:9090"}
           ports:
             - {name: http, containerPort: 8080}
             - {name: grpc, containerPort: 50051}
+            - {name: admin, containerPort: 9090}
           resources:
             requests: {cpu: "2", memory: 1Gi}
             limits: {cpu: "2", memory: 2Gi}
           startupProbe:
-            httpGet: {path: /health/ready, port: http}
+            httpGet: {path: /health/ready, port: http, scheme: HTTPS}
             periodSeconds: 2
             failureThreshold: 60
           readinessProbe:
-            httpGet: {path: /health/ready, port: http}
+            httpGet: {path: /health/ready, port: http, scheme: HTTPS}
             periodSeconds: 5
             failureThreshold: 2
           livenessProbe:
-            httpGet: {path: /health/live, port: http}
+            httpGet: {path: /health/live, port: http, scheme: HTTPS}
             periodSeconds: 10
             failureThreshold: 3
           # The same readiness over gRPC (grpc.health.v1), for clusters that probe gRPC:
@@ -62,6 +78,12 @@ spec:
             capabilities: {drop: [ALL]}
           volumeMounts:
             - {name: tmp, mountPath: /tmp}
+            - {name: keys, mountPath: /etc/fisheyedet/keys, readOnly: true}
+            - {name: tls, mountPath: /etc/fisheyedet/tls, readOnly: true}
       volumes:
         - name: tmp
           emptyDir: {}
+        - name: keys
+          secret: {secretName: fisheyedet-api-keys, defaultMode: 0400}
+        - name: tls
+          secret: {secretName: fisheyedet-tls, defaultMode: 0400}
