@@ -574,6 +574,9 @@ async fn hot_reload_under_load_swaps_versions_with_no_failed_request() {
         (info["version"].as_str(), info["representation"].as_str()),
         (Some(v2.as_str()), Some("ellipse"))
     );
+    // The old version drained, then its session was dropped with its worker.
+    srv.wait_log_all(&["inference worker stopped", &format!("\"version\":\"{v1}\"")])
+        .await;
     assert!(info["loaded_at"].as_str().unwrap().ends_with('Z'));
     tokio::time::sleep(Duration::from_millis(500)).await;
 

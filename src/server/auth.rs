@@ -67,11 +67,16 @@ pub struct ApiKeys {
 
 /// The first 8 hex digits of a key's sha256: how logs name it.
 pub fn fingerprint(key: &str) -> String {
-    Sha256::digest(key.as_bytes())
-        .iter()
-        .take(4)
-        .map(|b| format!("{b:02x}"))
-        .collect()
+    hex8(&Sha256::digest(key.as_bytes()).into())
+}
+
+fn hex8(digest: &[u8; 32]) -> String {
+    digest.iter().take(4).map(|b| format!("{b:02x}")).collect()
+}
+
+/// The keys' fingerprints, for the log.
+fn fingerprints(digests: &[[u8; 32]]) -> String {
+    digests.iter().map(hex8).collect::<Vec<_>>().join(",")
 }
 
 fn parse(path: &Path) -> Result<Vec<[u8; 32]>, String> {
@@ -112,7 +117,7 @@ impl ApiKeys {
     /// Reads the keys file; at start, an unreadable or empty file is an error.
     pub fn load(path: &Path) -> Result<ApiKeys, String> {
         let digests = parse(path)?;
-        tracing::info!(keys = digests.len(), file = %path.display(), "API keys loaded");
+        tracing::info!(keys = digests.len(), fingerprints = %fingerprints(&digests), file = %path.display(), "API keys loaded");
         Ok(ApiKeys {
             path: path.to_path_buf(),
             digests: RwLock::new(digests),
@@ -123,6 +128,7 @@ impl ApiKeys {
     pub fn reload(&self) -> Result<usize, String> {
         let digests = parse(&self.path)?;
         let n = digests.len();
+        tracing::info!(keys = n, fingerprints = %fingerprints(&digests), "API keys read again");
         *self.digests.write().unwrap_or_else(|p| p.into_inner()) = digests;
         Ok(n)
     }
@@ -205,6 +211,8 @@ mod tests {
         std::fs::write(&f, "# nothing\n").unwrap();
         assert!(ApiKeys::load(&f).err().unwrap().contains("no keys"));
         assert_eq!(fingerprint("x").len(), 8);
+        let digest: [u8; 32] = Sha256::digest(b"x").into();
+        assert_eq!(fingerprints(&[digest]), fingerprint("x"));
         assert!(needs_key("/v1/models") && !needs_key("/health/ready"));
     }
 }

@@ -284,6 +284,7 @@ impl ModelVersion {
         let started = Workers::start(
             pipelines,
             name,
+            &self.id,
             idle.clone(),
             metrics.clone(),
             health.clone(),

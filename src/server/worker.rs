@@ -141,6 +141,7 @@ impl Workers {
     pub fn start(
         pipelines: Vec<Pipeline>,
         model: &str,
+        version: &str,
         idle: Arc<Semaphore>,
         metrics: Arc<Metrics>,
         health: Arc<WorkerHealth>,
@@ -152,6 +153,7 @@ impl Workers {
                 index: i,
                 pipeline,
                 model: model.to_string(),
+                version: version.to_string(),
                 idle: idle.clone(),
                 metrics: metrics.clone(),
                 health: health.clone(),
@@ -203,6 +205,8 @@ struct Worker {
     index: usize,
     pipeline: Pipeline,
     model: String,
+    /// The model version whose session this worker owns (for its log lines).
+    version: String,
     idle: Arc<Semaphore>,
     metrics: Arc<Metrics>,
     health: Arc<WorkerHealth>,
@@ -228,6 +232,9 @@ impl Worker {
                 self.contain(payload.as_ref());
             }
         }
+        // The version was replaced or removed (or the server stops) and its queue drained:
+        // the session is dropped with this worker.
+        tracing::info!(model = %self.model, version = %self.version, worker = self.index, "inference worker stopped; session unloaded");
     }
 
     /// After a panic: log it, count it, and fail the model once it keeps happening.

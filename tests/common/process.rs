@@ -114,11 +114,17 @@ impl Server {
 
     /// Waits until a log line contains `needle`.
     pub async fn wait_log(&self, needle: &str) {
+        self.wait_log_all(&[needle]).await;
+    }
+
+    /// Waits until one log line contains all of `needles`.
+    pub async fn wait_log_all(&self, needles: &[&str]) {
         let t0 = Instant::now();
-        while !self.log.lock().unwrap().iter().any(|l| l.contains(needle)) {
+        let found = |l: &String| needles.iter().all(|n| l.contains(n));
+        while !self.log.lock().unwrap().iter().any(found) {
             assert!(
                 t0.elapsed() < Duration::from_secs(30),
-                "no log line with {needle:?}"
+                "no log line with {needles:?}"
             );
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
