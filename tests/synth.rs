@@ -100,7 +100,7 @@ fn synthetic_scenes_are_deterministic_and_annotated_exactly() {
     // Calibration files in WoodScape format, readable by the camera module.
     for cam in ["FV", "MVL", "MVR", "RV"] {
         let text = std::fs::read_to_string(a.join(format!("calibration/{cam}.json"))).unwrap();
-        let cal = fisheyedet::data::camera::Calibration::from_json(&text).unwrap();
+        let cal = fisheyedet::geometry::camera::Calibration::from_json(&text).unwrap();
         assert_eq!(
             (cal.name.as_str(), cal.intrinsic.width, cal.intrinsic.height),
             (cam, 640, 483)

@@ -1,7 +1,7 @@
-//! Data around the engine: the WoodScape fisheye [`camera`] model, instance [`dataset`]s in
-//! COCO form, the [`woodscape`] import and the [`synth`]etic surround-view scenes.
+//! Data around the engine: instance [`dataset`]s in COCO form, the [`woodscape`] import and
+//! the [`synth`]etic surround-view scenes (the fisheye camera model they use is
+//! [`crate::geometry::camera`]).
 
-pub mod camera;
 pub mod coco;
 pub mod dataset;
 pub mod synth;
@@ -27,6 +27,12 @@ pub enum DataError {
 impl From<String> for DataError {
     fn from(m: String) -> Self {
         DataError::Invalid(m)
+    }
+}
+
+impl From<crate::geometry::camera::CameraError> for DataError {
+    fn from(e: crate::geometry::camera::CameraError) -> Self {
+        DataError::Invalid(e.0)
     }
 }
 

@@ -21,8 +21,8 @@ use std::path::{Path, PathBuf};
 use serde_json::Value;
 
 use crate::data::DataError;
-use crate::data::camera::Calibration;
 use crate::data::dataset::{Annotation, Dataset, ImageInfo};
+use crate::geometry::camera::Calibration;
 use crate::geometry::mask::{Rle, rasterize};
 
 pub const VEHICLE_TAGS: [&str; 7] = [

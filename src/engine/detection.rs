@@ -83,6 +83,9 @@ pub struct Detection {
     /// Instance mask (COCO `segmentation`), when asked for.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub segmentation: Option<Segmentation>,
+    /// Where it meets the ground (vehicle frame, m), when a frame set asks for `world`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ground: Option<Ground>,
 }
 
 impl Detection {
@@ -111,11 +114,11 @@ impl Detection {
 
 /// Output coordinates are rounded to 1/1000 pixel: well below any model's precision, and it
 /// keeps the JSON short and stable.
-fn r3(v: f64) -> f64 {
+pub(crate) fn r3(v: f64) -> f64 {
     (v * 1000.0).round() / 1000.0
 }
 
-fn r3p(p: [f64; 2]) -> [f64; 2] {
+pub(crate) fn r3p(p: [f64; 2]) -> [f64; 2] {
     [r3(p[0]), r3(p[1])]
 }
 
@@ -147,6 +150,7 @@ pub fn to_detection(
         ellipse: None,
         polygon: None,
         segmentation: None,
+        ground: None,
     };
     match &shape {
         Shape::Box { .. } => {}
@@ -190,4 +194,24 @@ pub fn to_detection(
         ])),
     };
     det
+}
+
+/// A detection's ground footprint, as answered (vehicle frame, metres).
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct Ground {
+    pub contact: [f64; 2],
+    pub distance_m: f64,
+    pub bearing_deg: f64,
+    pub outline: Vec<[f64; 2]>,
+}
+
+impl From<&crate::geometry::ground::Footprint> for Ground {
+    fn from(f: &crate::geometry::ground::Footprint) -> Ground {
+        Ground {
+            contact: r3p(f.contact),
+            distance_m: r3(f.distance_m),
+            bearing_deg: r3(f.bearing_deg),
+            outline: f.outline.iter().copied().map(r3p).collect(),
+        }
+    }
 }

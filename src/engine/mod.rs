@@ -14,4 +14,6 @@ pub mod nms;
 pub mod options;
 pub mod pipeline;
 pub mod preprocess;
+pub mod rig;
 pub mod runtime;
+pub mod world;

@@ -2,7 +2,7 @@
 //!
 //! Each scene is a ground plane with lane and parking markings, the ego car, and vehicles
 //! (body + cabin boxes, any yaw) and pedestrians (a body cylinder and a head sphere) placed
-//! 0.5–20 m around the ego car. All four cameras of [`crate::data::camera::default_rig`] see it at the
+//! 0.5–20 m around the ego car. All four cameras of [`crate::geometry::camera::default_rig`] see it at the
 //! same instant. Every pixel's ray is cast through the exact fisheye model, so occlusion and
 //! masks are exact: the instance mask is the id of the first object each ray hits.
 //!

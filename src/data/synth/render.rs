@@ -4,8 +4,8 @@
 use rayon::prelude::*;
 
 use crate::data::DataError;
-use crate::data::camera::{Calibration, Vec3, default_rig};
 use crate::data::synth::scene::{EGO_BOXES, Object, dot, hash, ray_aabb, sub};
+use crate::geometry::camera::{Calibration, Vec3, default_rig};
 
 const SUN: Vec3 = [0.35, 0.25, 0.9];
 

@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-use crate::data::camera::Vec3;
+use crate::geometry::camera::Vec3;
 
 /// A deterministic generator for scene layouts (SplitMix64): written here so a seed gives the
 /// same dataset whatever crate versions are in the lock file.

@@ -3,10 +3,10 @@
 use std::path::{Path, PathBuf};
 
 use crate::data::DataError;
-use crate::data::camera::{Calibration, Vec3};
 use crate::data::coco::{CocoAnnotation, CocoCategory, CocoFile, CocoImage, CocoInfo, Pose};
 use crate::data::synth::render::{rays, render, rig};
 use crate::data::synth::scene::{Object, scene_objects};
+use crate::geometry::camera::{Calibration, Vec3};
 use crate::geometry::mask::Rle;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

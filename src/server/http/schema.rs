@@ -10,8 +10,10 @@ use utoipa::openapi::{RefOr, schema::Schema};
 use utoipa::{PartialSchema, ToSchema};
 
 use crate::engine::contract::Representation;
+use crate::engine::detection::Ground;
 use crate::engine::detection::{Detection, EllipseParams, MaskFormat, OrientedBox, Segmentation};
 use crate::engine::pipeline::Timings;
+use crate::engine::world::{Occupancy, World, WorldObject};
 use crate::geometry::mask::CocoRle;
 
 fn number() -> Value {
@@ -43,6 +45,7 @@ fn detection() -> Value {
             "polygon": {"type": ["array", "null"], "items": point(),
                 "description": "Polygon vertices [[x, y], …], one per ray in ray order."},
             "segmentation": optional("Segmentation"),
+            "ground": optional("Ground"),
         },
         "example": {
             "class": "vehicle", "class_id": 0, "score": 0.91,
@@ -134,6 +137,72 @@ fn timings() -> Value {
     })
 }
 
+fn points(description: &str) -> Value {
+    json!({"type": "array", "items": point(), "description": description})
+}
+
+fn ground() -> Value {
+    json!({
+        "type": "object",
+        "description": "Where the detection meets the ground, in the vehicle frame (ISO 8855: metres, origin on the ground below the rear axle, x forward, y left), from its outline through the camera's calibration (frames with world=true).",
+        "required": ["contact", "distance_m", "bearing_deg", "outline"],
+        "properties": {
+            "contact": point(),
+            "distance_m": {"type": "number", "format": "double", "minimum": 0.0, "description": "From the camera to contact, on the ground."},
+            "bearing_deg": {"type": "number", "format": "double", "description": "Direction of contact from the camera, degrees from +x toward +y."},
+            "outline": points("The visible ground contact line: per azimuth from the camera, the nearest ground point."),
+        }
+    })
+}
+
+fn world_object() -> Value {
+    json!({
+        "type": "object",
+        "description": "One object around the car: detections of one class from overlapping cameras merged.",
+        "required": ["class", "score", "sources", "position", "contact", "distance_m", "footprint"],
+        "properties": {
+            "class": {"type": "string"},
+            "score": {"type": "number", "format": "float"},
+            "sources": {"type": "array", "description": "[camera, detection index] of each merged detection",
+                "items": {"type": "array", "minItems": 2, "maxItems": 2, "items": {"oneOf": [{"type": "string"}, {"type": "integer", "minimum": 0}]}}},
+            "position": point(),
+            "contact": point(),
+            "distance_m": {"type": "number", "format": "double", "minimum": 0.0, "description": "From the car's outline to contact."},
+            "footprint": points("The merged contact lines, in angle order around position."),
+        }
+    })
+}
+
+fn occupancy() -> Value {
+    let rle = json!({"$ref": "#/components/schemas/CocoRle"});
+    json!({
+        "type": "object",
+        "description": "The ground around the car as a grid (a top-down picture, the car's front up): occupied and free cells as COCO RLE masks; cells in neither are unknown.",
+        "required": ["origin", "cell_m", "width", "height", "occupied", "free"],
+        "properties": {
+            "origin": point(),
+            "cell_m": {"type": "number", "format": "double"},
+            "width": {"type": "integer", "minimum": 0},
+            "height": {"type": "integer", "minimum": 0},
+            "occupied": rle,
+            "free": rle,
+        }
+    })
+}
+
+fn world() -> Value {
+    json!({
+        "type": "object",
+        "description": "One map around the car from the frame set (world=true).",
+        "required": ["rig", "objects", "occupancy"],
+        "properties": {
+            "rig": {"type": "string"},
+            "objects": {"type": "array", "items": {"$ref": "#/components/schemas/WorldObject"}},
+            "occupancy": {"$ref": "#/components/schemas/Occupancy"},
+        }
+    })
+}
+
 /// The body of `detect`: the encoded image (only the server can tell whether bytes are an
 /// image, so the schema says bytes, at least one).
 pub struct ImageBody;
@@ -198,6 +267,10 @@ described! {
     MaskFormat => mask_format,
     Representation => representation,
     Timings => timings,
+    Ground => ground,
+    WorldObject => world_object,
+    Occupancy => occupancy,
+    World => world,
     ImageBody => image_body,
     FrameSetForm => frame_set_form,
     ImageForm => image_form,
@@ -259,6 +332,34 @@ mod tests {
             ellipse: Some(e.clone()),
             polygon: Some(vec![[0.0; 2]; 3]),
             segmentation: Some(Segmentation::Rle(rle.clone())),
+            ground: Some(Ground {
+                contact: [1.0, 2.0],
+                distance_m: 2.0,
+                bearing_deg: 60.0,
+                outline: vec![[1.0, 2.0]],
+            }),
+        };
+        let object = WorldObject {
+            class: "vehicle".into(),
+            score: 0.5,
+            sources: vec![("FV".into(), 0)],
+            position: [1.0, 2.0],
+            contact: [1.0, 2.0],
+            distance_m: 1.0,
+            footprint: vec![[1.0, 2.0]],
+        };
+        let occupancy_value = Occupancy {
+            origin: [11.4, 10.0],
+            cell_m: 0.1,
+            width: 2,
+            height: 3,
+            occupied: rle.clone(),
+            free: rle.clone(),
+        };
+        let world_value = World {
+            rig: "default".into(),
+            objects: vec![object.clone()],
+            occupancy: occupancy_value.clone(),
         };
         for (value, doc) in [
             (serde_json::to_value(&d).unwrap(), detection()),
@@ -266,6 +367,10 @@ mod tests {
             (serde_json::to_value(&e).unwrap(), ellipse()),
             (serde_json::to_value(&rle).unwrap(), coco_rle()),
             (serde_json::to_value(Timings::default()).unwrap(), timings()),
+            (serde_json::to_value(d.ground.clone()).unwrap(), ground()),
+            (serde_json::to_value(&object).unwrap(), world_object()),
+            (serde_json::to_value(&occupancy_value).unwrap(), occupancy()),
+            (serde_json::to_value(&world_value).unwrap(), world()),
         ] {
             assert_eq!(keys(&value), keys(&doc["properties"]), "{doc}");
             let required: BTreeSet<String> = doc["required"]
@@ -295,6 +400,10 @@ mod tests {
             mask_format,
             representation,
             timings,
+            ground,
+            world_object,
+            occupancy,
+            world,
         ] {
             let _ = schema(f());
         }

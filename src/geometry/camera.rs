@@ -11,12 +11,22 @@
 //! the pixel-centre rule at (x + 0.5, y + 0.5) in image coordinates whose origin is the
 //! top-left corner, so a projected point p maps to image coordinates p + 0.5.
 
-use crate::data::DataError;
 use std::f64::consts::PI;
 
 use serde::{Deserialize, Serialize};
 
 pub type Vec3 = [f64; 3];
+
+/// A calibration that cannot be used (names the camera and what is wrong).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct CameraError(pub String);
+
+impl From<String> for CameraError {
+    fn from(m: String) -> Self {
+        CameraError(m)
+    }
+}
 
 /// WoodScape's intrinsic block; field order is the file's key order (some readers index by
 /// position).
@@ -56,14 +66,14 @@ pub struct Calibration {
 pub const MAX_THETA: f64 = PI;
 
 impl Calibration {
-    pub fn from_json(text: &str) -> Result<Calibration, DataError> {
+    pub fn from_json(text: &str) -> Result<Calibration, CameraError> {
         let c: Calibration =
             serde_json::from_str(text).map_err(|e| format!("calibration JSON: {e}"))?;
         c.validate()?;
         Ok(c)
     }
 
-    pub fn validate(&self) -> Result<(), DataError> {
+    pub fn validate(&self) -> Result<(), CameraError> {
         let i = &self.intrinsic;
         if i.model != "radial_poly" || i.poly_order != 4 {
             return Err(format!(
