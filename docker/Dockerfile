@@ -30,8 +30,10 @@ RUN apt-get update \
 COPY --from=build /src/target/release/fisheyedet /opt/fisheyedet/bin/fisheyedet
 COPY --from=build /src/.ort/libonnxruntime.so.1.31.1 /opt/fisheyedet/lib/libonnxruntime.so.1.31.1
 COPY models/*.onnx /opt/fisheyedet/models/
+COPY rigs /opt/fisheyedet/rigs
 ENV ORT_DYLIB_PATH=/opt/fisheyedet/lib/libonnxruntime.so.1.31.1 \
     FISHEYEDET_MODELS=/opt/fisheyedet/models \
+    FISHEYEDET_RIGS=/opt/fisheyedet/rigs \
     FISHEYEDET_HTTP=0.0.0.0:8080 \
     FISHEYEDET_GRPC=0.0.0.0:50051 \
     FISHEYEDET_LOG_FORMAT=json \

@@ -340,6 +340,7 @@ fn set(seq: u64, images: &[Vec<u8>]) -> fisheyedet::server::grpc::pb::DetectFram
             .collect(),
         options: None,
         sequence: seq,
+        ..Default::default()
     }
 }
 

@@ -63,8 +63,10 @@ async fn schemathesis_finds_nothing_but_random_bytes_that_are_not_images() {
                 .find(|b| !b.is_empty())
                 .copied()
                 .unwrap_or_default();
+            // The schema cannot tie frame-set part names to a rig's cameras (world=true).
+            let camera_not_in_rig = l.starts_with("[400]") && body.contains("has no camera");
             assert!(
-                l.starts_with("[422]") && body.contains("\"invalid_image\""),
+                (l.starts_with("[422]") && body.contains("\"invalid_image\"")) || camera_not_in_rig,
                 "a schema-valid request was refused for another reason than its image bytes:\n{l}\n{body}\n\n{text}"
             );
         }

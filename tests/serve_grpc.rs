@@ -89,6 +89,7 @@ async fn unary_calls_return_what_the_library_finds() {
             ],
             options: None,
             sequence: 7,
+            ..Default::default()
         })
         .await
         .unwrap()
@@ -169,6 +170,7 @@ async fn errors_carry_grpc_codes_and_the_stable_code() {
             frames: nine,
             options: None,
             sequence: 0,
+            ..Default::default()
         })
         .await
         .unwrap_err();
@@ -214,6 +216,7 @@ async fn a_stream_of_frame_sets_comes_back_in_order() {
                 ],
                 options: None,
                 sequence: 1000 + i,
+                ..Default::default()
             }
         })
         .collect();

@@ -22,6 +22,12 @@ pub struct ServeArgs {
     /// Folder of .onnx graphs to serve; each is served under its file stem (models/box.onnx → "box").
     #[arg(long, env = "FISHEYEDET_MODELS", default_value = "models")]
     pub models: PathBuf,
+    /// Folder of rigs, one sub-folder per rig (a WoodScape calibration JSON per camera, and
+    /// optionally ego.json with the car's outline), for frame sets that ask for `world`. The
+    /// rig `default` (the one `synth` renders with) is built in; a folder of that name
+    /// replaces it.
+    #[arg(long, env = "FISHEYEDET_RIGS", default_value = "rigs")]
+    pub rigs: PathBuf,
     /// HTTP listen address.
     #[arg(long, env = "FISHEYEDET_HTTP", default_value = "0.0.0.0:8080")]
     pub http: SocketAddr,
@@ -282,6 +288,7 @@ impl ConnArgs {
 #[derive(Debug, Clone)]
 pub struct ServeConfig {
     pub models: PathBuf,
+    pub rigs: PathBuf,
     pub http: SocketAddr,
     pub grpc: SocketAddr,
     pub max_batch: usize,
@@ -403,6 +410,7 @@ impl ServeArgs {
         let cores = cores();
         Ok(ServeConfig {
             models: self.models,
+            rigs: self.rigs,
             http: self.http,
             grpc: self.grpc,
             max_batch: self.max_batch,

@@ -7,6 +7,7 @@
 pub enum ErrorKind {
     NotFound,
     ModelNotFound,
+    RigNotFound,
     ModelNotReady,
     InvalidImage,
     ImageTooLarge,
@@ -29,6 +30,7 @@ impl ErrorKind {
         match self {
             ErrorKind::NotFound => "not_found",
             ErrorKind::ModelNotFound => "model_not_found",
+            ErrorKind::RigNotFound => "rig_not_found",
             ErrorKind::ModelNotReady => "model_not_ready",
             ErrorKind::InvalidImage => "invalid_image",
             ErrorKind::ImageTooLarge => "image_too_large",
@@ -50,7 +52,7 @@ impl ErrorKind {
     /// The HTTP status code.
     pub fn http_status(self) -> u16 {
         match self {
-            ErrorKind::NotFound | ErrorKind::ModelNotFound => 404,
+            ErrorKind::NotFound | ErrorKind::ModelNotFound | ErrorKind::RigNotFound => 404,
             ErrorKind::ModelNotReady | ErrorKind::ShuttingDown => 503,
             ErrorKind::InvalidImage | ErrorKind::ResponseTooLarge => 422,
             ErrorKind::ImageTooLarge | ErrorKind::PayloadTooLarge => 413,
@@ -67,7 +69,7 @@ impl ErrorKind {
     /// The gRPC status code (as the protocol's number).
     pub fn grpc_code(self) -> i32 {
         match self {
-            ErrorKind::NotFound | ErrorKind::ModelNotFound => 5, // NOT_FOUND
+            ErrorKind::NotFound | ErrorKind::ModelNotFound | ErrorKind::RigNotFound => 5, // NOT_FOUND
             ErrorKind::ModelNotReady | ErrorKind::ShuttingDown => 14, // UNAVAILABLE
             ErrorKind::InvalidImage | ErrorKind::InvalidParameter | ErrorKind::InvalidRequest => 3, // INVALID_ARGUMENT
             ErrorKind::ImageTooLarge

@@ -47,6 +47,8 @@ pub struct Metrics {
     pub auth_failures: IntCounterVec,
     /// result (ok, failed); TLS certificate reloads.
     pub tls_reloads: IntCounterVec,
+    /// Seconds to build a frame set's world map (footprints, objects, grid).
+    pub world_duration: prometheus::Histogram,
 }
 
 /// Why frames or requests were refused or dropped: the `reason` label of `rejected_total`.
@@ -196,8 +198,17 @@ impl Metrics {
                 "TLS certificate reloads, by result",
                 &["result"],
             ),
+            world_duration: prometheus::Histogram::with_opts(
+                HistogramOpts::new(
+                    "fisheyedet_world_duration_seconds",
+                    "Time to build a frame set's world map (footprints, objects, occupancy)",
+                )
+                .buckets(LATENCY_BUCKETS.to_vec()),
+            )
+            .unwrap_or_else(|e| unreachable!("static metric definition: {e}")),
         };
-        let all: [Box<dyn prometheus::core::Collector>; 18] = [
+        let all: [Box<dyn prometheus::core::Collector>; 19] = [
+            Box::new(m.world_duration.clone()),
             Box::new(m.model_version.clone()),
             Box::new(m.model_reloads.clone()),
             Box::new(m.auth_failures.clone()),

@@ -61,6 +61,9 @@ pub struct FrameSetResult {
     pub cameras: Vec<CameraResult>,
     /// The slowest frame's stage times.
     pub timings: Timings,
+    /// One map around the car (frame sets with `world=true`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub world: Option<crate::engine::world::World>,
 }
 
 /// An admitted frame set: the model's contract, its batcher, and the frames' permits. The
@@ -83,6 +86,8 @@ pub struct Service {
     preprocess: Arc<Semaphore>,
     /// KiB of request bodies being received (`--max-inflight-body-bytes`).
     body_kib: Arc<Semaphore>,
+    /// The rigs frame sets may name (`--rigs`, and the built-in `default`).
+    pub rigs: BTreeMap<String, Arc<crate::engine::rig::Rig>>,
     /// The API keys, when `--api-keys-file` is set.
     pub keys: Option<crate::server::auth::ApiKeys>,
     /// Turns true once, at shutdown (read by admission, awaited by streams that must end).
@@ -99,7 +104,9 @@ impl Service {
             Some(f) => Some(crate::server::auth::ApiKeys::load(f).map_err(StartError::Config)?),
             None => None,
         };
+        let rigs = load_rigs(&config.rigs)?;
         let service = Arc::new(Service {
+            rigs,
             keys,
             preprocess: Arc::new(Semaphore::new(config.preprocess_threads)),
             body_kib: Arc::new(Semaphore::new(config.conn.max_inflight_body_bytes / 1024)),
@@ -338,6 +345,84 @@ impl Service {
             representation: admitted.spec.representation,
             cameras,
             timings,
+            world: None,
+        })
+    }
+
+    /// [`Service::detect_frames`], then each detection's ground footprint and the `world` map
+    /// from the cameras of `rig` (every camera of the set must be in it: checked first).
+    pub async fn detect_frames_world(
+        &self,
+        model: &str,
+        frames: Vec<FrameInput>,
+        opts: DetectOptions,
+        deadline: Option<tokio::time::Instant>,
+        rig: &str,
+    ) -> Result<FrameSetResult, ApiError> {
+        let rig = self.rig(rig)?;
+        let mut at = Vec::with_capacity(frames.len());
+        for f in &frames {
+            let (i, _) = rig.camera(&f.camera).ok_or_else(|| {
+                ApiError::new(
+                    ErrorKind::InvalidRequest,
+                    format!(
+                        "rig {:?} has no camera {:?} (it has {})",
+                        rig.name,
+                        f.camera,
+                        rig.cameras
+                            .iter()
+                            .map(|c| c.name.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                )
+            })?;
+            at.push(i);
+        }
+        let mut r = self.detect_frames(model, frames, opts, deadline).await?;
+        let t0 = Instant::now();
+        let world = {
+            use crate::engine::world::{CameraView, build, footprints};
+            let views: Vec<CameraView<'_>> = r
+                .cameras
+                .iter()
+                .zip(&at)
+                .map(|(c, &rig_index)| CameraView {
+                    camera: &c.camera,
+                    rig_index,
+                    width: c.width,
+                    height: c.height,
+                    detections: &c.detections,
+                })
+                .collect();
+            let prints = footprints(&rig, &views);
+            let world = build(&rig, &views, &prints);
+            drop(views);
+            for (cam, fs) in r.cameras.iter_mut().zip(prints) {
+                for (d, f) in cam.detections.iter_mut().zip(fs) {
+                    d.ground = f.as_ref().map(Into::into);
+                }
+            }
+            world
+        };
+        self.metrics
+            .world_duration
+            .observe(t0.elapsed().as_secs_f64());
+        r.world = Some(world);
+        Ok(r)
+    }
+
+    /// The rig named `name`.
+    pub fn rig(&self, name: &str) -> Result<Arc<crate::engine::rig::Rig>, ApiError> {
+        self.rigs.get(name).cloned().ok_or_else(|| {
+            ApiError::new(
+                ErrorKind::RigNotFound,
+                format!(
+                    "no rig named {:?} (rigs: {})",
+                    name.chars().take(MAX_SHOWN_NAME).collect::<String>(),
+                    self.rigs.keys().cloned().collect::<Vec<_>>().join(", ")
+                ),
+            )
         })
     }
 
@@ -611,4 +696,34 @@ pub(crate) fn read<T>(l: &RwLock<T>) -> std::sync::RwLockReadGuard<'_, T> {
 
 pub(crate) fn write<T>(l: &RwLock<T>) -> std::sync::RwLockWriteGuard<'_, T> {
     l.write().unwrap_or_else(|p| p.into_inner())
+}
+
+/// The built-in `default` rig, then each sub-folder of `dir` (a missing folder leaves the
+/// built-in one alone); the grids' visibility tables are made here, not on a first request.
+fn load_rigs(
+    dir: &std::path::Path,
+) -> Result<BTreeMap<String, Arc<crate::engine::rig::Rig>>, StartError> {
+    use crate::engine::rig::Rig;
+    let mut rigs = BTreeMap::new();
+    rigs.insert("default".to_string(), Arc::new(Rig::builtin()));
+    match std::fs::read_dir(dir) {
+        Ok(rd) => {
+            let mut dirs: Vec<_> = rd
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.is_dir())
+                .collect();
+            dirs.sort();
+            for d in dirs {
+                let rig = Rig::load(&d).map_err(StartError::Config)?;
+                rigs.insert(rig.name.clone(), Arc::new(rig));
+            }
+        }
+        Err(e) => {
+            tracing::info!(rigs = %dir.display(), error = %e, "no rigs folder: only the built-in default rig")
+        }
+    }
+    for rig in rigs.values() {
+        let _ = rig.visibility();
+    }
+    Ok(rigs)
 }

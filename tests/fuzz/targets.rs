@@ -250,6 +250,8 @@ pub fn targets() -> Vec<Target> {
             ..Default::default()
         }),
         sequence: 9,
+        world: true,
+        rig: "default".into(),
     };
     let png = fixture("white.png");
     let multipart = |parts: &[(&str, &[u8])]| {

@@ -95,11 +95,7 @@ pub fn detection(d: Detection) -> pb::Detection {
         })
     };
     let mask = d.segmentation.map(|s| match s {
-        Segmentation::Rle(r) => Mask::Rle(pb::Rle {
-            height: r.size[0],
-            width: r.size[1],
-            counts: r.counts,
-        }),
+        Segmentation::Rle(r) => Mask::Rle(rle(r)),
         Segmentation::Polygon(rings) => Mask::MaskPolygon(pb::Polygon {
             points: rings
                 .first()
@@ -118,6 +114,54 @@ pub fn detection(d: Detection) -> pb::Detection {
         bbox: d.bbox.to_vec(),
         shape,
         mask,
+        ground: d.ground.map(|g| pb::Ground {
+            contact: Some(point(g.contact)),
+            distance_m: g.distance_m,
+            bearing_deg: g.bearing_deg,
+            outline: g.outline.into_iter().map(point).collect(),
+        }),
+    }
+}
+
+fn rle(r: crate::geometry::mask::CocoRle) -> pb::Rle {
+    pb::Rle {
+        height: r.size[0],
+        width: r.size[1],
+        counts: r.counts,
+    }
+}
+
+pub fn world(w: crate::engine::world::World) -> pb::World {
+    pb::World {
+        rig: w.rig,
+        objects: w
+            .objects
+            .into_iter()
+            .map(|o| pb::WorldObject {
+                class_name: o.class,
+                score: o.score,
+                sources: o
+                    .sources
+                    .into_iter()
+                    .map(|(camera, i)| pb::Source {
+                        camera,
+                        detection: i as u32,
+                    })
+                    .collect(),
+                position: Some(point(o.position)),
+                contact: Some(point(o.contact)),
+                distance_m: o.distance_m,
+                footprint: o.footprint.into_iter().map(point).collect(),
+            })
+            .collect(),
+        occupancy: Some(pb::Occupancy {
+            origin: Some(point(w.occupancy.origin)),
+            cell_m: w.occupancy.cell_m,
+            width: w.occupancy.width,
+            height: w.occupancy.height,
+            occupied: Some(rle(w.occupancy.occupied)),
+            free: Some(rle(w.occupancy.free)),
+        }),
     }
 }
 
@@ -149,6 +193,7 @@ pub fn frames_response(r: FrameSetResult, sequence: u64) -> pb::DetectFramesResp
         sequence,
         error: None,
         model_version: r.model_version,
+        world: r.world.map(world),
     }
 }
 

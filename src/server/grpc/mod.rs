@@ -61,7 +61,17 @@ async fn run_frames(
             bytes: f.image,
         })
         .collect();
-    svc.detect_frames(&req.model, frames, opts, deadline).await
+    if req.world {
+        let rig = if req.rig.is_empty() {
+            "default"
+        } else {
+            &req.rig
+        };
+        svc.detect_frames_world(&req.model, frames, opts, deadline, rig)
+            .await
+    } else {
+        svc.detect_frames(&req.model, frames, opts, deadline).await
+    }
 }
 
 type FrameStream = Pin<Box<dyn Stream<Item = Result<pb::DetectFramesResponse, Status>> + Send>>;

@@ -58,6 +58,31 @@ pub struct DetectQuery {
     pub masks: Option<MaskFormat>,
 }
 
+/// Query options of `frames`: those of `detect`, and the world map. (Its own struct, not a
+/// flattened one: serde cannot deny unknown fields through a flatten.)
+#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct FramesQuery {
+    /// Minimum objectness × class probability, 0..1 (default 0.25).
+    #[param(minimum = 0.0, maximum = 1.0)]
+    pub score_threshold: Option<f32>,
+    /// NMS IoU threshold, 0..1 (default 0.7).
+    #[param(minimum = 0.0, maximum = 1.0)]
+    pub iou_threshold: Option<f64>,
+    /// At most this many detections per image (default 300).
+    #[param(minimum = 1, maximum = 10000)]
+    pub max_detections: Option<usize>,
+    /// Instance masks: none (default), rle (COCO compressed RLE), polygon.
+    pub masks: Option<MaskFormat>,
+    /// Add each detection's ground footprint and the `world` map around the car (objects
+    /// from all cameras, occupancy grid), placing the cameras with `rig`.
+    pub world: Option<bool>,
+    /// The rig whose calibrations place the cameras, with world=true (default `default`;
+    /// see GET /v1/rigs); without world it is not used.
+    pub rig: Option<String>,
+}
+
 impl DetectQuery {
     fn options(&self) -> DetectOptions {
         DetectOptions::with_overrides(
@@ -69,9 +94,9 @@ impl DetectQuery {
     }
 }
 
-fn query(q: Result<Query<DetectQuery>, QueryRejection>) -> Result<DetectOptions, ApiError> {
+fn query<Q>(q: Result<Query<Q>, QueryRejection>) -> Result<Q, ApiError> {
     let Query(q) = q.map_err(|e| ApiError::new(ErrorKind::InvalidParameter, e.body_text()))?;
-    Ok(q.options())
+    Ok(q)
 }
 
 pub(crate) fn deadline(headers: &HeaderMap) -> Result<Option<tokio::time::Instant>, ApiError> {
@@ -251,7 +276,7 @@ pub async fn detect(
         t0: Instant::now(),
     };
     let r = async {
-        let opts = query(q)?;
+        let opts = query(q)?.options();
         let deadline = deadline(&headers)?;
         let limit = svc.config.max_body_bytes;
         let (bytes, _room) = if is_multipart(&headers) {
@@ -301,7 +326,7 @@ pub async fn detect(
 /// Detect objects in one frame set: multipart with one part per camera, named by the camera
 /// (FV, MVL, MVR, RV; any 1–8 unique names). The set goes through the model as one batch.
 #[utoipa::path(post, tag = "fisheyedet", path = "/v1/models/{name}/frames",
-    params(("name" = String, Path), DetectQuery,
+    params(("name" = String, Path), FramesQuery,
         ("x-request-timeout-ms" = Option<f64>, Header, nullable = false, exclusive_minimum = 0.0, maximum = 3600000.0,
             description = "Deadline in milliseconds: the work is dropped, not run, once it passes")),
     request_body(content = FrameSetForm, content_type = "multipart/form-data", description = "One part per camera, each a JPEG or PNG"),
@@ -311,7 +336,7 @@ pub async fn detect(
 pub async fn frames(
     State(svc): State<Arc<Service>>,
     Path(name): Path<String>,
-    q: Result<Query<DetectQuery>, QueryRejection>,
+    q: Result<Query<FramesQuery>, QueryRejection>,
     headers: HeaderMap,
     req: Request,
 ) -> Result<Versioned<FrameSetResult>, ApiError> {
@@ -322,7 +347,13 @@ pub async fn frames(
         t0: Instant::now(),
     };
     let r = async {
-        let opts = query(q)?;
+        let q = query(q)?;
+        let opts = DetectOptions::with_overrides(
+            q.score_threshold,
+            q.iou_threshold,
+            q.max_detections,
+            q.masks,
+        );
         let deadline = deadline(&headers)?;
         if !is_multipart(&headers) {
             return Err(ApiError::new(
@@ -336,11 +367,55 @@ pub async fn frames(
             .into_iter()
             .map(|(camera, bytes)| FrameInput { camera, bytes })
             .collect();
-        svc.detect_frames(&name, frames, opts, deadline).await
+        if q.world.unwrap_or(false) {
+            let rig = q.rig.as_deref().unwrap_or("default");
+            svc.detect_frames_world(&name, frames, opts, deadline, rig)
+                .await
+        } else {
+            svc.detect_frames(&name, frames, opts, deadline).await
+        }
     }
     .await;
     fin.record(&r);
     r.map(|r| Versioned(r.model_version.clone(), r))
+}
+
+/// A rig: its cameras and the car's outline.
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct RigInfo {
+    pub name: String,
+    /// Camera names, as frame-set parts name them.
+    pub cameras: Vec<String>,
+    /// Calibrated image size per camera, [width, height] (other image sizes are scaled).
+    pub image_sizes: Vec<[u32; 2]>,
+    /// The car's footprint in the vehicle frame (m).
+    pub ego: Vec<[f64; 2]>,
+}
+
+#[derive(Serialize, utoipa::ToSchema)]
+pub struct RigList {
+    pub rigs: Vec<RigInfo>,
+}
+
+/// The rigs frame sets can name for `world=true`.
+#[utoipa::path(get, tag = "fisheyedet", path = "/v1/rigs", responses((status = 200, body = RigList)))]
+pub async fn list_rigs(State(svc): State<Arc<Service>>) -> Json<RigList> {
+    Json(RigList {
+        rigs: svc
+            .rigs
+            .values()
+            .map(|r| RigInfo {
+                name: r.name.clone(),
+                cameras: r.cameras.iter().map(|c| c.name.clone()).collect(),
+                image_sizes: r
+                    .cameras
+                    .iter()
+                    .map(|c| [c.intrinsic.width, c.intrinsic.height])
+                    .collect(),
+                ego: r.ego.clone(),
+            })
+            .collect(),
+    })
 }
 
 #[derive(Serialize, utoipa::ToSchema)]

@@ -44,6 +44,7 @@ use crate::server::service::{CameraResult, FrameSetResult, Service};
         handlers::get_model,
         handlers::detect,
         handlers::frames,
+        handlers::list_rigs,
         handlers::live,
         handlers::ready,
         handlers::metrics,
@@ -65,6 +66,12 @@ use crate::server::service::{CameraResult, FrameSetResult, Service};
         Rejected,
         ModelList,
         Health,
+        handlers::RigInfo,
+        handlers::RigList,
+        crate::engine::detection::Ground,
+        crate::engine::world::World,
+        crate::engine::world::WorldObject,
+        crate::engine::world::Occupancy,
         ErrorBody,
         ErrorDetail,
     ))
@@ -101,6 +108,7 @@ pub fn router(svc: Arc<Service>) -> Router {
         .route("/v1/models/{name}", get(get_model))
         .route("/v1/models/{name}/detect", post(detect))
         .route("/v1/models/{name}/frames", post(frames))
+        .route("/v1/rigs", get(handlers::list_rigs))
         .route("/health/live", get(live))
         .route("/health/ready", get(ready))
         .route("/openapi.json", get(openapi))
