@@ -65,6 +65,9 @@ pub enum EvalCommand {
     /// Paper Table II: AP@0.5 per class and mAP of a model's (or a results file's) predictions,
     /// representation vs representation, vs instance masks, and by boxes.
     Detections(DetectionsArgs),
+    /// Ground footprints and the world map against a synth dataset's 3D poses: contact-point
+    /// error by distance, recall within 10 m, occupancy errors, and parking slots reported free.
+    Ground(GroundArgs),
     /// Fit every representation to every instance mask and write them as JSON (the ground
     /// truth of "representation vs representation", and the training targets).
     Fits {
@@ -117,6 +120,29 @@ pub struct DetectionsArgs {
     pub json: bool,
 }
 
+#[derive(clap::Args)]
+#[command(group(clap::ArgGroup::new("source").required(true).args(["model", "predictions", "ground_truth_masks"])))]
+pub struct GroundArgs {
+    /// A synth dataset folder (annotations.json with 3D poses, calibration/, images/).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Run this graph over every image.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Lift a COCO results JSON's predictions instead.
+    #[arg(long)]
+    pub predictions: Option<PathBuf>,
+    /// Lift the instance masks themselves (the method's own limit).
+    #[arg(long)]
+    pub ground_truth_masks: bool,
+    /// Predictions below this score are not lifted (the service's default).
+    #[arg(long, default_value_t = options::DEFAULT_SCORE_THRESHOLD)]
+    pub score_threshold: f32,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
 pub fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
     let (w, h) = s
         .split_once('x')
@@ -145,6 +171,26 @@ pub struct SynthArgs {
     pub height: u32,
     #[arg(long, value_enum, default_value_t = ImageFormat::Jpeg)]
     pub format: ImageFormat,
+    /// street: objects anywhere around the car; parking: the paper's case, the car beside a
+    /// free slot between two parked cars (slot widths 2.4/2.8/3.2 m at 1/2/3 m, both sides).
+    #[arg(long, value_enum, default_value_t = ScenarioArg::Street)]
+    pub scenario: ScenarioArg,
+}
+
+/// `synth --scenario`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ScenarioArg {
+    Street,
+    Parking,
+}
+
+impl From<ScenarioArg> for fisheyedet::data::synth::Scenario {
+    fn from(s: ScenarioArg) -> Self {
+        match s {
+            ScenarioArg::Street => fisheyedet::data::synth::Scenario::Street,
+            ScenarioArg::Parking => fisheyedet::data::synth::Scenario::Parking,
+        }
+    }
 }
 
 #[derive(clap::Args)]

@@ -11,11 +11,12 @@ use fisheyedet::engine::options::{DetectOptions, NmsOptions};
 use fisheyedet::engine::pipeline::Pipeline;
 use fisheyedet::engine::preprocess::decode_image;
 
-use crate::cli::{DetectArgs, DetectionsArgs, SynthArgs};
+use crate::cli::{DetectArgs, DetectionsArgs, GroundArgs, SynthArgs};
 
 pub fn synth(a: &SynthArgs) -> Result<()> {
     let opts = fisheyedet::data::synth::SynthOptions {
         out: a.out.clone(),
+        scenario: a.scenario.into(),
         scenes: a.scenes,
         seed: a.seed,
         width: a.width,
@@ -93,6 +94,36 @@ pub fn eval_detections(args: &DetectionsArgs) -> Result<()> {
     }
     let cats: Vec<&String> = ds.categories.values().collect();
     print!("{}", fisheyedet::eval::report::detections_table(&r, &cats));
+    Ok(())
+}
+
+pub fn eval_ground(args: &GroundArgs) -> Result<()> {
+    use fisheyedet::eval::ground::{Source, evaluate};
+    let ds = fisheyedet::data::dataset::Dataset::load(&args.data)?;
+    let preds = match (&args.model, &args.predictions) {
+        (Some(m), _) => {
+            let opts = fisheyedet::eval::predictions::PredictOptions {
+                score_threshold: args.score_threshold,
+                iou_threshold: fisheyedet::engine::options::DEFAULT_IOU_THRESHOLD,
+                max_detections: fisheyedet::engine::options::DEFAULT_MAX_DETECTIONS,
+                dct_scaling: true,
+                progress: std::io::stderr().is_terminal(),
+            };
+            Some(fisheyedet::eval::predictions::predict(&ds, m, &opts)?)
+        }
+        (None, Some(p)) => Some(fisheyedet::eval::predictions::load_predictions(p, &ds)?),
+        (None, None) => None,
+    };
+    let source = match &preds {
+        Some(p) => Source::Predictions(p),
+        None => Source::GroundTruthMasks,
+    };
+    let r = evaluate(&args.data, &ds, source, args.score_threshold)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    print!("{}", fisheyedet::eval::report::ground_table(&r));
     Ok(())
 }
 

@@ -56,6 +56,12 @@ fn main() -> ExitCode {
             commands::import_woodscape(&root, &out)
         }
         Command::Eval {
+            which: EvalCommand::Ground(args),
+        } => {
+            init_quiet_logs();
+            commands::eval_ground(&args)
+        }
+        Command::Eval {
             which: EvalCommand::Detections(args),
         } => {
             init_quiet_logs();

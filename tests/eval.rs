@@ -187,3 +187,84 @@ fn bad_predictions_are_refused_with_the_reason() {
         assert!(!o.status.success() && err.contains(want), "{body}: {err}");
     }
 }
+
+/// `eval ground` (issue 14) on a parking scene: the instance masks themselves lift to within
+/// a few decimetres of the scenes' 3D poses and leave the slot free; a model's predictions
+/// are scored and saved predictions give the same report.
+#[test]
+fn ground_footprints_of_the_masks_meet_the_poses_and_leave_the_parking_slot_free() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("parking");
+    fisheyedet(
+        &[
+            "synth",
+            "--scenes",
+            "3",
+            "--seed",
+            "21",
+            "--width",
+            "640",
+            "--height",
+            "483",
+            "--scenario",
+            "parking",
+            "--out",
+        ],
+        &[&out],
+    );
+    let ground = |extra: &[&Path]| -> Value {
+        let text = fisheyedet(
+            &["eval", "ground", "--json", "--data"],
+            &[&[out.as_path()], extra].concat(),
+        );
+        serde_json::from_str(&text).unwrap()
+    };
+    let masks = ground(&[Path::new("--ground-truth-masks")]);
+    for bin in masks["contact_error"].as_array().unwrap().iter().take(3) {
+        if bin["matched"].as_u64().unwrap() > 0 {
+            let median = bin["median_m"].as_f64().unwrap();
+            assert!(median < 0.3, "masks, {bin}");
+        }
+    }
+    assert!(
+        masks["recall_within_10m"].as_f64().unwrap() > 0.95,
+        "{masks}"
+    );
+    assert_eq!(masks["parking"]["scenes"], 3);
+    assert!(
+        masks["parking"]["mean_occupied_share"].as_f64().unwrap() < 0.1,
+        "{masks}"
+    );
+    assert!(
+        masks["false_occupancy_10m"].as_f64().unwrap() < 0.05,
+        "{masks}"
+    );
+    // A model's predictions, and the same predictions from a results file.
+    let model = common::root().join("models/polygon24.onnx");
+    let preds = dir.path().join("preds.json");
+    fisheyedet(
+        &[
+            "eval",
+            "detections",
+            "--json",
+            "--score-threshold",
+            "0.25",
+            "--data",
+        ],
+        &[
+            &out,
+            Path::new("--model"),
+            &model,
+            Path::new("--save-predictions"),
+            &preds,
+        ],
+    );
+    let direct = ground(&[Path::new("--model"), &model]);
+    let saved = ground(&[Path::new("--predictions"), &preds]);
+    assert_eq!(direct["contact_error"], saved["contact_error"]);
+    assert_eq!(direct["parking"], saved["parking"]);
+    assert!(
+        direct["recall_within_10m"].as_f64().unwrap() > 0.5,
+        "{direct}"
+    );
+}

@@ -30,6 +30,19 @@ pub struct CocoInfo {
     pub scenes: Option<u64>,
     /// The program and version that wrote the file.
     pub generator: Option<String>,
+    /// `synth --scenario` (street, parking).
+    pub scenario: Option<String>,
+    /// The free parking slot of each scene (`--scenario parking`).
+    pub slots: Option<Vec<CocoSlot>>,
+}
+
+/// A free parking slot on the ground (vehicle frame, m).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CocoSlot {
+    pub scene: u64,
+    pub corners: [[f64; 2]; 4],
+    pub width_m: f64,
+    pub distance_m: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

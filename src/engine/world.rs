@@ -74,6 +74,15 @@ pub fn merge_gate(class: &str) -> f64 {
     if is_vehicle(class) { 1.0 } else { 0.5 }
 }
 
+/// How high above the ground an object's lowest visible edge is (m): a vehicle's outline ends
+/// at its bumper and sills (its tyres are a few pixels wide), which the synthetic cars have at
+/// 0.18 m (real cars: 0.15–0.35 m); a pedestrian's feet are on the ground. Lifting the outline
+/// at this height instead of the ground removes the error it would make, which grows with
+/// range as `range · height / (camera height − height)` (1.9 m at 5 m for the front camera).
+pub fn lowest_edge_m(class: &str) -> f64 {
+    if is_vehicle(class) { 0.18 } else { 0.0 }
+}
+
 /// How deep an object is assumed behind its visible contact line (m).
 pub fn assumed_depth(class: &str) -> f64 {
     if is_vehicle(class) { 1.8 } else { 0.5 }
@@ -110,7 +119,7 @@ pub fn footprint(
         .into_iter()
         .map(|p| [p[0] * sx, p[1] * sy])
         .collect();
-    g.lift(&densify(&outline, DENSIFY_PX))
+    g.lift_at(&densify(&outline, DENSIFY_PX), lowest_edge_m(&d.class))
 }
 
 /// The footprints of every camera's detections, by (camera position in `views`, detection).
@@ -243,6 +252,32 @@ fn nearest_contacts(
 }
 
 fn occupancy(rig: &Rig, views: &[CameraView<'_>], prints: &[Vec<Option<Footprint>>]) -> Occupancy {
+    let frame = rig.grid_frame();
+    let n = frame.cells as usize;
+    let (occupied, is_free) = grid(rig, views, prints);
+    let rle = |m: &[bool]| {
+        Rle::from_fn(frame.cells, frame.cells, |x, y| {
+            m[x as usize * n + y as usize]
+        })
+        .to_coco()
+    };
+    Occupancy {
+        origin: frame.origin,
+        cell_m: frame.cell_m,
+        width: frame.cells,
+        height: frame.cells,
+        occupied: rle(&occupied),
+        free: rle(&is_free),
+    }
+}
+
+/// The grid's occupied and free cells, column-major (index `column · cells + row` of
+/// [`Rig::grid_frame`]).
+pub fn grid(
+    rig: &Rig,
+    views: &[CameraView<'_>],
+    prints: &[Vec<Option<Footprint>>],
+) -> (Vec<bool>, Vec<bool>) {
     let frame: GridFrame = rig.grid_frame();
     let n = frame.cells as usize;
     let vis = rig.visibility();
@@ -289,20 +324,7 @@ fn occupancy(rig: &Rig, views: &[CameraView<'_>], prints: &[Vec<Option<Footprint
     let is_free: Vec<bool> = (0..n * n)
         .map(|i| free[i] && !occupied[i] && !ego(i))
         .collect();
-    let rle = |m: &[bool]| {
-        Rle::from_fn(frame.cells, frame.cells, |x, y| {
-            m[x as usize * n + y as usize]
-        })
-        .to_coco()
-    };
-    Occupancy {
-        origin: frame.origin,
-        cell_m: frame.cell_m,
-        width: frame.cells,
-        height: frame.cells,
-        occupied: rle(&occupied),
-        free: rle(&is_free),
-    }
+    (occupied, is_free)
 }
 
 #[cfg(test)]
@@ -310,8 +332,9 @@ mod tests {
     use super::*;
     use crate::geometry::ground::rectangle;
 
-    /// A polygon detection of a 3D box: the images of its corners (top and bottom) and of
-    /// points along its bottom edges (the lift does not need them in outline order).
+    /// A polygon detection of a 3D box whose body starts [`lowest_edge_m`] above the ground
+    /// (as the synthetic cars do): the images of its corners (top and bottom) and of points
+    /// along its bottom edges (the lift does not need them in outline order).
     fn detection_of(
         rig: &Rig,
         cam: usize,
@@ -320,9 +343,10 @@ mod tests {
         class: &str,
     ) -> Detection {
         let c = &rig.cameras[cam];
+        let z0 = lowest_edge_m(class);
         let mut pts: Vec<Point> = Vec::new();
         for p in rect {
-            for z in [0.0, height] {
+            for z in [z0, height] {
                 let pc = c.vehicle_to_camera([p[0], p[1], z]);
                 if let Some(q) = c.project(pc) {
                     pts.push([q[0] + 0.5, q[1] + 0.5]);
@@ -334,7 +358,7 @@ mod tests {
             let (a, b) = (rect[i], rect[(i + 1) % 4]);
             for t in 0..=50 {
                 let t = t as f64 / 50.0;
-                let p = [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]), 0.0];
+                let p = [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]), z0];
                 let pc = c.vehicle_to_camera(p);
                 if pc[2] > 0.0
                     && let Some(q) = c.project(pc)

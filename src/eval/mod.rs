@@ -7,6 +7,7 @@
 pub mod ap;
 pub mod detections;
 pub mod fit;
+pub mod ground;
 pub mod predictions;
 pub mod report;
 

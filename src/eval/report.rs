@@ -93,3 +93,31 @@ pub fn upper_bound_table(r: &UpperBound) -> String {
     }
     out
 }
+
+/// `eval ground` as a table.
+pub fn ground_table(r: &crate::eval::ground::GroundReport) -> String {
+    let m = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{v:.2}"));
+    let mut out = format!("ground footprints of {} ({} images)\n", r.source, r.images);
+    out += "distance from camera | matched | median error (m) | p90 (m)\n";
+    for b in &r.contact_error {
+        out += &format!(
+            "{:>4.0}–{:<3.0} m           | {:>7} | {:>16} | {:>7}\n",
+            b.from_m,
+            b.to_m,
+            b.matched,
+            m(b.median_m),
+            m(b.p90_m)
+        );
+    }
+    out += &format!(
+        "recall within 10 m: {:.3} of {} objects\nwithin 10 m of the car: false occupancy {:.3}, missed occupancy {:.3}\n",
+        r.recall_within_10m, r.objects_within_10m, r.false_occupancy_10m, r.missed_occupancy_10m
+    );
+    if let Some(p) = &r.parking {
+        out += &format!(
+            "parking: the free slot has room for the car in {} of {} scenes ({:.3}); {:.3} of its area marked occupied\n",
+            p.reported_free, p.scenes, p.rate, p.mean_occupied_share
+        );
+    }
+    out
+}

@@ -84,15 +84,21 @@ impl<'a> GroundCamera<'a> {
     /// Where the ray through image point `q` (pixels of the calibration's image, origin at the
     /// top-left corner) meets the ground, if it points below the horizon within range.
     pub fn ground_point(&self, q: Point) -> Option<Point> {
+        self.point_at(q, 0.0)
+    }
+
+    /// Where the ray through `q` meets the horizontal plane `height` metres above the ground
+    /// (below the camera), as [x, y].
+    pub fn point_at(&self, q: Point, height: f64) -> Option<Point> {
         // Image coordinates → the projection's (pixel centres at integers): q − 0.5.
         let d = self.cam.unproject([q[0] - 0.5, q[1] - 0.5]);
         let r = &self.rotation;
         let v: Vec3 = [0, 1, 2].map(|row| r[row][0] * d[0] + r[row][1] * d[1] + r[row][2] * d[2]);
         let t = self.cam.extrinsic.translation;
-        if !(v[2] < -1e-9 && t[2] > 0.0) {
+        if !(v[2] < -1e-9 && t[2] > height) {
             return None;
         }
-        let s = -t[2] / v[2];
+        let s = (height - t[2]) / v[2];
         let g = [t[0] + s * v[0], t[1] + s * v[1]];
         let range = (g[0] - t[0]).hypot(g[1] - t[1]);
         (range.is_finite() && range <= MAX_RANGE_M).then_some(g)
@@ -101,11 +107,18 @@ impl<'a> GroundCamera<'a> {
     /// Lifts a set of image points (an outline, or a mask's boundary pixels; order does not
     /// matter) to the object's ground footprint; `None` when no point reaches the ground.
     pub fn lift(&self, points: &[Point]) -> Option<Footprint> {
+        self.lift_at(points, 0.0)
+    }
+
+    /// [`GroundCamera::lift`] for an object whose lowest visible edge is `height` metres above
+    /// the ground (a car's bumper and sills: its tyres are a few pixels wide): the outline's
+    /// rays are met at that height, which is the footprint's edge seen from above.
+    pub fn lift_at(&self, points: &[Point], height: f64) -> Option<Footprint> {
         let c = self.position();
         // Bin index → (range, point).
         let mut nearest: BTreeMap<i64, (f64, Point)> = BTreeMap::new();
         for &q in points {
-            let Some(g) = self.ground_point(q) else {
+            let Some(g) = self.point_at(q, height) else {
                 continue;
             };
             let (dx, dy) = (g[0] - c[0], g[1] - c[1]);

@@ -18,5 +18,5 @@ pub mod scene;
 pub mod write;
 
 pub use render::{rays, render, rig};
-pub use scene::{Category, Object, scene_objects};
-pub use write::{OutFormat, SynthOptions, synthesize};
+pub use scene::{Category, Object, ParkingSlot, parking_scene, scene_objects};
+pub use write::{OutFormat, Scenario, SynthOptions, synthesize};

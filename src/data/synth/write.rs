@@ -17,12 +17,32 @@ pub enum OutFormat {
 
 pub struct SynthOptions {
     pub out: PathBuf,
+    pub scenario: Scenario,
     pub scenes: u64,
     pub seed: u64,
     pub width: u32,
     pub height: u32,
     pub format: OutFormat,
     pub progress: bool,
+}
+
+/// What the scenes show.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scenario {
+    /// Vehicles and pedestrians anywhere around the car ([`scene_objects`]).
+    Street,
+    /// The paper's parking case: a free slot between two parked cars beside the car
+    /// ([`crate::data::synth::scene::parking_scene`]); the slots go into annotations.json.
+    Parking,
+}
+
+impl Scenario {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Scenario::Street => "street",
+            Scenario::Parking => "parking",
+        }
+    }
 }
 
 /// Renders the dataset; returns scenes per second.
@@ -54,8 +74,21 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
     );
     let t0 = std::time::Instant::now();
     let mut coco = Coco::default();
+    let mut slots = Vec::new();
     for scene in 0..opts.scenes {
-        let objects = scene_objects(opts.seed, scene);
+        let objects = match opts.scenario {
+            Scenario::Street => scene_objects(opts.seed, scene),
+            Scenario::Parking => {
+                let (objects, slot) = crate::data::synth::scene::parking_scene(opts.seed, scene);
+                slots.push(crate::data::coco::CocoSlot {
+                    scene,
+                    corners: slot.corners,
+                    width_m: slot.width_m,
+                    distance_m: slot.distance_m,
+                });
+                objects
+            }
+        };
         for (ci, cam) in rig.iter().enumerate() {
             coco.add_view(opts, cam, &rays[ci], &objects, scene, ci as u64)?;
         }
@@ -69,6 +102,8 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
             seed: Some(opts.seed),
             scenes: Some(opts.scenes),
             generator: Some(concat!("fisheyedet ", env!("CARGO_PKG_VERSION")).into()),
+            scenario: Some(opts.scenario.as_str().into()),
+            slots: (opts.scenario == Scenario::Parking).then_some(slots),
         }),
         images: coco.images,
         annotations: coco.annotations,
