@@ -233,6 +233,26 @@ async fn a_frame_set_with_world_gives_footprints_objects_and_free_space_where_th
         .unwrap();
     assert_eq!(r.status(), 400, "world is a frame-set option");
 
+    // The picture: tiles around the map, the car in the middle.
+    let r = c
+        .post(format!("{url}?render=bev"))
+        .multipart(form(&CAMERAS))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(r.headers()["content-type"], "image/png");
+    let png = image::load_from_memory(&r.bytes().await.unwrap())
+        .unwrap()
+        .to_rgb8();
+    use fisheyedet::engine::bev::{MAP, TILE_W};
+    assert_eq!(png.dimensions(), (2 * TILE_W + MAP, MAP));
+    assert_eq!(
+        png.get_pixel(TILE_W + MAP / 2, MAP / 2).0,
+        [30, 30, 30],
+        "no car in the middle"
+    );
+
     // gRPC: the same map.
     let mut g = common::grpc_client(srv.grpc).await;
     let frames = CAMERAS
@@ -270,8 +290,9 @@ async fn a_frame_set_with_world_gives_footprints_objects_and_free_space_where_th
         .unwrap();
     assert!(d.ground.as_ref().unwrap().distance_m > 0.0);
     let metrics = common::get_text(format!("{base}/metrics")).await;
+    assert!(metrics.contains("fisheyedet_bev_duration_seconds_count 1"));
     assert!(
-        metrics.contains("fisheyedet_world_duration_seconds_count 2"),
+        metrics.contains("fisheyedet_world_duration_seconds_count 3"),
         "world timing not counted"
     );
     srv.shutdown().await;

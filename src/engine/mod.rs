@@ -4,6 +4,7 @@
 //! coordinates, masks). [`pipeline`] strings them together; it is the one path the CLI, the
 //! evaluation and the server's workers run. Knows nothing of HTTP, gRPC or datasets.
 
+pub mod bev;
 pub mod contract;
 pub mod decode;
 pub mod detection;

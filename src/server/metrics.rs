@@ -49,6 +49,8 @@ pub struct Metrics {
     pub tls_reloads: IntCounterVec,
     /// Seconds to build a frame set's world map (footprints, objects, grid).
     pub world_duration: prometheus::Histogram,
+    /// Seconds to draw and encode a bird's-eye PNG (render=bev).
+    pub bev_duration: prometheus::Histogram,
 }
 
 /// Why frames or requests were refused or dropped: the `reason` label of `rejected_total`.
@@ -206,8 +208,17 @@ impl Metrics {
                 .buckets(LATENCY_BUCKETS.to_vec()),
             )
             .unwrap_or_else(|e| unreachable!("static metric definition: {e}")),
+            bev_duration: prometheus::Histogram::with_opts(
+                HistogramOpts::new(
+                    "fisheyedet_bev_duration_seconds",
+                    "Time to draw and encode a bird's-eye PNG (render=bev)",
+                )
+                .buckets(LATENCY_BUCKETS.to_vec()),
+            )
+            .unwrap_or_else(|e| unreachable!("static metric definition: {e}")),
         };
-        let all: [Box<dyn prometheus::core::Collector>; 19] = [
+        let all: [Box<dyn prometheus::core::Collector>; 20] = [
+            Box::new(m.bev_duration.clone()),
             Box::new(m.world_duration.clone()),
             Box::new(m.model_version.clone()),
             Box::new(m.model_reloads.clone()),

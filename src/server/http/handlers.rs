@@ -81,6 +81,16 @@ pub struct FramesQuery {
     /// The rig whose calibrations place the cameras, with world=true (default `default`;
     /// see GET /v1/rigs); without world it is not used.
     pub rig: Option<String>,
+    /// bev: answer a PNG instead of JSON: the camera images with their detections around a
+    /// bird's-eye map of the ground (world=true implied).
+    pub render: Option<Render>,
+}
+
+/// `frames?render=`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Render {
+    Bev,
 }
 
 impl DetectQuery {
@@ -330,7 +340,8 @@ pub async fn detect(
         ("x-request-timeout-ms" = Option<f64>, Header, nullable = false, exclusive_minimum = 0.0, maximum = 3600000.0,
             description = "Deadline in milliseconds: the work is dropped, not run, once it passes")),
     request_body(content = FrameSetForm, content_type = "multipart/form-data", description = "One part per camera, each a JPEG or PNG"),
-    responses((status = 200, body = FrameSetResult), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody),
+    responses((status = 200, description = "The detections (JSON); with render=bev, the bird's-eye picture (PNG)",
+            content((FrameSetResult = "application/json"), (ImageBody = "image/png"))), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody),
         (status = 413, body = ErrorBody), (status = 422, body = ErrorBody), (status = 429, body = ErrorBody),
         (status = 503, body = ErrorBody), (status = 504, body = ErrorBody)))]
 pub async fn frames(
@@ -339,7 +350,7 @@ pub async fn frames(
     q: Result<Query<FramesQuery>, QueryRejection>,
     headers: HeaderMap,
     req: Request,
-) -> Result<Versioned<FrameSetResult>, ApiError> {
+) -> Result<axum::response::Response, ApiError> {
     let fin = Finish {
         svc: &svc,
         model: name.clone(),
@@ -363,21 +374,69 @@ pub async fn frames(
         }
         let read = parts(req, svc.config.max_body_bytes);
         let (parts, _room) = receive(&svc, &headers, read).await?;
-        let frames = parts
+        let frames: Vec<FrameInput> = parts
             .into_iter()
             .map(|(camera, bytes)| FrameInput { camera, bytes })
             .collect();
-        if q.world.unwrap_or(false) {
+        let images: Vec<Bytes> = frames.iter().map(|f| f.bytes.clone()).collect();
+        if q.world.unwrap_or(false) || q.render.is_some() {
             let rig = q.rig.as_deref().unwrap_or("default");
-            svc.detect_frames_world(&name, frames, opts, deadline, rig)
-                .await
+            let r = svc
+                .detect_frames_world(&name, frames, opts, deadline, rig)
+                .await?;
+            match q.render {
+                Some(Render::Bev) => bev(&svc, rig, r, images).await,
+                None => Ok(Versioned(r.model_version.clone(), r).into_response()),
+            }
         } else {
-            svc.detect_frames(&name, frames, opts, deadline).await
+            let r = svc.detect_frames(&name, frames, opts, deadline).await?;
+            Ok(Versioned(r.model_version.clone(), r).into_response())
         }
     }
     .await;
     fin.record(&r);
-    r.map(|r| Versioned(r.model_version.clone(), r))
+    r
+}
+
+/// The bird's-eye PNG of an answered frame set: its images decoded again at tile size (on a
+/// blocking thread), drawn around the map.
+async fn bev(
+    svc: &Arc<Service>,
+    rig: &str,
+    r: FrameSetResult,
+    images: Vec<Bytes>,
+) -> Result<axum::response::Response, ApiError> {
+    let rig = svc.rig(rig)?;
+    let limits = svc.config.image_limits();
+    let version = r.model_version.clone();
+    let t0 = Instant::now();
+    let png = tokio::task::spawn_blocking(move || -> Result<Vec<u8>, ApiError> {
+        use crate::engine::bev::{Tile, decode_tile, png, render};
+        let mut tiles = Vec::with_capacity(images.len());
+        for (cam, bytes) in r.cameras.iter().zip(&images) {
+            let (image, width, height) = decode_tile(bytes, limits)?;
+            tiles.push(Tile {
+                camera: &cam.camera,
+                image,
+                width,
+                height,
+                detections: &cam.detections,
+            });
+        }
+        let world = r
+            .world
+            .as_ref()
+            .ok_or_else(|| ApiError::internal("a world answer without its world"))?;
+        Ok(png(&render(&rig, &tiles, world)))
+    })
+    .await
+    .map_err(ApiError::internal)??;
+    svc.metrics.bev_duration.observe(t0.elapsed().as_secs_f64());
+    let mut resp = ([(header::CONTENT_TYPE, "image/png")], png).into_response();
+    if let Ok(v) = axum::http::HeaderValue::from_str(&version) {
+        resp.headers_mut().insert(MODEL_VERSION, v);
+    }
+    Ok(resp)
 }
 
 /// A rig: its cameras and the car's outline.
