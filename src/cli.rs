@@ -30,6 +30,9 @@ pub enum Command {
     },
     /// Detect objects in images and print one JSON document.
     Detect(DetectArgs),
+    /// Detect objects in one frame set (one image per camera) and print one JSON document;
+    /// with --world and --bev, the map around the car from the rig's calibrations.
+    DetectFrames(DetectFramesArgs),
     /// Serve every graph of a models folder over HTTP and gRPC.
     Serve(Box<fisheyedet::server::config::ServeArgs>),
     /// Render synthetic surround-view fisheye scenes with exact instance masks (COCO JSON).
@@ -191,6 +194,25 @@ impl From<ScenarioArg> for fisheyedet::data::synth::Scenario {
             ScenarioArg::Parking => fisheyedet::data::synth::Scenario::Parking,
         }
     }
+}
+
+#[derive(clap::Args)]
+pub struct DetectFramesArgs {
+    #[command(flatten)]
+    pub detect: DetectArgs,
+    /// The camera of each image, in order.
+    #[arg(long, value_delimiter = ',', default_value = "FV,MVL,MVR,RV")]
+    pub cameras: Vec<String>,
+    /// A rig folder (a WoodScape calibration JSON per camera, optional ego.json); the built-in
+    /// default rig (rigs/default, the one synth renders with) otherwise.
+    #[arg(long)]
+    pub rig: Option<PathBuf>,
+    /// Add each detection's ground footprint and the world map to the JSON.
+    #[arg(long)]
+    pub world: bool,
+    /// Write the bird's-eye picture (PNG): the images with their detections around the map.
+    #[arg(long)]
+    pub bev: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]

@@ -11,7 +11,7 @@ use fisheyedet::engine::options::{DetectOptions, NmsOptions};
 use fisheyedet::engine::pipeline::Pipeline;
 use fisheyedet::engine::preprocess::decode_image;
 
-use crate::cli::{DetectArgs, DetectionsArgs, GroundArgs, SynthArgs};
+use crate::cli::{DetectArgs, DetectFramesArgs, DetectionsArgs, GroundArgs, SynthArgs};
 
 pub fn synth(a: &SynthArgs) -> Result<()> {
     let opts = fisheyedet::data::synth::SynthOptions {
@@ -187,7 +187,16 @@ fn draw_path(base: &Path, index: usize, count: usize) -> PathBuf {
     base.with_file_name(format!("{stem}-{index}.{ext}"))
 }
 
-pub fn detect(args: &DetectArgs) -> Result<()> {
+/// The images of `args` through its model as one batch (drawn with --draw): the pipeline,
+/// the encoded images, the results and the timings.
+fn run_batch(
+    args: &DetectArgs,
+) -> Result<(
+    Pipeline,
+    Vec<Vec<u8>>,
+    Vec<fisheyedet::engine::pipeline::ImageDetections>,
+    fisheyedet::engine::pipeline::Timings,
+)> {
     let opts = DetectOptions {
         score_threshold: args.score_threshold,
         nms: NmsOptions {
@@ -242,6 +251,11 @@ pub fn detect(args: &DetectArgs) -> Result<()> {
                 .with_context(|| format!("cannot write {}", out.display()))?;
         }
     }
+    Ok((detector, files, results, timings))
+}
+
+pub fn detect(args: &DetectArgs) -> Result<()> {
+    let (detector, _files, results, timings) = run_batch(args)?;
     let spec = &detector.model.spec;
     let doc = json!({
         "model": spec.name,
@@ -255,6 +269,104 @@ pub fn detect(args: &DetectArgs) -> Result<()> {
         })).collect::<Vec<_>>(),
         "timings": timings,
     });
+    println!("{}", serde_json::to_string_pretty(&doc)?);
+    Ok(())
+}
+
+pub fn detect_frames(args: &DetectFramesArgs) -> Result<()> {
+    use fisheyedet::engine::rig::Rig;
+    use fisheyedet::engine::world::{CameraView, build, footprints};
+    let d = &args.detect;
+    if args.cameras.len() != d.images.len() {
+        bail!(
+            "{} images for {} cameras ({}): give one image per camera, in --cameras order",
+            d.images.len(),
+            args.cameras.len(),
+            args.cameras.join(",")
+        );
+    }
+    let rig = match &args.rig {
+        Some(dir) => Rig::load(dir).map_err(anyhow::Error::msg)?,
+        None => Rig::builtin(),
+    };
+    let mut at = Vec::new();
+    for cam in &args.cameras {
+        let (i, _) = rig.camera(cam).with_context(|| {
+            format!(
+                "rig {} has no camera {cam:?} (it has {})",
+                rig.name,
+                rig.cameras
+                    .iter()
+                    .map(|c| c.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        })?;
+        at.push(i);
+    }
+    let (detector, files, mut results, timings) = run_batch(d)?;
+    let spec = &detector.model.spec;
+    let mut doc = json!({
+        "model": spec.name,
+        "representation": spec.representation,
+        "rig": rig.name,
+        "timings": timings,
+    });
+    if args.world || args.bev.is_some() {
+        let views: Vec<CameraView<'_>> = results
+            .iter()
+            .zip(&at)
+            .zip(&args.cameras)
+            .map(|((r, &rig_index), camera)| CameraView {
+                camera,
+                rig_index,
+                width: r.width,
+                height: r.height,
+                detections: &r.detections,
+            })
+            .collect();
+        let prints = footprints(&rig, &views);
+        let world = build(&rig, &views, &prints);
+        drop(views);
+        for (r, fs) in results.iter_mut().zip(&prints) {
+            for (det, f) in r.detections.iter_mut().zip(fs) {
+                det.ground = f.as_ref().map(Into::into);
+            }
+        }
+        if let Some(out) = &args.bev {
+            use fisheyedet::engine::bev::{Tile, decode_tile, png, render};
+            let mut tiles = Vec::new();
+            for ((bytes, r), camera) in files.iter().zip(&results).zip(&args.cameras) {
+                let (image, width, height) = decode_tile(bytes, d.limits())?;
+                tiles.push(Tile {
+                    camera,
+                    image,
+                    width,
+                    height,
+                    detections: &r.detections,
+                });
+            }
+            std::fs::write(out, png(&render(&rig, &tiles, &world)))
+                .with_context(|| format!("cannot write {}", out.display()))?;
+        }
+        if args.world {
+            doc["world"] = serde_json::to_value(&world)?;
+        }
+    }
+    doc["cameras"] = json!(
+        args.cameras
+            .iter()
+            .zip(&d.images)
+            .zip(&results)
+            .map(|((c, p), r)| json!({
+                "camera": c,
+                "file": p,
+                "width": r.width,
+                "height": r.height,
+                "detections": r.detections,
+            }))
+            .collect::<Vec<_>>()
+    );
     println!("{}", serde_json::to_string_pretty(&doc)?);
     Ok(())
 }

@@ -40,6 +40,10 @@ fn main() -> ExitCode {
             init_quiet_logs();
             commands::detect(&args)
         }
+        Command::DetectFrames(args) => {
+            init_quiet_logs();
+            commands::detect_frames(&args)
+        }
         Command::Serve(args) => commands::serve(*args),
         Command::Synth(args) => {
             init_quiet_logs();

@@ -226,3 +226,75 @@ fn serve_stops_cleanly_on_sigterm() {
     assert_eq!(code.code(), Some(0), "{rest:?}");
     assert!(rest.iter().any(|l| l.contains("stopped")), "{rest:?}");
 }
+
+/// `detect-frames` (issue 14): one frame set through the model, the world map from the
+/// bundled rig folder equal to the built-in one, and the bird's-eye picture as a PNG.
+#[test]
+fn detect_frames_prints_the_world_and_writes_the_birds_eye_picture() {
+    let dir = tempfile::tempdir().unwrap();
+    let bev = dir.path().join("bev.png");
+    let images: Vec<String> = ["fv", "mvl", "mvr", "rv"]
+        .iter()
+        .map(|c| {
+            fixture(&format!("synth_{c}_1280x966.jpg"))
+                .display()
+                .to_string()
+        })
+        .collect();
+    let m = model("polygon24.onnx");
+    let rig = common::root().join("rigs/default").display().to_string();
+    let mut args = vec![
+        "detect-frames",
+        "--model",
+        &m,
+        "--world",
+        "--bev",
+        bev.to_str().unwrap(),
+        "--rig",
+        &rig,
+    ];
+    args.extend(images.iter().map(String::as_str));
+    let o = fisheyedet(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(doc["rig"], "default");
+    assert_eq!(doc["cameras"][3]["camera"], "RV");
+    assert!(!doc["world"]["objects"].as_array().unwrap().is_empty());
+    let grounded = doc["cameras"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|c| c["detections"].as_array().unwrap())
+        .filter(|d| d["ground"]["contact"].is_array())
+        .count();
+    assert!(
+        grounded > 10,
+        "{grounded} detections with a ground footprint"
+    );
+    let png = image::open(&bev).unwrap();
+    assert_eq!((png.width(), png.height()), (1124, 484));
+    // The built-in rig gives the same map.
+    let mut args2: Vec<&str> = vec!["detect-frames", "--model", &m, "--world"];
+    args2.extend(images.iter().map(String::as_str));
+    let o2 = fisheyedet(&args2);
+    let doc2: Value = serde_json::from_slice(&o2.stdout).unwrap();
+    assert_eq!(doc["world"]["occupancy"], doc2["world"]["occupancy"]);
+    // One image per camera, and cameras the rig has.
+    let o = fisheyedet(&["detect-frames", "--model", &m, &images[0]]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("1 images for 4 cameras"),
+        "{}",
+        stderr(&o)
+    );
+    let o = fisheyedet(&[
+        "detect-frames",
+        "--model",
+        &m,
+        "--world",
+        "--cameras",
+        "XX",
+        &images[0],
+    ]);
+    assert!(stderr(&o).contains("no camera \"XX\""), "{}", stderr(&o));
+}

@@ -11,7 +11,6 @@ use imageproc::drawing::{
 use imageproc::rect::Rect;
 
 use crate::engine::detection::Detection;
-use crate::engine::draw::draw_detections;
 use crate::engine::rig::Rig;
 use crate::engine::world::World;
 use crate::geometry::mask::Rle;
@@ -46,28 +45,6 @@ fn class_colour(class: &str) -> Rgb<u8> {
     }
 }
 
-/// A detection with its shape scaled by (sx, sy), drawn as a polygon.
-fn scaled(d: &Detection, sx: f64, sy: f64) -> Detection {
-    let outline: Vec<Point> = d
-        .shape()
-        .outline()
-        .into_iter()
-        .map(|p| [p[0] * sx, p[1] * sy])
-        .collect();
-    let [x1, y1, x2, y2] = d.bbox;
-    Detection {
-        class: d.class.clone(),
-        class_id: d.class_id,
-        score: d.score,
-        bbox: [x1 * sx, y1 * sy, x2 * sx, y2 * sy],
-        oriented_box: None,
-        ellipse: None,
-        polygon: Some(outline),
-        segmentation: None,
-        ground: None,
-    }
-}
-
 /// The picture: tiles 0 and 1 on the left, the map, tiles 2 and 3 on the right.
 pub fn render(rig: &Rig, tiles: &[Tile<'_>], world: &World) -> RgbImage {
     let mut canvas = RgbImage::from_pixel(2 * TILE_W + MAP, MAP, Rgb([0, 0, 0]));
@@ -86,8 +63,27 @@ pub fn render(rig: &Rig, tiles: &[Tile<'_>], world: &World) -> RgbImage {
             TILE_W as f64 / t.width.max(1) as f64,
             TILE_H as f64 / t.height.max(1) as f64,
         );
-        let small: Vec<Detection> = t.detections.iter().map(|d| scaled(d, sx, sy)).collect();
-        draw_detections(&mut img, &small);
+        // Outlines only: at tile size, labels would hide the objects.
+        for d in t.detections {
+            let pts: Vec<Point> = d
+                .shape()
+                .outline()
+                .into_iter()
+                .map(|p| [p[0] * sx, p[1] * sy])
+                .collect();
+            let c = class_colour(&d.class);
+            for i in 0..pts.len() {
+                let (a, b) = (pts[i], pts[(i + 1) % pts.len()]);
+                for (dx, dy) in [(0.0, 0.0), (1.0, 0.0)] {
+                    draw_line_segment_mut(
+                        &mut img,
+                        ((a[0] + dx) as f32, (a[1] + dy) as f32),
+                        ((b[0] + dx) as f32, (b[1] + dy) as f32),
+                        c,
+                    );
+                }
+            }
+        }
         let x = if i < 2 { 0 } else { TILE_W + MAP };
         let y = (i as u32 % 2) * TILE_H;
         image::imageops::replace(&mut canvas, &img, x as i64, y as i64);
@@ -165,16 +161,6 @@ pub fn map(rig: &Rig, world: &World) -> RgbImage {
         let r = (k as f64 * 2.5 / occ.cell_m * scale) as i32;
         draw_hollow_circle_mut(&mut img, (cx as i32, cy as i32), r, Rgb([150, 150, 150]));
     }
-    let poly = |img: &mut RgbImage, pts: &[Point], closed: bool, c: Rgb<u8>| {
-        let m = pts.len();
-        let last = if closed { m } else { m.saturating_sub(1) };
-        for i in 0..last {
-            let (a, b) = (px(pts[i]), px(pts[(i + 1) % m]));
-            for (dx, dy) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0)] {
-                draw_line_segment_mut(img, (a.0 + dx, a.1 + dy), (b.0 + dx, b.1 + dy), c);
-            }
-        }
-    };
     // The car, filled.
     for y in 0..MAP {
         for x in 0..MAP {
@@ -197,11 +183,20 @@ pub fn map(rig: &Rig, world: &World) -> RgbImage {
         draw_line_segment_mut(&mut img, a, b, Rgb([255, 255, 255]));
         draw_filled_circle_mut(&mut img, (a.0 as i32, a.1 as i32), 3, Rgb([255, 255, 255]));
     }
+    // Footprints as dots (a merged object's contact lines come from several cameras), the
+    // contact point larger.
     for o in &world.objects {
         let c = class_colour(&o.class);
-        poly(&mut img, &o.footprint, false, c);
+        for p in &o.footprint {
+            let (x, y) = px(*p);
+            draw_filled_rect_mut(
+                &mut img,
+                Rect::at(x as i32 - 1, y as i32 - 1).of_size(3, 3),
+                c,
+            );
+        }
         let (x, y) = px(o.contact);
-        draw_filled_circle_mut(&mut img, (x as i32, y as i32), 3, c);
+        draw_filled_circle_mut(&mut img, (x as i32, y as i32), 4, c);
     }
     img
 }

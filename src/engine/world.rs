@@ -44,7 +44,8 @@ pub struct WorldObject {
     pub contact: Point,
     /// From the car's outline to `contact` (0 when touching or inside).
     pub distance_m: f64,
-    /// Its footprint points (the merged contact lines), in angle order around `position`.
+    /// Its footprint points: the contact line of each source, one after the other, each in
+    /// azimuth order from its camera.
     pub footprint: Vec<Point>,
 }
 
@@ -195,17 +196,12 @@ fn objects(
     }
     groups
         .into_iter()
-        .map(|(class, score, sources, mut pts)| {
+        .map(|(class, score, sources, pts)| {
             let n = pts.len().max(1) as f64;
             let c = [
                 pts.iter().map(|p| p[0]).sum::<f64>() / n,
                 pts.iter().map(|p| p[1]).sum::<f64>() / n,
             ];
-            pts.sort_by(|a, b| {
-                let ta = (a[1] - c[1]).atan2(a[0] - c[0]);
-                let tb = (b[1] - c[1]).atan2(b[0] - c[0]);
-                ta.total_cmp(&tb)
-            });
             let (contact, distance_m) = pts
                 .iter()
                 .map(|p| (*p, distance_to_polygon(*p, &rig.ego)))

@@ -168,7 +168,7 @@ fn world_object() -> Value {
             "position": point(),
             "contact": point(),
             "distance_m": {"type": "number", "format": "double", "minimum": 0.0, "description": "From the car's outline to contact."},
-            "footprint": points("The merged contact lines, in angle order around position."),
+            "footprint": points("The contact line of each source, one after the other, each in azimuth order from its camera."),
         }
     })
 }
