@@ -187,16 +187,17 @@ fn draw_path(base: &Path, index: usize, count: usize) -> PathBuf {
     base.with_file_name(format!("{stem}-{index}.{ext}"))
 }
 
-/// The images of `args` through its model as one batch (drawn with --draw): the pipeline,
-/// the encoded images, the results and the timings.
-fn run_batch(
-    args: &DetectArgs,
-) -> Result<(
+/// A batch's pipeline, encoded images, results and timings.
+type Batch = (
     Pipeline,
     Vec<Vec<u8>>,
     Vec<fisheyedet::engine::pipeline::ImageDetections>,
     fisheyedet::engine::pipeline::Timings,
-)> {
+);
+
+/// The images of `args` through its model as one batch (drawn with --draw): the pipeline,
+/// the encoded images, the results and the timings.
+fn run_batch(args: &DetectArgs) -> Result<Batch> {
     let opts = DetectOptions {
         score_threshold: args.score_threshold,
         nms: NmsOptions {

@@ -31,6 +31,10 @@ pub struct Rig {
     /// Per camera, per grid cell: the cell's azimuth bin and range from the camera when the
     /// camera sees it (made once, on first use).
     grid: OnceLock<Vec<Vec<Sight>>>,
+    /// The cameras ready to lift pixels (their θ tables made once).
+    ground: OnceLock<Vec<GroundCamera>>,
+    /// The grid cells under the car (column-major).
+    ego_cells: OnceLock<Vec<bool>>,
 }
 
 /// The grid's geometry: the vehicle-frame point of its top-left corner (front-left: rows run
@@ -68,7 +72,32 @@ impl Rig {
             cameras,
             ego,
             grid: OnceLock::new(),
+            ground: OnceLock::new(),
+            ego_cells: OnceLock::new(),
         }
+    }
+
+    /// Which grid cells (column-major) have their centre under the car.
+    pub fn ego_cells(&self) -> &[bool] {
+        self.ego_cells.get_or_init(|| {
+            let f = self.grid_frame();
+            let n = f.cells as usize;
+            (0..n * n)
+                .map(|i| {
+                    crate::geometry::ground::inside(
+                        f.centre((i / n) as u32, (i % n) as u32),
+                        &self.ego,
+                    )
+                })
+                .collect()
+        })
+    }
+
+    /// Camera `k` ready to lift pixels.
+    pub fn ground(&self, k: usize) -> &GroundCamera {
+        &self
+            .ground
+            .get_or_init(|| self.cameras.iter().map(GroundCamera::new).collect())[k]
     }
 
     /// The rig `synth` renders with.
@@ -152,12 +181,14 @@ impl Rig {
     /// Per camera, per cell (column-major, as the masks): the cell's azimuth bin (as
     /// [`GroundCamera::lift`] counts them) and range when the camera sees the cell's centre.
     pub fn visibility(&self) -> &[Vec<Sight>] {
+        let _ = self.ego_cells();
         self.grid.get_or_init(|| {
             let frame = self.grid_frame();
             self.cameras
                 .iter()
                 .map(|cam| {
                     let g = GroundCamera::new(cam);
+                    let g = &g;
                     let c = g.position();
                     let (w, h) = (cam.intrinsic.width as f64, cam.intrinsic.height as f64);
                     let mut out = Vec::with_capacity((frame.cells * frame.cells) as usize);

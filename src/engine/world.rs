@@ -2,7 +2,7 @@
 //! ground footprint ([`crate::geometry::ground`]), one object list with the duplicates of
 //! overlapping fields of view merged, and an occupancy grid of the ground around the car.
 //!
-//! - **Footprints**: each detection's shape outline (densified to 2 px, in the calibration's
+//! - **Footprints**: each detection's shape outline (densified to 3 px, in the calibration's
 //!   pixels: an image of another size is scaled to it) lifted to the ground.
 //! - **Objects**: detections of the same class whose footprints come within
 //!   [`merge_gate`] of each other are one object, most confident first. An object lists its
@@ -18,18 +18,16 @@
 //!   free and it is not occupied; unknown otherwise (the car's own cells included).
 //!   Both `occupied` and `free` are COCO RLE masks of the grid, as instance masks are.
 
-use std::collections::HashMap;
-
 use serde::Serialize;
 
 use crate::engine::detection::{Detection, r3, r3p};
 use crate::engine::rig::{GridFrame, Rig};
-use crate::geometry::ground::{Footprint, GroundCamera, densify, distance_to_polygon, inside};
+use crate::geometry::ground::{Footprint, GroundCamera, densify, distance_to_polygon};
 use crate::geometry::mask::{CocoRle, Rle};
 use crate::geometry::shape::Point;
 
 /// Outline points are at most this many pixels apart before lifting.
-const DENSIFY_PX: f64 = 2.0;
+const DENSIFY_PX: f64 = 3.0;
 
 /// One object around the car, from one or more cameras.
 #[derive(Debug, Clone, Serialize)]
@@ -104,7 +102,7 @@ pub struct CameraView<'a> {
 
 /// Lifts one detection of an image of `width`×`height` seen by `cam`.
 pub fn footprint(
-    g: &GroundCamera<'_>,
+    g: &GroundCamera,
     cal_size: (u32, u32),
     width: u32,
     height: u32,
@@ -124,29 +122,49 @@ pub fn footprint(
 }
 
 /// The footprints of every camera's detections, by (camera position in `views`, detection).
+/// Cameras are lifted in parallel (rayon's pool): it is the largest part of the world map.
 pub fn footprints(rig: &Rig, views: &[CameraView<'_>]) -> Vec<Vec<Option<Footprint>>> {
+    use rayon::prelude::*;
     views
-        .iter()
+        .par_iter()
         .map(|v| {
             let cam = &rig.cameras[v.rig_index];
-            let g = GroundCamera::new(cam);
+            let g = rig.ground(v.rig_index);
             let size = (cam.intrinsic.width, cam.intrinsic.height);
             v.detections
                 .iter()
-                .map(|d| footprint(&g, size, v.width, v.height, d))
+                .map(|d| footprint(g, size, v.width, v.height, d))
                 .collect()
         })
         .collect()
 }
 
-fn min_distance(a: &[Point], b: &[Point]) -> f64 {
-    let mut best = f64::INFINITY;
-    for p in a {
-        for q in b {
-            best = best.min((p[0] - q[0]).hypot(p[1] - q[1]));
-        }
+/// Whether two point sets come within `gate` of each other (their boxes first: most pairs
+/// are metres apart).
+fn within(a: &[Point], b: &[Point], gate: f64) -> bool {
+    let bounds = |s: &[Point]| {
+        s.iter()
+            .fold([f64::MAX, f64::MAX, f64::MIN, f64::MIN], |m, p| {
+                [
+                    m[0].min(p[0]),
+                    m[1].min(p[1]),
+                    m[2].max(p[0]),
+                    m[3].max(p[1]),
+                ]
+            })
+    };
+    let (ba, bb) = (bounds(a), bounds(b));
+    if ba[0] - gate > bb[2] || bb[0] - gate > ba[2] || ba[1] - gate > bb[3] || bb[1] - gate > ba[3]
+    {
+        return false;
     }
-    best
+    let g2 = gate * gate;
+    a.iter().any(|p| {
+        b.iter().any(|q| {
+            let (dx, dy) = (p[0] - q[0], p[1] - q[1]);
+            dx * dx + dy * dy <= g2
+        })
+    })
 }
 
 /// The objects around the car and the occupancy grid.
@@ -179,7 +197,7 @@ fn objects(
         let gate = merge_gate(class);
         let hit = groups
             .iter_mut()
-            .find(|g| g.0 == class && min_distance(&g.3, &f.outline) <= gate);
+            .find(|g| g.0 == class && within(&g.3, &f.outline, gate));
         match hit {
             // A camera's own detections stay apart: NMS already separated them.
             Some(g) if !g.2.iter().any(|(c, _)| *c == camera) => {
@@ -220,23 +238,31 @@ fn objects(
         .collect()
 }
 
-/// Per camera, per azimuth bin: the nearest contact's range and the class's assumed depth.
+/// Azimuth bins around a camera: ±180° in [`crate::geometry::ground::AZIMUTH_STEP_DEG`] steps.
+const BINS: usize = (360.0 / crate::geometry::ground::AZIMUTH_STEP_DEG) as usize + 2;
+
+fn slot(bin: i64) -> usize {
+    (bin + BINS as i64 / 2).clamp(0, BINS as i64 - 1) as usize
+}
+
+/// Per camera, per azimuth bin (see [`slot`]): the nearest contact's range and the class's
+/// assumed depth (range ∞ where the bin has none).
 fn nearest_contacts(
     rig: &Rig,
     views: &[CameraView<'_>],
     prints: &[Vec<Option<Footprint>>],
-) -> Vec<HashMap<i64, (f64, f64)>> {
-    let mut out = vec![HashMap::new(); rig.cameras.len()];
+) -> Vec<Vec<(f64, f64)>> {
+    let mut out = vec![vec![(f64::INFINITY, 0.0); BINS]; rig.cameras.len()];
     for (v, fs) in views.iter().zip(prints) {
-        let g = GroundCamera::new(&rig.cameras[v.rig_index]);
+        let g = rig.ground(v.rig_index);
         let c = g.position();
-        let bins: &mut HashMap<i64, (f64, f64)> = &mut out[v.rig_index];
+        let bins = &mut out[v.rig_index];
         for (d, f) in v.detections.iter().zip(fs) {
             let Some(f) = f else { continue };
             let depth = assumed_depth(&d.class);
             for p in &f.outline {
                 let (dx, dy) = (p[0] - c[0], p[1] - c[1]);
-                let e = bins.entry(g.bin(dx, dy)).or_insert((f64::INFINITY, depth));
+                let e = &mut bins[slot(g.bin(dx, dy))];
                 let range = dx.hypot(dy);
                 if range < e.0 {
                     *e = (range, depth);
@@ -303,22 +329,22 @@ pub fn grid(
         for (i, cell) in cells.iter().enumerate() {
             let Some((bin, range)) = *cell else { continue };
             let range = range as f64;
-            match contacts[k].get(&bin) {
-                Some(&(r, depth)) if range >= r - margin => {
-                    if range <= r + depth {
-                        behind[i] = true;
-                    }
+            let (r, depth) = contacts[k][slot(bin)];
+            if range >= r - margin {
+                if range <= r + depth {
+                    behind[i] = true;
                 }
-                _ => free[i] = true,
+            } else {
+                free[i] = true;
             }
         }
     }
-    let ego = |i: usize| inside(frame.centre((i / n) as u32, (i % n) as u32), &rig.ego);
+    let ego = rig.ego_cells();
     let occupied: Vec<bool> = (0..n * n)
-        .map(|i| !ego(i) && (hard[i] || (behind[i] && !free[i])))
+        .map(|i| !ego[i] && (hard[i] || (behind[i] && !free[i])))
         .collect();
     let is_free: Vec<bool> = (0..n * n)
-        .map(|i| free[i] && !occupied[i] && !ego(i))
+        .map(|i| free[i] && !occupied[i] && !ego[i])
         .collect();
     (occupied, is_free)
 }

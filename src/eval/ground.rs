@@ -195,7 +195,7 @@ pub fn evaluate(
 
     // Estimates per image: (category, score, footprint).
     let mut estimates: HashMap<u64, Vec<(u64, f32, Footprint)>> = HashMap::new();
-    let ground_cams: Vec<GroundCamera<'_>> = rig.cameras.iter().map(GroundCamera::new).collect();
+    let ground_cams: Vec<GroundCamera> = rig.cameras.iter().map(GroundCamera::new).collect();
     let cal_size = |k: usize| {
         let c = &rig.cameras[k].intrinsic;
         (c.width as f64, c.height as f64)
@@ -358,7 +358,7 @@ fn occupancy(
     source: &Source<'_>,
     score_threshold: f32,
     truth: &BTreeMap<(u64, u16), Truth>,
-    cams: &[GroundCamera<'_>],
+    cams: &[GroundCamera],
     masks: &HashMap<u64, &Rle>,
 ) -> Result<((f64, f64), Option<ParkingRow>), EvalError> {
     let frame = rig.grid_frame();

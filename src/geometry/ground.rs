@@ -20,8 +20,6 @@
 //!   along the ray;
 //! - near the horizon a pixel spans metres; hits further than [`MAX_RANGE_M`] are dropped.
 
-use std::collections::BTreeMap;
-
 use crate::geometry::camera::{Calibration, Vec3};
 use crate::geometry::shape::{Point, wrap_angle};
 
@@ -43,24 +41,64 @@ pub struct Footprint {
     pub outline: Vec<Point>,
 }
 
-/// A camera ready to lift pixels: its rotation computed once.
-pub struct GroundCamera<'a> {
-    cam: &'a Calibration,
+/// Steps of the θ(r) table, in pixels of radius from the principal point.
+const THETA_STEP_PX: f64 = 0.25;
+/// The table covers θ up to this (past the lens's ≈ 95°).
+const THETA_TABLE_MAX: f64 = 1.9;
+
+/// A camera ready to lift pixels: its rotation, and the inverse of its lens polynomial as a
+/// table θ(r) (linear between entries 0.25 px apart: under 1e-6 rad from the exact inverse
+/// for WoodScape's calibrations), made once: the exact inverse is a Newton iteration per
+/// point, and a frame set lifts thousands.
+pub struct GroundCamera {
+    cam: Calibration,
     rotation: [[f64; 3]; 3],
     /// Azimuth of the optical axis in the ground plane (bins are ordered around it).
     axis_azimuth: f64,
+    theta: Vec<f64>,
 }
 
-impl<'a> GroundCamera<'a> {
-    pub fn new(cam: &'a Calibration) -> Self {
+impl GroundCamera {
+    pub fn new(cam: &Calibration) -> Self {
         let rotation = cam.rotation();
         // The optical axis is the rotation's third column.
         let axis_azimuth = rotation[1][2].atan2(rotation[0][2]);
+        let r_max = cam.rho(THETA_TABLE_MAX);
+        let n = if r_max.is_finite() && r_max > 0.0 {
+            ((r_max / THETA_STEP_PX) as usize + 2).min(1 << 16)
+        } else {
+            0
+        };
+        let [cu, cv] = cam.principal_point();
+        let theta = (0..n)
+            .map(|i| {
+                let d = cam.unproject([cu + i as f64 * THETA_STEP_PX, cv]);
+                d[0].hypot(d[1]).atan2(d[2])
+            })
+            .collect();
         GroundCamera {
-            cam,
+            cam: cam.clone(),
             rotation,
             axis_azimuth,
+            theta,
         }
+    }
+
+    /// The unit ray of a projection-coordinate pixel: the table's θ where it reaches, the
+    /// exact inverse otherwise.
+    fn ray(&self, px: Point) -> Vec3 {
+        let [cu, cv] = self.cam.principal_point();
+        let x = px[0] - cu;
+        let y = (px[1] - cv) / self.cam.intrinsic.aspect_ratio;
+        let r = x.hypot(y);
+        let f = r / THETA_STEP_PX;
+        let i = f as usize;
+        if r == 0.0 || i + 1 >= self.theta.len() {
+            return self.cam.unproject(px);
+        }
+        let t = self.theta[i] + (f - i as f64) * (self.theta[i + 1] - self.theta[i]);
+        let s = t.sin();
+        [s * x / r, s * y / r, t.cos()]
     }
 
     /// Azimuth of the optical axis in the ground plane (rad, from +X toward +Y).
@@ -91,7 +129,7 @@ impl<'a> GroundCamera<'a> {
     /// (below the camera), as [x, y].
     pub fn point_at(&self, q: Point, height: f64) -> Option<Point> {
         // Image coordinates → the projection's (pixel centres at integers): q − 0.5.
-        let d = self.cam.unproject([q[0] - 0.5, q[1] - 0.5]);
+        let d = self.ray([q[0] - 0.5, q[1] - 0.5]);
         let r = &self.rotation;
         let v: Vec3 = [0, 1, 2].map(|row| r[row][0] * d[0] + r[row][1] * d[1] + r[row][2] * d[2]);
         let t = self.cam.extrinsic.translation;
@@ -116,29 +154,29 @@ impl<'a> GroundCamera<'a> {
     pub fn lift_at(&self, points: &[Point], height: f64) -> Option<Footprint> {
         let c = self.position();
         // Bin index → (range, point).
-        let mut nearest: BTreeMap<i64, (f64, Point)> = BTreeMap::new();
+        // One slot per bin over ±180° (a flat array: thousands of points per frame set).
+        const SLOTS: usize = (360.0 / AZIMUTH_STEP_DEG) as usize + 2;
+        let mut nearest = vec![(f64::INFINITY, [0.0; 2]); SLOTS];
         for &q in points {
             let Some(g) = self.point_at(q, height) else {
                 continue;
             };
             let (dx, dy) = (g[0] - c[0], g[1] - c[1]);
-            let bin = self.bin(dx, dy);
+            let slot = (self.bin(dx, dy) + SLOTS as i64 / 2).clamp(0, SLOTS as i64 - 1) as usize;
             let range = dx.hypot(dy);
-            let e = nearest.entry(bin).or_insert((range, g));
+            let e = &mut nearest[slot];
             if range < e.0 {
                 *e = (range, g);
             }
         }
-        let (distance_m, contact) = nearest
-            .values()
-            .copied()
-            .min_by(|a, b| a.0.total_cmp(&b.0))?;
+        let kept: Vec<(f64, Point)> = nearest.into_iter().filter(|e| e.0.is_finite()).collect();
+        let (distance_m, contact) = kept.iter().copied().min_by(|a, b| a.0.total_cmp(&b.0))?;
         let bearing_deg = (contact[1] - c[1]).atan2(contact[0] - c[0]).to_degrees();
         Some(Footprint {
             contact,
             distance_m,
             bearing_deg,
-            outline: nearest.into_values().map(|(_, g)| g).collect(),
+            outline: kept.into_iter().map(|(_, g)| g).collect(),
         })
     }
 }
