@@ -318,34 +318,41 @@ pub fn grid(
             }
         }
     }
-    let mut free = vec![false; n * n];
-    let mut behind = vec![false; n * n];
     // Half a cell's diagonal: a cell whose centre is that close before a contact holds it.
     let margin = frame.cell_m * std::f64::consts::FRAC_1_SQRT_2;
-    for (k, cells) in vis.iter().enumerate() {
-        if !present[k] {
-            continue;
-        }
-        for (i, cell) in cells.iter().enumerate() {
-            let Some((bin, range)) = *cell else { continue };
-            let range = range as f64;
-            let (r, depth) = contacts[k][slot(bin)];
-            if range >= r - margin {
-                if range <= r + depth {
-                    behind[i] = true;
-                }
-            } else {
-                free[i] = true;
-            }
-        }
-    }
     let ego = rig.ego_cells();
-    let occupied: Vec<bool> = (0..n * n)
-        .map(|i| !ego[i] && (hard[i] || (behind[i] && !free[i])))
-        .collect();
-    let is_free: Vec<bool> = (0..n * n)
-        .map(|i| free[i] && !occupied[i] && !ego[i])
-        .collect();
+    let mut occupied = vec![false; n * n];
+    let mut is_free = vec![false; n * n];
+    // In chunks of cells on rayon's pool: each cell asks every camera that sees it.
+    use rayon::prelude::*;
+    const CHUNK: usize = 4096;
+    occupied
+        .par_chunks_mut(CHUNK)
+        .zip(is_free.par_chunks_mut(CHUNK))
+        .enumerate()
+        .for_each(|(c, (occ, fr))| {
+            for j in 0..occ.len() {
+                let i = c * CHUNK + j;
+                let (mut free, mut behind) = (false, false);
+                for (k, cells) in vis.iter().enumerate() {
+                    if !present[k] {
+                        continue;
+                    }
+                    let Some((bin, range)) = cells[i] else {
+                        continue;
+                    };
+                    let range = range as f64;
+                    let (r, depth) = contacts[k][slot(bin)];
+                    if range >= r - margin {
+                        behind |= range <= r + depth;
+                    } else {
+                        free = true;
+                    }
+                }
+                occ[j] = !ego[i] && (hard[i] || (behind && !free));
+                fr[j] = free && !occ[j] && !ego[i];
+            }
+        });
     (occupied, is_free)
 }
 
