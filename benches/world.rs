@@ -67,7 +67,7 @@ fn bench(c: &mut Criterion) {
     let images = frames();
     let results = detections(&images);
     let rig = Rig::builtin();
-    let _ = rig.visibility(); // made once at start in the server
+    rig.warm(); // done once at start in the server
     let n: usize = results.iter().map(|r| r.detections.len()).sum();
     eprintln!("{n} detections in the frame set");
     c.bench_function("footprints", |b| {

@@ -99,7 +99,7 @@ pub fn eval_detections(args: &DetectionsArgs) -> Result<()> {
 
 pub fn eval_ground(args: &GroundArgs) -> Result<()> {
     use fisheyedet::eval::ground::{Source, evaluate};
-    let ds = fisheyedet::data::dataset::Dataset::load(&args.data)?;
+    let (ds, coco) = fisheyedet::data::dataset::Dataset::load_with_coco(&args.data)?;
     let preds = match (&args.model, &args.predictions) {
         (Some(m), _) => {
             let opts = fisheyedet::eval::predictions::PredictOptions {
@@ -118,7 +118,7 @@ pub fn eval_ground(args: &GroundArgs) -> Result<()> {
         Some(p) => Source::Predictions(p),
         None => Source::GroundTruthMasks,
     };
-    let r = evaluate(&args.data, &ds, source, args.score_threshold)?;
+    let r = evaluate(&args.data, &coco, &ds, source, args.score_threshold)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(());
@@ -276,7 +276,7 @@ pub fn detect(args: &DetectArgs) -> Result<()> {
 
 pub fn detect_frames(args: &DetectFramesArgs) -> Result<()> {
     use fisheyedet::engine::rig::Rig;
-    use fisheyedet::engine::world::{CameraView, build, footprints};
+    use fisheyedet::engine::world::{Placed, locate};
     let d = &args.detect;
     if args.cameras.len() != d.images.len() {
         bail!(
@@ -290,21 +290,12 @@ pub fn detect_frames(args: &DetectFramesArgs) -> Result<()> {
         Some(dir) => Rig::load(dir).map_err(anyhow::Error::msg)?,
         None => Rig::builtin(),
     };
-    let mut at = Vec::new();
-    for cam in &args.cameras {
-        let (i, _) = rig.camera(cam).with_context(|| {
-            format!(
-                "rig {} has no camera {cam:?} (it has {})",
-                rig.name,
-                rig.cameras
-                    .iter()
-                    .map(|c| c.name.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            )
-        })?;
-        at.push(i);
-    }
+    let at = args
+        .cameras
+        .iter()
+        .map(|c| rig.camera_index(c))
+        .collect::<std::result::Result<Vec<_>, _>>()
+        .map_err(anyhow::Error::msg)?;
     let (detector, files, mut results, timings) = run_batch(d)?;
     let spec = &detector.model.spec;
     let mut doc = json!({
@@ -314,26 +305,20 @@ pub fn detect_frames(args: &DetectFramesArgs) -> Result<()> {
         "timings": timings,
     });
     if args.world || args.bev.is_some() {
-        let views: Vec<CameraView<'_>> = results
-            .iter()
+        let mut placed: Vec<Placed<'_>> = results
+            .iter_mut()
             .zip(&at)
             .zip(&args.cameras)
-            .map(|((r, &rig_index), camera)| CameraView {
+            .map(|((r, &rig_index), camera)| Placed {
                 camera,
                 rig_index,
                 width: r.width,
                 height: r.height,
-                detections: &r.detections,
+                detections: &mut r.detections,
             })
             .collect();
-        let prints = footprints(&rig, &views);
-        let world = build(&rig, &views, &prints);
-        drop(views);
-        for (r, fs) in results.iter_mut().zip(&prints) {
-            for (det, f) in r.detections.iter_mut().zip(fs) {
-                det.ground = f.as_ref().map(Into::into);
-            }
-        }
+        let world = locate(&rig, &mut placed);
+        drop(placed);
         if let Some(out) = &args.bev {
             use fisheyedet::engine::bev::{Tile, decode_tile, png, render};
             let mut tiles = Vec::new();

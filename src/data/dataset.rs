@@ -44,6 +44,12 @@ impl Dataset {
     /// Reads `DIR/annotations.json`. Segmentations may be RLE (compressed or not) or polygons;
     /// polygons are rasterised with the service's rule (pixel centres, even-odd).
     pub fn load(dir: &Path) -> Result<Dataset, DataError> {
+        Dataset::load_with_coco(dir).map(|(ds, _)| ds)
+    }
+
+    /// [`Dataset::load`], also giving the COCO file as read (with the fields the dataset drops:
+    /// scenes, poses, slots), from one read of it.
+    pub fn load_with_coco(dir: &Path) -> Result<(Dataset, CocoFile), DataError> {
         let path = dir.join("annotations.json");
         let text = std::fs::read(&path).map_err(|source| DataError::Io {
             path: path.clone(),
@@ -53,7 +59,7 @@ impl Dataset {
             serde_json::from_slice(&text).map_err(|e| format!("{}: {e}", path.display()))?;
         let mut ds = Dataset::from_coco(&coco).map_err(|e| format!("{}: {e}", path.display()))?;
         ds.root = dir.to_path_buf();
-        Ok(ds)
+        Ok((ds, coco))
     }
 
     pub fn from_coco(coco: &CocoFile) -> Result<Dataset, DataError> {

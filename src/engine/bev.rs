@@ -11,8 +11,9 @@ use imageproc::drawing::{
 use imageproc::rect::Rect;
 
 use crate::engine::detection::Detection;
+use crate::engine::draw::text;
 use crate::engine::rig::Rig;
-use crate::engine::world::World;
+use crate::engine::world::{World, is_vehicle};
 use crate::geometry::mask::Rle;
 use crate::geometry::shape::Point;
 
@@ -38,10 +39,12 @@ const UNKNOWN: [u8; 3] = [96, 96, 96];
 const EGO: [u8; 3] = [30, 30, 30];
 
 fn class_colour(class: &str) -> Rgb<u8> {
-    match class {
-        "vehicle" | "car" | "truck" | "bus" => Rgb([40, 90, 230]),
-        "pedestrian" => Rgb([255, 150, 0]),
-        _ => Rgb([200, 0, 200]),
+    if is_vehicle(class) {
+        Rgb([40, 90, 230])
+    } else if class == "pedestrian" {
+        Rgb([255, 150, 0])
+    } else {
+        Rgb([200, 0, 200])
     }
 }
 
@@ -92,32 +95,18 @@ pub fn render(rig: &Rig, tiles: &[Tile<'_>], world: &World) -> RgbImage {
             Rect::at(x as i32, y as i32).of_size(8 * t.camera.len() as u32 + 6, 12),
             Rgb([0, 0, 0]),
         );
-        label(&mut canvas, x as i32 + 3, y as i32 + 2, t.camera);
+        text(
+            &mut canvas,
+            x as i32 + 3,
+            y as i32 + 2,
+            t.camera,
+            Rgb([255, 255, 255]),
+            1,
+        );
     }
     let map = map(rig, world);
     image::imageops::replace(&mut canvas, &map, TILE_W as i64, 0);
     canvas
-}
-
-/// The font8x8 glyphs at scale 1, white.
-fn label(img: &mut RgbImage, x: i32, y: i32, s: &str) {
-    use font8x8::UnicodeFonts;
-    for (i, ch) in s.chars().enumerate() {
-        let Some(glyph) = font8x8::BASIC_FONTS.get(ch) else {
-            continue;
-        };
-        for (row, bits) in glyph.iter().enumerate() {
-            for col in 0..8 {
-                if bits & (1 << col) != 0 {
-                    let (px, py) = (x + i as i32 * 8 + col, y + row as i32);
-                    if px >= 0 && py >= 0 && (px as u32) < img.width() && (py as u32) < img.height()
-                    {
-                        img.put_pixel(px as u32, py as u32, Rgb([255, 255, 255]));
-                    }
-                }
-            }
-        }
-    }
 }
 
 /// The top-down map alone, MAP × MAP pixels.

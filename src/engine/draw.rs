@@ -23,8 +23,8 @@ pub fn outline(d: &Detection) -> Vec<[f64; 2]> {
     d.shape().outline()
 }
 
-fn text(img: &mut RgbImage, x: i32, y: i32, s: &str, color: Rgb<u8>) {
-    const SCALE: i32 = 2;
+/// `s` in the font8x8 glyphs, each pixel drawn `scale`×`scale` (clipped to the image).
+pub(crate) fn text(img: &mut RgbImage, x: i32, y: i32, s: &str, color: Rgb<u8>, scale: i32) {
     for (i, ch) in s.chars().enumerate() {
         let Some(glyph) = font8x8::BASIC_FONTS.get(ch) else {
             continue;
@@ -32,11 +32,11 @@ fn text(img: &mut RgbImage, x: i32, y: i32, s: &str, color: Rgb<u8>) {
         for (row, bits) in glyph.iter().enumerate() {
             for col in 0..8 {
                 if bits & (1 << col) != 0 {
-                    let px = x + (i as i32 * 8 + col) * SCALE;
-                    let py = y + row as i32 * SCALE;
+                    let px = x + (i as i32 * 8 + col) * scale;
+                    let py = y + row as i32 * scale;
                     draw_filled_rect_mut(
                         img,
-                        Rect::at(px, py).of_size(SCALE as u32, SCALE as u32),
+                        Rect::at(px, py).of_size(scale as u32, scale as u32),
                         color,
                     );
                 }
@@ -69,6 +69,6 @@ pub fn draw_detections(img: &mut RgbImage, detections: &[Detection]) {
         let x = (d.bbox[0] as i32).clamp(0, img.width().saturating_sub(w) as i32);
         let y = (d.bbox[1] as i32 - h as i32).clamp(0, img.height().saturating_sub(h) as i32);
         draw_filled_rect_mut(img, Rect::at(x, y).of_size(w, h), color);
-        text(img, x + 2, y + 2, &label, Rgb([0, 0, 0]));
+        text(img, x + 2, y + 2, &label, Rgb([0, 0, 0]), 2);
     }
 }

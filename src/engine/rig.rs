@@ -77,6 +77,12 @@ impl Rig {
         }
     }
 
+    /// Makes the tables a frame set uses (θ tables, visibility, the car's cells) now, so that
+    /// no request pays for them.
+    pub fn warm(&self) {
+        let _ = (self.visibility(), self.ego_cells());
+    }
+
     /// Which grid cells (column-major) have their centre under the car.
     pub fn ego_cells(&self) -> &[bool] {
         self.ego_cells.get_or_init(|| {
@@ -161,6 +167,18 @@ impl Rig {
             .find(|(_, c)| c.name == name)
     }
 
+    /// The index of camera `name`, or a message naming it and the rig's cameras.
+    pub fn camera_index(&self, name: &str) -> Result<usize, String> {
+        self.camera(name).map(|(i, _)| i).ok_or_else(|| {
+            let names: Vec<&str> = self.cameras.iter().map(|c| c.name.as_str()).collect();
+            format!(
+                "rig {:?} has no camera {name:?} (it has {})",
+                self.name,
+                names.join(", ")
+            )
+        })
+    }
+
     /// The occupancy grid's frame: centred on the car's outline.
     pub fn grid_frame(&self) -> GridFrame {
         let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
@@ -181,14 +199,13 @@ impl Rig {
     /// Per camera, per cell (column-major, as the masks): the cell's azimuth bin (as
     /// [`GroundCamera::lift`] counts them) and range when the camera sees the cell's centre.
     pub fn visibility(&self) -> &[Vec<Sight>] {
-        let _ = self.ego_cells();
         self.grid.get_or_init(|| {
             let frame = self.grid_frame();
             self.cameras
                 .iter()
-                .map(|cam| {
-                    let g = GroundCamera::new(cam);
-                    let g = &g;
+                .enumerate()
+                .map(|(k, cam)| {
+                    let g = self.ground(k);
                     let c = g.position();
                     let (w, h) = (cam.intrinsic.width as f64, cam.intrinsic.height as f64);
                     let mut out = Vec::with_capacity((frame.cells * frame.cells) as usize);

@@ -87,7 +87,8 @@ pub fn assumed_depth(class: &str) -> f64 {
     if is_vehicle(class) { 1.8 } else { 0.5 }
 }
 
-fn is_vehicle(class: &str) -> bool {
+/// The classes treated as vehicles (merge gate, lowest edge, assumed depth, colour).
+pub fn is_vehicle(class: &str) -> bool {
     matches!(class, "vehicle" | "car" | "truck" | "bus")
 }
 
@@ -98,6 +99,38 @@ pub struct CameraView<'a> {
     pub width: u32,
     pub height: u32,
     pub detections: &'a [Detection],
+}
+
+/// One camera's detections to place on the map: their `ground` is set by [`locate`].
+pub struct Placed<'a> {
+    pub camera: &'a str,
+    pub rig_index: usize,
+    pub width: u32,
+    pub height: u32,
+    pub detections: &'a mut [Detection],
+}
+
+/// A frame set's world map; each detection's `ground` is set from its footprint.
+pub fn locate(rig: &Rig, cameras: &mut [Placed<'_>]) -> World {
+    let views: Vec<CameraView<'_>> = cameras
+        .iter()
+        .map(|c| CameraView {
+            camera: c.camera,
+            rig_index: c.rig_index,
+            width: c.width,
+            height: c.height,
+            detections: c.detections,
+        })
+        .collect();
+    let prints = footprints(rig, &views);
+    let world = build(rig, &views, &prints);
+    drop(views);
+    for (c, fs) in cameras.iter_mut().zip(prints) {
+        for (d, f) in c.detections.iter_mut().zip(fs) {
+            d.ground = f.as_ref().map(Into::into);
+        }
+    }
+    world
 }
 
 /// Lifts one detection of an image of `width`×`height` seen by `cam`.

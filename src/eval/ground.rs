@@ -25,7 +25,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use crate::data::DataError;
-use crate::data::coco::CocoFile;
+use crate::data::coco::{CocoAnnotation, CocoFile};
 use crate::data::dataset::Dataset;
 use crate::engine::detection::Detection;
 use crate::engine::rig::{EGO_OUTLINE, Rig};
@@ -34,7 +34,7 @@ use crate::eval::EvalError;
 use crate::eval::detections::Prediction;
 use crate::geometry::camera::Calibration;
 use crate::geometry::ground::{
-    Footprint, GroundCamera, densify, distance_to_polygon, inside, nearest_on_polygon, rectangle,
+    Footprint, densify, distance_to_polygon, inside, nearest_on_polygon, rectangle,
 };
 use crate::geometry::mask::Rle;
 use crate::geometry::shape::Point;
@@ -88,6 +88,9 @@ pub struct GroundReport {
     pub parking: Option<ParkingRow>,
 }
 
+/// A lifted estimate: category, score, footprint.
+type Estimate = (u64, f32, Footprint);
+
 /// One true object of a scene.
 struct Truth {
     category_id: u64,
@@ -130,20 +133,16 @@ fn boundary_points(mask: &Rle) -> Vec<Point> {
     out
 }
 
-/// Scores `source` on the dataset in `dir` (its annotations.json must carry synth's poses).
+/// Scores `source` on the dataset in `dir`: `coco` is its annotations.json (which must carry
+/// synth's poses) and `ds` the same file as a [`Dataset`] (read by
+/// [`Dataset::load_with_coco`]).
 pub fn evaluate(
     dir: &Path,
+    coco: &CocoFile,
     ds: &Dataset,
     source: Source<'_>,
     score_threshold: f32,
 ) -> Result<GroundReport, EvalError> {
-    let path = dir.join("annotations.json");
-    let text = std::fs::read(&path).map_err(|source| DataError::Io {
-        path: path.clone(),
-        source,
-    })?;
-    let coco: CocoFile =
-        serde_json::from_slice(&text).map_err(|e| format!("{}: {e}", path.display()))?;
     // Cameras (calibration/{camera}.json) and the rig they make.
     let mut cameras: Vec<Calibration> = Vec::new();
     for img in &coco.images {
@@ -191,11 +190,20 @@ pub fn evaluate(
         return Err("the dataset has no 3D poses (eval ground needs a synth dataset)".into());
     }
     let masks: HashMap<u64, &Rle> = ds.annotations.iter().map(|a| (a.id, &a.mask)).collect();
+    let mut by_image: HashMap<u64, Vec<&CocoAnnotation>> = HashMap::new();
+    for a in &coco.annotations {
+        by_image.entry(a.image_id).or_default().push(a);
+    }
+    let sizes: HashMap<u64, (f64, f64)> = coco
+        .images
+        .iter()
+        .map(|i| (i.id, (i.width as f64, i.height as f64)))
+        .collect();
     let edge = |cat: u64| lowest_edge_m(ds.categories.get(&cat).map_or("", String::as_str));
 
-    // Estimates per image: (category, score, footprint).
-    let mut estimates: HashMap<u64, Vec<(u64, f32, Footprint)>> = HashMap::new();
-    let ground_cams: Vec<GroundCamera> = rig.cameras.iter().map(GroundCamera::new).collect();
+    // Estimates per image, lifted once (the contact errors and the grids both use them):
+    // (category, score, footprint).
+    let mut estimates: HashMap<u64, Vec<Estimate>> = HashMap::new();
     let cal_size = |k: usize| {
         let c = &rig.cameras[k].intrinsic;
         (c.width as f64, c.height as f64)
@@ -206,8 +214,7 @@ pub fn evaluate(
                 let Some(&(_, k)) = scene_of.get(&p.image_id) else {
                     continue;
                 };
-                let info = ds.images.iter().find(|i| i.id == p.image_id);
-                let (w, h) = info.map_or(cal_size(k), |i| (i.width as f64, i.height as f64));
+                let (w, h) = sizes.get(&p.image_id).copied().unwrap_or(cal_size(k));
                 let (cw, ch) = cal_size(k);
                 let outline: Vec<Point> = p
                     .shape
@@ -215,8 +222,9 @@ pub fn evaluate(
                     .into_iter()
                     .map(|q| [q[0] * cw / w, q[1] * ch / h])
                     .collect();
-                if let Some(f) =
-                    ground_cams[k].lift_at(&densify(&outline, 2.0), edge(p.category_id))
+                if let Some(f) = rig
+                    .ground(k)
+                    .lift_at(&densify(&outline, 2.0), edge(p.category_id))
                 {
                     estimates
                         .entry(p.image_id)
@@ -233,7 +241,10 @@ pub fn evaluate(
                 if m.area() < MIN_VISIBLE_PX {
                     continue;
                 }
-                if let Some(f) = ground_cams[k].lift_at(&boundary_points(m), edge(a.category_id)) {
+                if let Some(f) = rig
+                    .ground(k)
+                    .lift_at(&boundary_points(m), edge(a.category_id))
+                {
                     estimates
                         .entry(a.image_id)
                         .or_default()
@@ -250,12 +261,12 @@ pub fn evaluate(
         let Some(&(scene, k)) = scene_of.get(&img.id) else {
             continue;
         };
-        let cam_pos = ground_cams[k].position();
+        let cam_pos = rig.ground(k).position();
         // The true objects this image shows.
-        let mut shown: Vec<(u16, bool)> = coco
-            .annotations
-            .iter()
-            .filter(|a| a.image_id == img.id)
+        let mut shown: Vec<(u16, bool)> = by_image
+            .get(&img.id)
+            .into_iter()
+            .flatten()
             .filter_map(|a| {
                 let big = masks.get(&a.id).is_some_and(|m| m.area() >= MIN_VISIBLE_PX);
                 Some((a.object_id?, big))
@@ -263,10 +274,10 @@ pub fn evaluate(
             .collect();
         shown.sort();
         shown.dedup();
-        let mut est = estimates.remove(&img.id).unwrap_or_default();
+        let mut est: Vec<&Estimate> = estimates.get(&img.id).into_iter().flatten().collect();
         est.sort_by(|a, b| b.1.total_cmp(&a.1));
         let mut taken = vec![false; shown.len()];
-        for (cat, _, f) in &est {
+        for (cat, _, f) in est {
             let best = shown
                 .iter()
                 .enumerate()
@@ -320,16 +331,7 @@ pub fn evaluate(
         .collect();
 
     // Occupancy per scene, and the parking slots.
-    let (occ, parking) = occupancy(
-        &coco,
-        &rig,
-        ds,
-        &source,
-        score_threshold,
-        &truth,
-        &ground_cams,
-        &masks,
-    )?;
+    let (occ, parking) = occupancy(coco, &rig, ds, &estimates, &truth);
     Ok(GroundReport {
         source: match source {
             Source::Predictions(_) => "predictions".into(),
@@ -349,18 +351,15 @@ pub fn evaluate(
     })
 }
 
-/// (false occupancy, missed occupancy) within 10 m over all scenes, and the parking rows.
-#[allow(clippy::too_many_arguments)]
+/// (false occupancy, missed occupancy) within 10 m over all scenes, and the parking rows,
+/// from the grid of each scene's lifted estimates.
 fn occupancy(
     coco: &CocoFile,
     rig: &Rig,
     ds: &Dataset,
-    source: &Source<'_>,
-    score_threshold: f32,
+    estimates: &HashMap<u64, Vec<Estimate>>,
     truth: &BTreeMap<(u64, u16), Truth>,
-    cams: &[GroundCamera],
-    masks: &HashMap<u64, &Rle>,
-) -> Result<((f64, f64), Option<ParkingRow>), EvalError> {
+) -> ((f64, f64), Option<ParkingRow>) {
     let frame = rig.grid_frame();
     let n = frame.cells as usize;
     let centres: Vec<Point> = (0..n * n)
@@ -393,56 +392,26 @@ fn occupancy(
             let Some((k, _)) = img.camera.as_deref().and_then(|c| rig.camera(c)) else {
                 continue;
             };
-            let (cw, ch) = (
-                rig.cameras[k].intrinsic.width as f64,
-                rig.cameras[k].intrinsic.height as f64,
-            );
-            let mut d = Vec::new();
-            let mut p = Vec::new();
-            let mut push = |cat: u64, score: f32, f: Option<Footprint>| {
-                d.push(Detection {
-                    class: name(cat),
-                    class_id: 0,
-                    score,
-                    bbox: [0.0; 4],
-                    oriented_box: None,
-                    ellipse: None,
-                    polygon: None,
-                    segmentation: None,
-                    ground: None,
-                });
-                p.push(f);
-            };
-            match source {
-                Source::Predictions(preds) => {
-                    for pr in preds
-                        .iter()
-                        .filter(|p| p.image_id == img.id && p.score >= score_threshold)
-                    {
-                        let (w, h) = (img.width as f64, img.height as f64);
-                        let outline: Vec<Point> = pr
-                            .shape
-                            .outline()
-                            .into_iter()
-                            .map(|q| [q[0] * cw / w, q[1] * ch / h])
-                            .collect();
-                        let e = lowest_edge_m(&name(pr.category_id));
-                        push(
-                            pr.category_id,
-                            pr.score,
-                            cams[k].lift_at(&densify(&outline, 2.0), e),
-                        );
-                    }
-                }
-                Source::GroundTruthMasks => {
-                    for a in coco.annotations.iter().filter(|a| a.image_id == img.id) {
-                        if let Some(m) = masks.get(&a.id).filter(|m| m.area() >= MIN_VISIBLE_PX) {
-                            let e = lowest_edge_m(&name(a.category_id));
-                            push(a.category_id, 1.0, cams[k].lift_at(&boundary_points(m), e));
-                        }
-                    }
-                }
-            }
+            // The grid reads only a detection's class and the footprint.
+            let (d, p): (Vec<Detection>, Vec<Option<Footprint>>) = estimates
+                .get(&img.id)
+                .into_iter()
+                .flatten()
+                .map(|(cat, score, f)| {
+                    let d = Detection {
+                        class: name(*cat),
+                        class_id: 0,
+                        score: *score,
+                        bbox: [0.0; 4],
+                        oriented_box: None,
+                        ellipse: None,
+                        polygon: None,
+                        segmentation: None,
+                        ground: None,
+                    };
+                    (d, Some(f.clone()))
+                })
+                .unzip();
             views_at.push((
                 img.camera.clone().unwrap_or_default(),
                 k,
@@ -511,5 +480,5 @@ fn occupancy(
         rate: ratio(slot_free, slot_scenes),
         mean_occupied_share: slot_share / slot_scenes.max(1) as f64,
     });
-    Ok(((ratio(fp, free_total), ratio(missed, occ_total)), parking))
+    ((ratio(fp, free_total), ratio(missed, occ_total)), parking)
 }

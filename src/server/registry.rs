@@ -170,35 +170,34 @@ pub struct Serving {
 impl ModelVersion {
     /// A version of `file`, loading.
     pub fn new(file: &GraphFile) -> Self {
-        ModelVersion {
-            id: file.version.clone(),
-            path: file.path.clone(),
-            file: RwLock::new(file.stamp),
-            loaded_at: RwLock::new(None),
-            state: RwLock::new(ModelState::Loading),
-            spec: RwLock::new(None),
-            batches: RwLock::new(None),
-            health: RwLock::new(None),
-        }
+        Self::with(
+            file.version.clone(),
+            &file.path,
+            file.stamp,
+            ModelState::Loading,
+        )
     }
 
     /// A version that could not even be read.
     pub fn unreadable(path: &Path, why: String) -> Self {
-        let v = ModelVersion {
-            id: String::new(),
+        let stamp = FileStamp {
+            len: 0,
+            modified: None,
+        };
+        Self::with(String::new(), path, stamp, ModelState::Failed(why))
+    }
+
+    fn with(id: String, path: &Path, stamp: FileStamp, state: ModelState) -> Self {
+        ModelVersion {
+            id,
             path: path.to_path_buf(),
-            file: RwLock::new(FileStamp {
-                len: 0,
-                modified: None,
-            }),
+            file: RwLock::new(stamp),
             loaded_at: RwLock::new(None),
-            state: RwLock::new(ModelState::Loading),
+            state: RwLock::new(state),
             spec: RwLock::new(None),
             batches: RwLock::new(None),
             health: RwLock::new(None),
-        };
-        *write(&v.state) = ModelState::Failed(why);
-        v
+        }
     }
 
     /// The state; a version whose workers kept panicking is failed.
@@ -521,10 +520,10 @@ pub fn discover(dir: &Path) -> Result<Vec<(String, PathBuf)>, StartError> {
     Ok(out)
 }
 
-fn read<T>(l: &RwLock<T>) -> std::sync::RwLockReadGuard<'_, T> {
+pub(crate) fn read<T>(l: &RwLock<T>) -> std::sync::RwLockReadGuard<'_, T> {
     l.read().unwrap_or_else(|p| p.into_inner())
 }
 
-fn write<T>(l: &RwLock<T>) -> std::sync::RwLockWriteGuard<'_, T> {
+pub(crate) fn write<T>(l: &RwLock<T>) -> std::sync::RwLockWriteGuard<'_, T> {
     l.write().unwrap_or_else(|p| p.into_inner())
 }

@@ -21,9 +21,9 @@ use std::sync::Arc;
 use serde::Serialize;
 
 use crate::server::registry::{
-    FileStamp, GraphFile, ModelEntry, ModelState, ModelVersion, discover,
+    FileStamp, GraphFile, ModelEntry, ModelState, ModelVersion, discover, read, write,
 };
-use crate::server::service::{Service, read, write};
+use crate::server::service::Service;
 
 /// What a reload did to one model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]

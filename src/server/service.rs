@@ -25,7 +25,9 @@ use crate::engine::preprocess::Preprocessor;
 use crate::server::config::ServeConfig;
 use crate::server::error::{ApiError, ErrorKind, StartError};
 use crate::server::metrics::{GaugeGuard, Metrics, RejectReason};
-use crate::server::registry::{GraphFile, ModelEntry, ModelState, ModelVersion, discover};
+use crate::server::registry::{
+    GraphFile, ModelEntry, ModelState, ModelVersion, discover, read, write,
+};
 use crate::server::worker::{FrameOutcome, Job};
 
 /// Most cameras in one frame set.
@@ -360,51 +362,27 @@ impl Service {
         rig: &str,
     ) -> Result<FrameSetResult, ApiError> {
         let rig = self.rig(rig)?;
-        let mut at = Vec::with_capacity(frames.len());
-        for f in &frames {
-            let (i, _) = rig.camera(&f.camera).ok_or_else(|| {
-                ApiError::new(
-                    ErrorKind::InvalidRequest,
-                    format!(
-                        "rig {:?} has no camera {:?} (it has {})",
-                        rig.name,
-                        f.camera,
-                        rig.cameras
-                            .iter()
-                            .map(|c| c.name.as_str())
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    ),
-                )
-            })?;
-            at.push(i);
-        }
+        let at = frames
+            .iter()
+            .map(|f| rig.camera_index(&f.camera))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|m| ApiError::new(ErrorKind::InvalidRequest, m))?;
         let mut r = self.detect_frames(model, frames, opts, deadline).await?;
         let t0 = Instant::now();
-        let world = {
-            use crate::engine::world::{CameraView, build, footprints};
-            let views: Vec<CameraView<'_>> = r
-                .cameras
-                .iter()
-                .zip(&at)
-                .map(|(c, &rig_index)| CameraView {
-                    camera: &c.camera,
-                    rig_index,
-                    width: c.width,
-                    height: c.height,
-                    detections: &c.detections,
-                })
-                .collect();
-            let prints = footprints(&rig, &views);
-            let world = build(&rig, &views, &prints);
-            drop(views);
-            for (cam, fs) in r.cameras.iter_mut().zip(prints) {
-                for (d, f) in cam.detections.iter_mut().zip(fs) {
-                    d.ground = f.as_ref().map(Into::into);
-                }
-            }
-            world
-        };
+        let mut placed: Vec<crate::engine::world::Placed<'_>> = r
+            .cameras
+            .iter_mut()
+            .zip(&at)
+            .map(|(c, &rig_index)| crate::engine::world::Placed {
+                camera: &c.camera,
+                rig_index,
+                width: c.width,
+                height: c.height,
+                detections: &mut c.detections,
+            })
+            .collect();
+        let world = crate::engine::world::locate(&rig, &mut placed);
+        drop(placed);
         self.metrics
             .world_duration
             .observe(t0.elapsed().as_secs_f64());
@@ -690,14 +668,6 @@ fn check_cameras(frames: &[FrameInput]) -> Result<(), ApiError> {
     Ok(())
 }
 
-pub(crate) fn read<T>(l: &RwLock<T>) -> std::sync::RwLockReadGuard<'_, T> {
-    l.read().unwrap_or_else(|p| p.into_inner())
-}
-
-pub(crate) fn write<T>(l: &RwLock<T>) -> std::sync::RwLockWriteGuard<'_, T> {
-    l.write().unwrap_or_else(|p| p.into_inner())
-}
-
 /// The built-in `default` rig, then each sub-folder of `dir` (a missing folder leaves the
 /// built-in one alone); the grids' visibility tables are made here, not on a first request.
 fn load_rigs(
@@ -723,7 +693,7 @@ fn load_rigs(
         }
     }
     for rig in rigs.values() {
-        let _ = rig.visibility();
+        rig.warm();
     }
     Ok(rigs)
 }
