@@ -23,7 +23,7 @@ import subprocess
 import numpy as np
 from PIL import Image
 
-from reps import rep_kind
+from reps import extra_channels, rep_kind
 
 MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 STD = np.array([0.229, 0.224, 0.225], np.float32)
@@ -102,7 +102,7 @@ class Dataset:
             if name in CLASSES and a["image_id"] in index:
                 per_image[index[a["image_id"]]].append((CLASSES.index(name), a["fits"]))
         self.targets = {
-            rep: [np.array([target_row(rep, c, f, rays_list) for c, f in anns], np.float32).reshape(len(anns), -1)
+            rep: [np.array([target_row(rep, c, f, rays_list) for c, f in anns], np.float32).reshape(len(anns), 5 + extra_channels(rep))
                   for anns in per_image]
             for rep in reps
         }

@@ -41,9 +41,22 @@ def box_iou(a, b):
     return inter / (a[:, None, 2:].prod(2) + b[None, :, 2:].prod(2) - inter + 1e-9)
 
 
-def rep_loss(rep, heads, targets, anchors, strides, classes, size):
+def ray_weights(rays, lower):
+    """Per-ray weights of L_poly with mean 1: 1 + lower·max(0, sin(2πk/R)) before normalising,
+    so the rays pointing down the image (k = R/4 points straight down), which draw the edge
+    where an object meets the ground, count up to 1 + lower times as much as the others."""
+    k = torch.arange(rays, dtype=torch.float32)
+    w = 1.0 + lower * torch.sin(2 * torch.pi * k / rays).clamp(min=0)
+    return w / w.mean()
+
+
+def rep_loss(rep, heads, targets, anchors, strides, classes, size, lambda_poly=LAMBDA_POLY, lower_rays=0.0,
+             lambda_vertex=0.0):
     """heads: [N, A·cpa, Hg, Wg] ×3; targets: per image [G, 5 + K] rows (cls, cx, cy, w, h, extra);
-    anchors: [[[w, h]] ×3] ×3 in input pixels; size: (W, H). Returns (total, parts)."""
+    anchors: [[[w, h]] ×3] ×3 in input pixels; size: (W, H); lambda_poly: L_poly's weight;
+    lower_rays: extra weight of the downward rays (`ray_weights`; 0 = the paper's plain mean);
+    lambda_vertex: weight of L_vertex, the polygon's vertices in input pixels (off by default).
+    Returns (total, parts)."""
     kind, rays = rep_kind(rep)
     width, height = size
     dev = heads[0].device
@@ -51,6 +64,8 @@ def rep_loss(rep, heads, targets, anchors, strides, classes, size):
     na = len(anchors[0])
     all_anchors = torch.tensor([a for s in anchors for a in s], dtype=torch.float32, device=dev)
     parts = {k: torch.zeros((), device=dev) for k in ("xy", "wh", "obj", "cls", "extra")}
+    if kind == "polygon" and lambda_vertex > 0:
+        parts["vertex"] = torch.zeros((), device=dev)
     # Positives: (scale, image, anchor, gy, gx) → target row.
     pos = [dict() for _ in heads]
     for i, rows in enumerate(targets):
@@ -105,7 +120,23 @@ def rep_loss(rep, heads, targets, anchors, strides, classes, size):
             elif kind == "polygon":
                 scale = (aw * ah).sqrt()[:, None] / 2
                 target_e = torch.log(rows[:, 5:5 + rays].clamp(min=0.25) / scale)
-                parts["extra"] = parts["extra"] + LAMBDA_POLY * ((q[:, 5 + classes:5 + classes + rays] - target_e) ** 2).mean(1).sum()
+                wr = ray_weights(rays, lower_rays).to(dev)
+                parts["extra"] = parts["extra"] + lambda_poly * (((q[:, 5 + classes:5 + classes + rays] - target_e) ** 2) * wr).mean(1).sum()
+                if lambda_vertex > 0:
+                    # L_vertex: where the decoded vertices land, in input pixels (smooth L1, 1 px
+                    # knee), centre and radius together: the log-radius loss weighs a 10 % error
+                    # alike on a 10 px pedestrian and a 100 px car, while the ground contact
+                    # moves with the pixel error of the near, large objects.
+                    k = torch.arange(rays, dtype=torch.float32, device=dev)
+                    dx, dy = torch.cos(2 * torch.pi * k / rays), torch.sin(2 * torch.pi * k / rays)
+                    cx = (torch.sigmoid(q[:, 0]) + xx.float()) * stride
+                    cy = (torch.sigmoid(q[:, 1]) + yy.float()) * stride
+                    r = torch.exp(q[:, 5 + classes:5 + classes + rays].clamp(max=6)) * scale
+                    rt = rows[:, 5:5 + rays].clamp(min=0)
+                    ex = cx[:, None] + r * dx - (rows[:, 1:2] + rt * dx)
+                    ey = cy[:, None] + r * dy - (rows[:, 2:3] + rt * dy)
+                    d = torch.sqrt(ex ** 2 + ey ** 2 + 1e-9)
+                    parts["vertex"] = parts["vertex"] + lambda_vertex * (F.smooth_l1_loss(d, torch.zeros_like(d), reduction="none", beta=1.0) * wr).mean(1).sum()
         parts["obj"] = parts["obj"] + (F.binary_cross_entropy_with_logits(p[..., 4], obj_target, reduction="none") * obj_weight).sum()
     parts = {k: v / n for k, v in parts.items()}
     return sum(parts.values()), parts

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Redoes the bundled graphs end to end: data, training, export, evaluation (Table II).
-# About 1.5 h on the 2-core CPU machine this was made on (see models/README.md).
+# About 2.6 h on the 2-core CPU machine this was made on (see models/README.md).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 cargo build --release --locked
@@ -12,6 +12,20 @@ BIN=target/release/fisheyedet
 (cd models/training && ../../.venv-train/bin/python train.py --data ../../out/synth-train --val ../../out/synth-val \
     --out ../../out/train --width 0.3125 --input 272x144 --epochs 28 --batch 16)
 .venv-train/bin/python models/training/export.py --checkpoint out/train/best.pt --out models/ --frames out/synth-test/images
+# Stage 2, polygon24 only (models/README.md): fine-tuned from the stage-1 graph on twice the data
+# (seed 2 added), the checkpoint picked on a third set (seed 7). 2a: L_poly weighted up, its
+# downward rays most, 7 epochs of a 15-epoch plan; 2b: from 2a's pick, plus L_vertex, 8 epochs.
+[ -f out/synth-train2/annotations.json ] || $BIN synth --out out/synth-train2 --scenes 750 --seed 2
+[ -f out/synth-val7/annotations.json ] || $BIN synth --out out/synth-val7 --scenes 100 --seed 7
+TRAIN=../../out/synth-train,../../out/synth-train2
+(cd models/training && ../../.venv-train/bin/python train.py --data $TRAIN --val ../../out/synth-val7 \
+    --out ../../out/train-ft --reps polygon24 --init-onnx ../polygon24.onnx --width 0.3125 --input 272x144 \
+    --epochs 15 --max-steps 2625 --batch 16 --lr 5e-4 --warmup 0.1 --poly-weight 10 --lower-rays 2 --seed 2027)
+.venv-train/bin/python models/training/export.py --checkpoint out/train-ft/best.pt --out out/train-ft --frames out/synth-test/images
+(cd models/training && ../../.venv-train/bin/python train.py --data $TRAIN --val ../../out/synth-val7 \
+    --out ../../out/train-ft-b --reps polygon24 --init-onnx ../../out/train-ft/polygon24.onnx --width 0.3125 --input 272x144 \
+    --epochs 8 --batch 16 --lr 3e-4 --warmup 0.1 --poly-weight 10 --lower-rays 2 --vertex-weight 1 --seed 2028)
+.venv-train/bin/python models/training/export.py --checkpoint out/train-ft-b/best.pt --out models/ --frames out/synth-test/images
 for m in box oriented_box ellipse polygon24; do
   $BIN eval detections --data out/synth-test --model models/$m.onnx --json > out/table2-$m.json
 done

@@ -25,7 +25,8 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from data import CLASSES, Dataset, kmeans_anchors  # noqa: E402
 from loss import rep_loss  # noqa: E402
-from model import FisheyeDetNet  # noqa: E402
+from model import FisheyeDetNet, SingleRepresentation  # noqa: E402
+from onnx_init import freeze_batchnorm, load_onnx  # noqa: E402
 
 STRIDES = [8, 16, 32]
 
@@ -71,7 +72,24 @@ def parse_size(s):
     return int(w), int(h)
 
 
-def evaluate_loss(net, ds, reps, anchors, size, batch):
+class Concat(Dataset):
+    """Several dataset folders as one (images and targets in folder order); `batch` is
+    Dataset's own."""
+
+    def __init__(self, folders):
+        self.reps, self.width, self.height = folders[0].reps, folders[0].width, folders[0].height
+        self.images = [img for d in folders for img in d.images]
+        self.targets = {r: [t for d in folders for t in d.targets[r]] for r in self.reps}
+        self.pixels = np.concatenate([d.pixels for d in folders])
+
+
+def set_train(net, frozen_bn):
+    net.train()
+    if frozen_bn:
+        freeze_batchnorm(net)
+
+
+def evaluate_loss(net, ds, reps, anchors, size, batch, loss_args, frozen_bn):
     net.eval()
     tot, n = 0.0, 0
     with torch.no_grad():
@@ -80,15 +98,15 @@ def evaluate_loss(net, ds, reps, anchors, size, batch):
             x, t = ds.batch(idx, [False] * len(idx))
             out = net(torch.from_numpy(x))
             for r in reps:
-                tot += float(rep_loss(r, out[r], t[r], anchors[r], STRIDES, len(CLASSES), size)[0]) * len(idx)
+                tot += float(rep_loss(r, out[r], t[r], anchors[r], STRIDES, len(CLASSES), size, **loss_args)[0]) * len(idx)
             n += len(idx)
-    net.train()
+    set_train(net, frozen_bn)
     return tot / max(n, 1)
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", required=True)
+    ap.add_argument("--data", required=True, help="dataset folder(s), comma-separated")
     ap.add_argument("--val")
     ap.add_argument("--out", required=True)
     ap.add_argument("--reps", default="box,oriented_box,ellipse,polygon24")
@@ -100,6 +118,12 @@ def main():
     ap.add_argument("--lr", type=float, default=2e-3, help="one-cycle peak learning rate")
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--init-onnx", help="start from this exported graph's weights (one representation; "
+                    "BatchNorm folded, so its statistics stay frozen: onnx_init.py)")
+    ap.add_argument("--poly-weight", type=float, default=5.0, help="L_poly's weight (the paper's λ)")
+    ap.add_argument("--lower-rays", type=float, default=0.0, help="extra L_poly weight of the downward rays (loss.ray_weights)")
+    ap.add_argument("--vertex-weight", type=float, default=0.0, help="weight of L_vertex, the polygon vertices in pixels (loss.py)")
+    ap.add_argument("--warmup", type=float, default=0.2, help="share of the one-cycle schedule spent warming up")
     ap.add_argument("--max-steps", type=int, default=0, help="stop after this many steps (smoke runs)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -108,20 +132,32 @@ def main():
     reps = args.reps.split(",")
     os.makedirs(args.out, exist_ok=True)
     w, h = args.input
-    ds = Dataset(args.data, reps, w, h)
+    folders = [Dataset(d, reps, w, h) for d in args.data.split(",")]
+    ds = folders[0] if len(folders) == 1 else Concat(folders)
     val = Dataset(args.val, reps, w, h) if args.val else None
     anchors_path = os.path.join(args.out, "anchors.json")
-    if os.path.exists(anchors_path):
+    net = FisheyeDetNet(reps, classes=len(CLASSES), width=args.width, head_width=args.head_width)
+    frozen_bn = bool(args.init_onnx)
+    if args.init_onnx:
+        if len(reps) != 1:
+            raise SystemExit("--init-onnx takes one representation (--reps)")
+        meta = load_onnx(SingleRepresentation(net, reps[0]), args.init_onnx)
+        if meta["input"]["width"] != w or meta["input"]["height"] != h or meta["classes"] != CLASSES:
+            raise SystemExit(f"{args.init_onnx}: input or classes differ from --input and {CLASSES}")
+        anchors = {reps[0]: meta["anchors"]}
+        with open(anchors_path, "w") as f:
+            json.dump(anchors, f)
+    elif os.path.exists(anchors_path):
         with open(anchors_path) as f:
             anchors = json.load(f)
     else:
         anchors = {r: kmeans_anchors(np.concatenate([t[:, 3:5] for t in ds.targets[r] if len(t)]), seed=args.seed) for r in reps}
         with open(anchors_path, "w") as f:
             json.dump(anchors, f)
-    net = FisheyeDetNet(reps, classes=len(CLASSES), width=args.width, head_width=args.head_width)
+    loss_args = {"lambda_poly": args.poly_weight, "lower_rays": args.lower_rays, "lambda_vertex": args.vertex_weight}
     opt = Lookahead(torch.optim.RAdam(net.parameters(), lr=args.lr, weight_decay=1e-4, decoupled_weight_decay=True))
     steps_per_epoch = len(ds) // args.batch
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt.inner, max_lr=args.lr, epochs=args.epochs, steps_per_epoch=steps_per_epoch, pct_start=0.2)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt.inner, max_lr=args.lr, epochs=args.epochs, steps_per_epoch=steps_per_epoch, pct_start=args.warmup)
     start_epoch, best = 0, float("inf")
     last = os.path.join(args.out, "last.pt")
     if os.path.exists(last):
@@ -148,14 +184,14 @@ def main():
         rng = np.random.default_rng(args.seed * 1000 + epoch)
         order = rng.permutation(len(ds))
         sums = {}
-        net.train()
+        set_train(net, frozen_bn)
         for b in range(steps_per_epoch):
             idx = order[b * args.batch:(b + 1) * args.batch]
             x, t = ds.batch(idx, rng.random(len(idx)) < 0.5)
             out = net(torch.from_numpy(x))
             loss = 0.0
             for r in reps:
-                lr_, parts = rep_loss(r, out[r], t[r], anchors[r], STRIDES, len(CLASSES), (w, h))
+                lr_, parts = rep_loss(r, out[r], t[r], anchors[r], STRIDES, len(CLASSES), (w, h), **loss_args)
                 loss = loss + lr_
                 for k, v in parts.items():
                     sums[f"{r}.{k}"] = sums.get(f"{r}.{k}", 0.0) + float(v.detach())
@@ -172,14 +208,14 @@ def main():
         row = {"epoch": epoch, "seconds": round(time.time() - t0, 1), "lr": sched.get_last_lr()[0],
                "train": {k: round(v / (b + 1), 4) for k, v in sums.items()}}
         if val is not None:
-            row["val_loss"] = round(evaluate_loss(net, val, reps, anchors, (w, h), args.batch), 4)
+            row["val_loss"] = round(evaluate_loss(net, val, reps, anchors, (w, h), args.batch, loss_args, frozen_bn), 4)
         # The checkpoint carries Lookahead's slow weights as the model (what is evaluated).
         with torch.no_grad():
             fast = [p.detach().clone() for p in opt.params]
             for p, s in zip(opt.params, opt.slow):
                 p.copy_(s)
             if val is not None:
-                row["val_loss_slow"] = round(evaluate_loss(net, val, reps, anchors, (w, h), args.batch), 4)
+                row["val_loss_slow"] = round(evaluate_loss(net, val, reps, anchors, (w, h), args.batch, loss_args, frozen_bn), 4)
             score = row.get("val_loss_slow", row.get("val_loss", 0.0))
             model_state = {k: v.clone() for k, v in net.state_dict().items()}
             for p, f in zip(opt.params, fast):

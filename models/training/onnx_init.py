@@ -1,0 +1,110 @@
+"""Starts training from an exported graph instead of a checkpoint (fine-tuning a bundled graph
+when its PyTorch checkpoint is gone).
+
+The export runs in eval mode, so ONNX Runtime's graph has every BatchNorm folded into the
+convolution before it: weight W' = W·γ/√(σ² + ε), bias b' = β − μ·γ/√(σ² + ε). The folded
+weights go back into the same network with each BatchNorm set to the identity affine map that
+carries the bias: γ = 1, β = b', μ = 0, σ² = 1 − ε. Those BatchNorms must then stay in eval mode
+(statistics frozen, γ and β trained): in train mode they would normalise by batch statistics
+that the folded weights were never made for. `freeze_batchnorm` does that after every
+`net.train()`.
+
+Convolutions are matched by name: the exporter names each Conv node after its module path
+(`/encoder/layer2/layer2.0/downsample/downsample.0/Conv` is `encoder.layer2.0.downsample.0`),
+and every shape is checked.
+"""
+
+import json
+
+import numpy as np
+import torch
+from torch import nn
+
+
+def _conv_bn_pairs(module: nn.Module, prefix: str):
+    """(conv name, conv, following BatchNorm or None), in registration order: each BatchNorm
+    normalises the convolution registered just before it (cbl, BasicBlock, the stem)."""
+    pairs, last = [], None
+    for name, m in module.named_modules(prefix=prefix):
+        if isinstance(m, nn.Conv2d):
+            last = [name, m, None]
+            pairs.append(last)
+        elif isinstance(m, nn.BatchNorm2d):
+            if last is None or last[2] is not None:
+                raise ValueError(f"BatchNorm {name} follows no convolution")
+            last[2] = m
+    return pairs
+
+
+def _module_name(node_name: str) -> str:
+    """The module path of an exported node: each scope is a child's name, spelled either alone
+    (`conv1`) or extending its parent's (`layer1` then `layer1.0`, i.e. child `0`)."""
+    parts = node_name.strip("/").split("/")[:-1]
+    full, prev = parts[0], parts[0]
+    for p in parts[1:]:
+        child = p[len(prev) + 1:] if p.startswith(prev + ".") else p
+        full, prev = f"{full}.{child}", p
+    return full
+
+
+def load_onnx(single: nn.Module, path: str):
+    """Loads the folded weights of the graph at `path` into `single` (a SingleRepresentation:
+    module names encoder.*, decoder.*, block.*). Returns the graph's fisheyedet metadata."""
+    import onnx
+    from onnx import numpy_helper
+
+    model = onnx.load(path)
+    inits = {i.name: numpy_helper.to_array(i) for i in model.graph.initializer}
+    convs = {}
+    for node in model.graph.node:
+        if node.op_type == "Conv":
+            full = _module_name(node.name)
+            weights = [inits[i] for i in node.input[1:] if i in inits]
+            convs[full] = weights
+    pairs = _conv_bn_pairs(single, "")
+    if len(pairs) != len(convs):
+        raise ValueError(f"{path}: {len(convs)} convolutions, the network has {len(pairs)}")
+    with torch.no_grad():
+        for name, conv, bn in pairs:
+            if name not in convs:
+                raise ValueError(f"{path}: no convolution named {name}")
+            w, b = convs[name]
+            if tuple(w.shape) != tuple(conv.weight.shape):
+                raise ValueError(f"{name}: graph {w.shape}, network {tuple(conv.weight.shape)}")
+            conv.weight.copy_(torch.from_numpy(np.array(w)))
+            if bn is None:
+                conv.bias.copy_(torch.from_numpy(np.array(b)))
+            else:
+                bn.weight.fill_(1.0)
+                bn.bias.copy_(torch.from_numpy(np.array(b)))
+                bn.running_mean.zero_()
+                bn.running_var.fill_(1.0 - bn.eps)
+    meta = json.loads({p.key: p.value for p in model.metadata_props}["fisheyedet"])
+    _check_against_runtime(single, path, meta)
+    return meta
+
+
+def _check_against_runtime(single: nn.Module, path: str, meta, tolerance=1e-4):
+    """The loaded network must give ONNX Runtime's outputs (seeded noise, batch 2; eval mode,
+    which for these BatchNorms is also frozen train mode)."""
+    import onnxruntime as ort
+
+    w, h = meta["input"]["width"], meta["input"]["height"]
+    x = np.random.default_rng(0).standard_normal((2, 3, h, w)).astype(np.float32)
+    want = ort.InferenceSession(path, providers=["CPUExecutionProvider"]).run(None, {meta["input"]["name"]: x})
+    was = single.training
+    single.eval()
+    with torch.no_grad():
+        got = [t.numpy() for t in single(torch.from_numpy(x))]
+    single.train(was)
+    diff = max(float(np.abs(a - b).max()) for a, b in zip(got, want))
+    if diff > tolerance:
+        raise ValueError(f"{path}: the loaded network differs from ONNX Runtime by {diff:.2e} > {tolerance}")
+    print(f"{path}: loaded; PyTorch vs ONNX Runtime max |diff| {diff:.2e}", flush=True)
+
+
+def freeze_batchnorm(net: nn.Module):
+    """Every BatchNorm to eval mode (frozen statistics; γ and β still train)."""
+    for m in net.modules():
+        if isinstance(m, nn.BatchNorm2d):
+            m.eval()
