@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Redoes the bundled graphs end to end: data, training, export, evaluation (Table II).
-# About 2.6 h on the 2-core CPU machine this was made on (see models/README.md).
+# About 3 h on the 2-core CPU machine this was made on (see models/README.md).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 cargo build --release --locked
