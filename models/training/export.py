@@ -22,6 +22,7 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from data import CLASSES, MEAN, STD  # noqa: E402
 from model import FisheyeDetNet, SingleRepresentation  # noqa: E402
+from onnx_init import runtime_diff  # noqa: E402
 from reps import rep_kind  # noqa: E402
 
 STRIDES = [8, 16, 32]
@@ -43,7 +44,6 @@ def sample_batch(frames, w, h):
 
 def export_one(net, rep, anchors, size, path, name, description, frames):
     import onnx
-    import onnxruntime as ort
     w, h = size
     kind, rays = rep_kind(rep)
     single = SingleRepresentation(net, rep).eval()
@@ -71,11 +71,7 @@ def export_one(net, rep, anchors, size, path, name, description, frames):
     onnx.checker.check_model(model, full_check=True)
     onnx.save(model, path)
     x = sample_batch(frames, w, h)
-    with torch.no_grad():
-        want = [t.numpy() for t in single(torch.from_numpy(x))]
-    sess = ort.InferenceSession(path, providers=["CPUExecutionProvider"])
-    got = sess.run(OUTPUTS, {"images": x})
-    diff = max(float(np.abs(a - b).max()) for a, b in zip(got, want))
+    diff = runtime_diff(single, path, x)
     if diff > TOLERANCE:
         os.remove(path)
         raise SystemExit(f"{path}: ONNX Runtime differs from PyTorch by {diff:.2e} > {TOLERANCE}")

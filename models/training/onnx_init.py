@@ -21,11 +21,11 @@ import torch
 from torch import nn
 
 
-def _conv_bn_pairs(module: nn.Module, prefix: str):
+def _conv_bn_pairs(module: nn.Module):
     """(conv name, conv, following BatchNorm or None), in registration order: each BatchNorm
     normalises the convolution registered just before it (cbl, BasicBlock, the stem)."""
     pairs, last = [], None
-    for name, m in module.named_modules(prefix=prefix):
+    for name, m in module.named_modules():
         if isinstance(m, nn.Conv2d):
             last = [name, m, None]
             pairs.append(last)
@@ -61,7 +61,7 @@ def load_onnx(single: nn.Module, path: str):
             full = _module_name(node.name)
             weights = [inits[i] for i in node.input[1:] if i in inits]
             convs[full] = weights
-    pairs = _conv_bn_pairs(single, "")
+    pairs = _conv_bn_pairs(single)
     if len(pairs) != len(convs):
         raise ValueError(f"{path}: {len(convs)} convolutions, the network has {len(pairs)}")
     with torch.no_grad():
@@ -84,20 +84,29 @@ def load_onnx(single: nn.Module, path: str):
     return meta
 
 
-def _check_against_runtime(single: nn.Module, path: str, meta, tolerance=1e-4):
-    """The loaded network must give ONNX Runtime's outputs (seeded noise, batch 2; eval mode,
-    which for these BatchNorms is also frozen train mode)."""
+def runtime_diff(single: nn.Module, path: str, x: np.ndarray) -> float:
+    """Max |difference| of the raw heads between `single` (in eval mode, its mode restored
+    after) and ONNX Runtime running the graph at `path`, on the batch `x` [N, 3, H, W]. The
+    one check of a network against its graph: `export.py` after exporting, `load_onnx` after
+    loading."""
     import onnxruntime as ort
 
-    w, h = meta["input"]["width"], meta["input"]["height"]
-    x = np.random.default_rng(0).standard_normal((2, 3, h, w)).astype(np.float32)
-    want = ort.InferenceSession(path, providers=["CPUExecutionProvider"]).run(None, {meta["input"]["name"]: x})
+    sess = ort.InferenceSession(path, providers=["CPUExecutionProvider"])
+    want = sess.run(None, {sess.get_inputs()[0].name: x})
     was = single.training
     single.eval()
     with torch.no_grad():
         got = [t.numpy() for t in single(torch.from_numpy(x))]
     single.train(was)
-    diff = max(float(np.abs(a - b).max()) for a, b in zip(got, want))
+    return max(float(np.abs(a - b).max()) for a, b in zip(got, want))
+
+
+def _check_against_runtime(single: nn.Module, path: str, meta, tolerance=1e-4):
+    """The loaded network must give ONNX Runtime's outputs (seeded noise, batch 2; eval mode,
+    which for these BatchNorms is also frozen train mode)."""
+    w, h = meta["input"]["width"], meta["input"]["height"]
+    x = np.random.default_rng(0).standard_normal((2, 3, h, w)).astype(np.float32)
+    diff = runtime_diff(single, path, x)
     if diff > tolerance:
         raise ValueError(f"{path}: the loaded network differs from ONNX Runtime by {diff:.2e} > {tolerance}")
     print(f"{path}: loaded; PyTorch vs ONNX Runtime max |diff| {diff:.2e}", flush=True)
