@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The test command (README): installs what the tests need, then runs them all.
-#   - libturbojpeg (scripts/install-system-deps.sh, Debian's package) if pkg-config lacks it
+#   - libturbojpeg, Chromium and chromedriver (scripts/install-system-deps.sh --test, Debian's
+#     packages) where missing
 #   - ONNX Runtime 1.31.1 (scripts/install-ort.sh, pinned wheel + sha256) into .ort/, and its
 #     GPU build into .ort-gpu/ (tests/providers.rs checks the provider errors against it)
 #   - the independent Python checkers (scripts/setup-python.sh) into .venv/
@@ -11,7 +12,7 @@
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
-./scripts/install-system-deps.sh
+./scripts/install-system-deps.sh --test
 ./scripts/install-ort.sh
 ./scripts/install-ort.sh --gpu
 ./scripts/setup-python.sh

@@ -11,18 +11,29 @@ use clap::Parser;
 
 use cli::{Cli, Command, EvalCommand};
 
-/// Logs to stderr; `RUST_LOG` overrides `default_filter`.
+/// Logs to stderr; `RUST_LOG` overrides `default_filter`. The pretty format is coloured only
+/// on a terminal, and never when `NO_COLOR` is set to anything but the empty string.
 pub(crate) fn init_logs(default_filter: &str, json: bool) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter));
     let b = tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
+        .with_ansi(colour(
+            std::io::IsTerminal::is_terminal(&std::io::stderr()),
+            std::env::var_os("NO_COLOR"),
+        ))
         .with_env_filter(filter);
     if json {
         b.json().init();
     } else {
         b.init();
     }
+}
+
+/// Whether logs are coloured: on a terminal, unless `NO_COLOR` is set and not empty
+/// (the convention of no-color.org).
+fn colour(terminal: bool, no_color: Option<std::ffi::OsString>) -> bool {
+    terminal && no_color.is_none_or(|v| v.is_empty())
 }
 
 /// The one-shot commands log only warnings unless `RUST_LOG` says otherwise.

@@ -370,3 +370,59 @@ fn bench_measures_raw_and_service_at_each_batch_size_and_refuses_a_missing_provi
         stderr(&o)
     );
 }
+
+/// Issue 28, item 3: the pretty log format is coloured on a terminal only (script(1) gives the
+/// server one), and not at all when `NO_COLOR` is set; piped into a file it is plain text.
+#[test]
+fn pretty_logs_are_coloured_only_on_a_terminal_and_never_with_no_color() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::copy(fixture("box.onnx"), dir.path().join("box.onnx")).unwrap();
+    let serve = format!(
+        "timeout -s INT 8 {} serve --http 127.0.0.1:0 --grpc 127.0.0.1:0 --log-format pretty --models {}",
+        env!("CARGO_BIN_EXE_fisheyedet"),
+        dir.path().display()
+    );
+    let run = |terminal: bool, no_color: Option<&str>| {
+        let mut c = if terminal {
+            let mut c = Command::new("script");
+            c.args(["-qec", &serve, "/dev/null"]);
+            c
+        } else {
+            let mut c = Command::new("sh");
+            c.args(["-c", &format!("{serve} 2>&1")]);
+            c
+        };
+        c.env_remove("NO_COLOR").env_remove("RUST_LOG");
+        if let Some(v) = no_color {
+            c.env("NO_COLOR", v);
+        }
+        c.output().unwrap()
+    };
+    let outs = std::thread::scope(|s| {
+        let cases = [
+            (false, None),
+            (true, None),
+            (true, Some("1")),
+            (true, Some("")),
+        ];
+        let handles: Vec<_> = cases
+            .map(|(t, n)| s.spawn(move || String::from_utf8_lossy(&run(t, n).stdout).into_owned()))
+            .into_iter()
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap())
+            .collect::<Vec<_>>()
+    });
+    for o in &outs {
+        assert!(o.contains("listening"), "{o}");
+    }
+    let [piped, tty, tty_no_color, tty_empty_no_color] = &outs[..] else {
+        unreachable!()
+    };
+    assert!(!piped.contains('\x1b'), "{piped}");
+    assert!(tty.contains("\x1b["), "{tty}");
+    assert!(!tty_no_color.contains('\x1b'), "{tty_no_color}");
+    // An empty NO_COLOR does not count (no-color.org).
+    assert!(tty_empty_no_color.contains("\x1b["), "{tty_empty_no_color}");
+}

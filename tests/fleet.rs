@@ -727,6 +727,19 @@ async fn browser_origins_are_refused_unless_listed() {
         .await
         .unwrap();
     assert_eq!(r.status(), 200);
+    // The server's own origin (the page at /ui) passes; the same host under another port or
+    // name does not.
+    let r = post(&c, &base, &base).await.unwrap();
+    assert_eq!(r.status(), 200);
+    let port = srv.http.rsplit(':').next().unwrap().parse::<u16>().unwrap();
+    for other in [
+        format!("http://127.0.0.1:{}", port.wrapping_add(1)),
+        format!("http://localhost:{port}"),
+        format!("{base}.evil.example"),
+    ] {
+        let r = post(&c, &base, &other).await.unwrap();
+        assert_eq!(r.status(), 403, "{other}");
+    }
     drop(srv);
 
     // --cors-origin: that origin passes, with CORS headers and a pre-flight; others do not.

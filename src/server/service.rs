@@ -128,7 +128,11 @@ impl Service {
             rigs,
             keys,
             preprocess: Arc::new(Semaphore::new(config.preprocess_threads)),
-            body_kib: Arc::new(Semaphore::new(config.conn.max_inflight_body_bytes / 1024)),
+            // Rounded up, as each body's share is: a budget equal to --max-body-bytes must
+            // admit one body of that size whatever the byte counts.
+            body_kib: Arc::new(Semaphore::new(
+                config.conn.max_inflight_body_bytes.div_ceil(1024),
+            )),
             models: RwLock::new(BTreeMap::new()),
             reloading: tokio::sync::Mutex::new(()),
             config,
@@ -235,7 +239,7 @@ impl Service {
                 ErrorKind::QueueFull,
                 format!(
                     "the server is receiving {} MiB of request bodies (limit {} MiB); retry later",
-                    (max / 1024 - self.body_kib.available_permits()) >> 10,
+                    (max.div_ceil(1024)).saturating_sub(self.body_kib.available_permits()) >> 10,
                     max >> 20
                 ),
             )

@@ -28,9 +28,19 @@ impl Server {
 
     /// [`Server::start`] with environment variables set for it.
     pub fn start_with_env(graphs: &[&str], args: &[&str], env: &[(&str, &str)]) -> Server {
+        let paths: Vec<_> = graphs.iter().map(|g| fixture(g)).collect();
+        Self::start_from(&paths, args, env)
+    }
+
+    /// [`Server::start_with_env`] on copies of any graph files (e.g. the bundled `models/`).
+    pub fn start_from(
+        graphs: &[std::path::PathBuf],
+        args: &[&str],
+        env: &[(&str, &str)],
+    ) -> Server {
         let dir = tempfile::tempdir().unwrap();
         for g in graphs {
-            std::fs::copy(fixture(g), dir.path().join(g)).unwrap();
+            std::fs::copy(g, dir.path().join(g.file_name().unwrap())).unwrap();
         }
         let mut child = Command::new(env!("CARGO_BIN_EXE_fisheyedet"))
             .args(["serve", "--http", "127.0.0.1:0", "--grpc", "127.0.0.1:0"])

@@ -7,6 +7,11 @@
 //! without this check any web page could make its visitors' browsers run inference. With
 //! `--cors-origin`, the listed origins (or `*`) get CORS headers (tower-http's `CorsLayer`)
 //! and pass; other origins are refused the same way.
+//!
+//! A request whose origin is the server itself (`Origin` is `http://` or `https://` and the
+//! request's own `Host`) passes: that is the page at `/ui` calling the API. This does not stop
+//! DNS rebinding (a hostile name pointed at the server is its own origin too); a server that
+//! browsers can reach should have `--api-keys-file`, which the page asks for.
 
 use std::sync::Arc;
 
@@ -26,6 +31,7 @@ pub async fn check(State(svc): State<Arc<Service>>, req: Request, next: Next) ->
     if let Some(origin) = req.headers().get(header::ORIGIN)
         && !matches!(*req.method(), Method::GET | Method::HEAD | Method::OPTIONS)
         && !allowed(&svc.config.ops.cors_origins, origin)
+        && !same_origin(origin, &req)
     {
         return ApiError::new(
             ErrorKind::OriginNotAllowed,
@@ -56,6 +62,22 @@ pub async fn check(State(svc): State<Arc<Service>>, req: Request, next: Next) ->
         }
     }
     next.run(req).await
+}
+
+/// Whether `origin` is the server the request was sent to (its `Host`, or the HTTP/2
+/// `:authority`).
+fn same_origin(origin: &HeaderValue, req: &Request) -> bool {
+    let host = req
+        .headers()
+        .get(header::HOST)
+        .and_then(|h| h.to_str().ok())
+        .or_else(|| req.uri().authority().map(|a| a.as_str()));
+    let (Some(host), Ok(origin)) = (host, origin.to_str()) else {
+        return false;
+    };
+    ["http://", "https://"]
+        .iter()
+        .any(|scheme| origin.strip_prefix(scheme) == Some(host))
 }
 
 fn allowed(origins: &[String], origin: &HeaderValue) -> bool {

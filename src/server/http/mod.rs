@@ -4,8 +4,10 @@ pub mod admin;
 pub mod error;
 pub mod guard;
 pub mod handlers;
+pub mod linger;
 pub mod schema;
 pub mod serve;
+pub mod ui;
 pub mod v2;
 
 use std::sync::Arc;
@@ -68,6 +70,7 @@ use crate::server::service::{CameraResult, FrameSetResult, Service};
         Health,
         handlers::RigInfo,
         handlers::RigList,
+        handlers::Render,
         crate::engine::detection::Ground,
         crate::engine::world::World,
         crate::engine::world::WorldObject,
@@ -113,10 +116,13 @@ pub fn router(svc: Arc<Service>) -> Router {
         .route("/health/ready", get(ready))
         .route("/openapi.json", get(openapi))
         .merge(v2::routes())
+        .merge(ui::routes())
         .fallback(not_found)
         .layer(DefaultBodyLimit::max(limit))
         // Keys and origins before any handler, even the fallback: no probing without a key.
         .layer(axum::middleware::from_fn_with_state(svc.clone(), guard::check))
+        // Around every early refusal: an unread HTTP/2 body is drained so the answer arrives.
+        .layer(axum::middleware::from_fn_with_state(svc.clone(), linger::drain_unread))
         // Outside the key check: browsers send pre-flights without credentials.
         .layer(tower::util::option_layer(cors))
         .layer(PropagateRequestIdLayer::new(REQUEST_ID))
@@ -137,4 +143,45 @@ pub fn router(svc: Arc<Service>) -> Router {
                 .into_response()
         }))
         .with_state(svc)
+}
+
+#[cfg(test)]
+mod tests {
+    use serde_json::Value;
+
+    /// Every `"$ref"` in `v`, wherever it is.
+    fn refs<'a>(v: &'a Value, out: &mut Vec<&'a str>) {
+        match v {
+            Value::Object(m) => {
+                for (k, x) in m {
+                    match (k.as_str(), x) {
+                        ("$ref", Value::String(r)) => out.push(r),
+                        _ => refs(x, out),
+                    }
+                }
+            }
+            Value::Array(a) => a.iter().for_each(|x| refs(x, out)),
+            _ => {}
+        }
+    }
+
+    #[test]
+    fn every_ref_of_the_openapi_document_resolves() {
+        let doc = serde_json::to_value(super::document()).unwrap();
+        let mut found = Vec::new();
+        refs(&doc, &mut found);
+        assert!(found.len() > 20, "only {} references", found.len());
+        let dangling: Vec<_> = found
+            .iter()
+            .filter(|r| {
+                let Some(path) = r.strip_prefix("#/") else {
+                    return true; // not a local reference: nothing else is served
+                };
+                let target = path.split('/').try_fold(&doc, |v, key| v.get(key));
+                target.is_none()
+            })
+            .collect();
+        assert!(dangling.is_empty(), "dangling references: {dangling:?}");
+        assert!(found.contains(&"#/components/schemas/Render"));
+    }
 }

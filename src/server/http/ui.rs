@@ -1,0 +1,57 @@
+//! The page at `GET /ui`: pick a model, drop one image or a camera set, see each
+//! representation's shapes (and masks on demand) over the images and the map around the car.
+//! Its four files are built into the binary. They call the public API only (`/v1/models`,
+//! `…/detect`, `…/frames`), send the key a user types in, and reach nothing outside the server.
+
+use axum::Router;
+use axum::http::{HeaderValue, header};
+use axum::response::{IntoResponse, Redirect, Response};
+use axum::routing::get;
+
+const INDEX: &str = include_str!("ui/index.html");
+const SCRIPT: &str = include_str!("ui/app.js");
+const STYLE: &str = include_str!("ui/app.css");
+const ICON: &str = include_str!("ui/icon.svg");
+
+/// The page's paths (open without a key: they hold no data).
+pub const PATHS: [&str; 5] = ["/", "/ui", "/ui/app.js", "/ui/app.css", "/ui/icon.svg"];
+
+/// Only this server's own files, and image blobs the page makes itself.
+const POLICY: &str = "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' blob:; connect-src 'self'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'";
+
+fn file(body: &'static str, content_type: &'static str) -> Response {
+    let mut r = body.into_response();
+    let h = r.headers_mut();
+    h.insert(header::CONTENT_TYPE, HeaderValue::from_static(content_type));
+    h.insert(
+        header::CONTENT_SECURITY_POLICY,
+        HeaderValue::from_static(POLICY),
+    );
+    h.insert(
+        header::X_CONTENT_TYPE_OPTIONS,
+        HeaderValue::from_static("nosniff"),
+    );
+    h.insert(header::CACHE_CONTROL, HeaderValue::from_static("no-cache"));
+    r
+}
+
+pub fn routes<S: Clone + Send + Sync + 'static>() -> Router<S> {
+    Router::new()
+        .route("/", get(|| async { Redirect::to("/ui") }))
+        .route(
+            "/ui",
+            get(|| async { file(INDEX, "text/html; charset=utf-8") }),
+        )
+        .route(
+            "/ui/app.js",
+            get(|| async { file(SCRIPT, "text/javascript; charset=utf-8") }),
+        )
+        .route(
+            "/ui/app.css",
+            get(|| async { file(STYLE, "text/css; charset=utf-8") }),
+        )
+        .route(
+            "/ui/icon.svg",
+            get(|| async { file(ICON, "image/svg+xml") }),
+        )
+}
