@@ -166,10 +166,13 @@ fn floors_import_only_downward_and_transports_stay_in_the_server() {
                 ));
             }
         }
-        let clap_ok = f.module == ["server", "config"] || floor == "bin";
+        let clap_ok = f
+            .module
+            .starts_with(&["server".to_string(), "config".to_string()])
+            || floor == "bin";
         if !paths(&f.code, "clap").is_empty() && !clap_ok {
             problems.push(format!(
-                "{}: names clap, which only the command line and src/server/config.rs may",
+                "{}: names clap, which only the command line and src/server/config/ may",
                 f.path.display()
             ));
         }

@@ -11,14 +11,21 @@ use std::process::Command;
 
 use common::{python, root, serve_fixtures};
 
-fn schemathesis(url: &str, checks: &[&str]) -> (bool, String) {
+fn schemathesis(url: &str, checks: &[&str], warnings: &str) -> (bool, String) {
     let bin = python().with_file_name("schemathesis");
     let out = Command::new(&bin)
         .arg("--config-file")
         .arg(root().join("tests").join("schemathesis.toml"))
         .args(["--no-color", "run", url])
         .args(checks)
-        .args(["--max-examples", "40", "--seed", "12", "--warnings", "off"])
+        .args([
+            "--max-examples",
+            "40",
+            "--seed",
+            "12",
+            "--warnings",
+            warnings,
+        ])
         .output()
         .unwrap_or_else(|e| panic!("{}: {e} (run ./scripts/setup-python.sh)", bin.display()));
     let text =
@@ -41,6 +48,9 @@ async fn schemathesis_finds_nothing_but_random_bytes_that_are_not_images() {
                     "--exclude-checks",
                     "positive_data_acceptance",
                 ],
+                // Issue 28, item 2: a dangling $ref (the `render` parameter's Render schema)
+                // was reported so, and that part of the schema skipped.
+                "unresolvable_reference",
             )
         }
     })
@@ -48,9 +58,10 @@ async fn schemathesis_finds_nothing_but_random_bytes_that_are_not_images() {
     .unwrap();
     assert!(ok, "schemathesis found failures:\n{text}");
     assert!(text.contains("passed"), "{text}");
+    assert!(!text.contains("unresolvable reference"), "{text}");
 
     let (_, text) = tokio::task::spawn_blocking(move || {
-        schemathesis(&url, &["--checks", "positive_data_acceptance"])
+        schemathesis(&url, &["--checks", "positive_data_acceptance"], "off")
     })
     .await
     .unwrap();

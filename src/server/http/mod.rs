@@ -167,7 +167,7 @@ mod tests {
 
     #[test]
     fn every_ref_of_the_openapi_document_resolves() {
-        let doc = serde_json::to_value(super::document()).unwrap();
+        let doc = serde_json::to_value(crate::server::http::document()).unwrap();
         let mut found = Vec::new();
         refs(&doc, &mut found);
         assert!(found.len() > 20, "only {} references", found.len());
