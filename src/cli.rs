@@ -210,8 +210,15 @@ pub struct SynthArgs {
     pub format: ImageFormat,
     /// street: objects anywhere around the car; parking: the paper's case, the car beside a
     /// free slot between two parked cars (slot widths 2.4/2.8/3.2 m at 1/2/3 m, both sides).
+    /// distractors: the street styles' world with nothing to detect (false alarms).
     #[arg(long, value_enum, default_value_t = ScenarioArg::Street)]
     pub scenario: ScenarioArg,
+    /// The looks, comma-separated, one drawn per scene: classic (the original world: flat
+    /// ground, box vehicles, capsule people), or the street world in sunny, overcast, dusk or
+    /// random (random colours on every surface, random shapes). A family left out of
+    /// training is a held-out set.
+    #[arg(long, value_delimiter = ',', default_value = "classic")]
+    pub style: Vec<String>,
 }
 
 /// `synth --scenario`.
@@ -219,6 +226,7 @@ pub struct SynthArgs {
 pub enum ScenarioArg {
     Street,
     Parking,
+    Distractors,
 }
 
 impl From<ScenarioArg> for fisheyedet::data::synth::Scenario {
@@ -226,6 +234,7 @@ impl From<ScenarioArg> for fisheyedet::data::synth::Scenario {
         match s {
             ScenarioArg::Street => fisheyedet::data::synth::Scenario::Street,
             ScenarioArg::Parking => fisheyedet::data::synth::Scenario::Parking,
+            ScenarioArg::Distractors => fisheyedet::data::synth::Scenario::Distractors,
         }
     }
 }

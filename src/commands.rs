@@ -14,7 +14,17 @@ use fisheyedet::engine::preprocess::decode_image;
 use crate::cli::{DetectArgs, DetectFramesArgs, DetectionsArgs, GroundArgs, SynthArgs};
 
 pub fn synth(a: &SynthArgs) -> Result<()> {
+    let styles = a
+        .style
+        .iter()
+        .map(|s| {
+            fisheyedet::data::synth::Style::parse(s).ok_or_else(|| {
+                anyhow::anyhow!("--style {s:?}: expected classic, sunny, overcast, dusk or random")
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
     let opts = fisheyedet::data::synth::SynthOptions {
+        styles,
         out: a.out.clone(),
         scenario: a.scenario.into(),
         scenes: a.scenes,

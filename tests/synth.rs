@@ -12,12 +12,17 @@ use fisheyedet::geometry::mask::{CocoRle, Rle};
 use serde_json::Value;
 
 fn synth(out: &std::path::Path, seed: &str) {
+    synth_with(out, seed, ["640", "483"], &[]);
+}
+
+fn synth_with(out: &std::path::Path, seed: &str, [w, h]: [&str; 2], extra: &[&str]) {
     let o = Command::new(env!("CARGO_BIN_EXE_fisheyedet"))
         .args([
-            "synth", "--scenes", "3", "--seed", seed, "--width", "640", "--height", "483",
-            "--format", "png", "--out",
+            "synth", "--scenes", "3", "--seed", seed, "--width", w, "--height", h, "--format",
+            "png", "--out",
         ])
         .arg(out)
+        .args(extra)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -49,6 +54,55 @@ fn synthetic_scenes_are_deterministic_and_annotated_exactly() {
         "another seed, another set"
     );
 
+    let coco = annotations_are_the_masks(&a);
+    // Calibration files in WoodScape format, readable by the camera module.
+    for cam in ["FV", "MVL", "MVR", "RV"] {
+        let text = std::fs::read_to_string(a.join(format!("calibration/{cam}.json"))).unwrap();
+        let cal = fisheyedet::geometry::camera::Calibration::from_json(&text).unwrap();
+        assert_eq!(
+            (cal.name.as_str(), cal.intrinsic.width, cal.intrinsic.height),
+            (cam, 640, 483)
+        );
+    }
+    // Paper Table I on this set: every representation in the table, in the paper's order of
+    // quality (polygons improve with rays; the box is the worst).
+    let o = Command::new(env!("CARGO_BIN_EXE_fisheyedet"))
+        .args(["eval", "upper-bound", "--json", "--data"])
+        .arg(&a)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let ub: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let m = |k: &str| {
+        ub["mean_iou"][k]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{k} missing: {ub}"))
+    };
+    assert_eq!(
+        ub["instances"].as_u64().unwrap() as usize,
+        coco["annotations"].as_array().unwrap().len()
+    );
+    assert!(
+        m("box") < m("rotated_box") && m("box") < m("polygon_24"),
+        "{ub}"
+    );
+    assert!(
+        m("polygon_12") < m("polygon_24") && m("polygon_24") < m("polygon_120"),
+        "{ub}"
+    );
+    assert!(m("polygon_120") > 0.9 && m("polygon_120") <= 1.0, "{ub}");
+    let out = common::run_python("synth_coco.py", &[&a]);
+    assert!(
+        out.contains("synth_coco: ") && out.contains(" annotations agree"),
+        "{out}"
+    );
+    eprintln!("{out}");
+}
+
+/// Every annotation of the set in `dir` is exactly its instance-id mask (RLE, area), both
+/// classes occur, and some object is seen by two cameras; returns annotations.json.
+fn annotations_are_the_masks(a: &std::path::Path) -> Value {
+    let read = |p: &std::path::Path| std::fs::read(p).unwrap();
     let coco: Value = serde_json::from_slice(&read(&a.join("annotations.json"))).unwrap();
     let images = coco["images"].as_array().unwrap();
     assert_eq!(images.len(), 3 * 4);
@@ -97,46 +151,82 @@ fn synthetic_scenes_are_deterministic_and_annotated_exactly() {
         seen_by.values().any(|c| c.len() >= 2),
         "some object is seen by two cameras"
     );
-    // Calibration files in WoodScape format, readable by the camera module.
-    for cam in ["FV", "MVL", "MVR", "RV"] {
-        let text = std::fs::read_to_string(a.join(format!("calibration/{cam}.json"))).unwrap();
-        let cal = fisheyedet::geometry::camera::Calibration::from_json(&text).unwrap();
-        assert_eq!(
-            (cal.name.as_str(), cal.intrinsic.width, cal.intrinsic.height),
-            (cam, 640, 483)
+    coco
+}
+
+/// Issue 23: the street styles. Deterministic, annotated exactly (props are never annotated:
+/// the masks hold only annotated ids), black outside the lens's image circle, and
+/// `--scenario distractors` draws the street with nothing to detect.
+#[test]
+fn street_styles_are_deterministic_exact_and_distractors_are_never_annotated() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b, e) = (
+        dir.path().join("a"),
+        dir.path().join("b"),
+        dir.path().join("e"),
+    );
+    let styles = ["--style", "sunny,overcast,dusk,random"];
+    // A small size: a debug build draws the street slowly.
+    let small = ["320", "241"];
+    synth_with(&a, "11", small, &styles);
+    synth_with(&b, "11", small, &styles);
+    let read = |p: &std::path::Path| std::fs::read(p).unwrap();
+    assert_eq!(
+        read(&a.join("annotations.json")),
+        read(&b.join("annotations.json"))
+    );
+    assert_eq!(
+        read(&a.join("images/00001_FV.png")),
+        read(&b.join("images/00001_FV.png"))
+    );
+    let coco = annotations_are_the_masks(&a);
+    assert_eq!(coco["info"]["styles"].as_array().unwrap().len(), 4);
+    // Each mask holds only ids that are annotated in that image (nothing else is an instance).
+    for img in coco["images"].as_array().unwrap() {
+        let mask = image::open(a.join(img["mask_file"].as_str().unwrap()))
+            .unwrap()
+            .into_luma16();
+        let ids: BTreeSet<u64> = coco["annotations"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|x| x["image_id"] == img["id"])
+            .map(|x| x["object_id"].as_u64().unwrap())
+            .collect();
+        assert!(
+            mask.pixels()
+                .all(|p| p.0[0] == 0 || ids.contains(&(p.0[0] as u64)))
+        );
+        let rgb = image::open(a.join(img["file_name"].as_str().unwrap()))
+            .unwrap()
+            .into_rgb8();
+        assert!(
+            rgb.get_pixel(0, 0).0.iter().all(|c| *c < 12),
+            "a corner outside the image circle is black"
         );
     }
-    // Paper Table I on this set: every representation in the table, in the paper's order of
-    // quality (polygons improve with rays; the box is the worst).
+    synth_with(
+        &e,
+        "11",
+        small,
+        &["--style", "sunny,overcast", "--scenario", "distractors"],
+    );
+    let empty: Value = serde_json::from_slice(&read(&e.join("annotations.json"))).unwrap();
+    assert_eq!(empty["images"].as_array().unwrap().len(), 12);
+    assert!(empty["annotations"].as_array().unwrap().is_empty());
+    // The classic world is its own style: mixing it is refused with a message.
     let o = Command::new(env!("CARGO_BIN_EXE_fisheyedet"))
-        .args(["eval", "upper-bound", "--json", "--data"])
-        .arg(&a)
+        .args([
+            "synth",
+            "--scenes",
+            "1",
+            "--style",
+            "classic,sunny",
+            "--out",
+        ])
+        .arg(dir.path().join("x"))
         .output()
         .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let ub: Value = serde_json::from_slice(&o.stdout).unwrap();
-    let m = |k: &str| {
-        ub["mean_iou"][k]
-            .as_f64()
-            .unwrap_or_else(|| panic!("{k} missing: {ub}"))
-    };
-    assert_eq!(
-        ub["instances"].as_u64().unwrap() as usize,
-        coco["annotations"].as_array().unwrap().len()
-    );
-    assert!(
-        m("box") < m("rotated_box") && m("box") < m("polygon_24"),
-        "{ub}"
-    );
-    assert!(
-        m("polygon_12") < m("polygon_24") && m("polygon_24") < m("polygon_120"),
-        "{ub}"
-    );
-    assert!(m("polygon_120") > 0.9 && m("polygon_120") <= 1.0, "{ub}");
-    let out = common::run_python("synth_coco.py", &[&a]);
-    assert!(
-        out.contains("synth_coco: ") && out.contains(" annotations agree"),
-        "{out}"
-    );
-    eprintln!("{out}");
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("classic"));
 }

@@ -23,6 +23,7 @@ import subprocess
 import numpy as np
 from PIL import Image
 
+from augment import augment
 from reps import extra_channels, rep_kind
 
 MEAN = np.array([0.485, 0.456, 0.406], np.float32)
@@ -124,12 +125,15 @@ class Dataset:
     def __len__(self):
         return len(self.images)
 
-    def batch(self, idx, flips):
-        """(images [B, 3, H, W] float32 normalised, {rep: [rows per image]})."""
+    def batch(self, idx, flips, rng=None):
+        """(images [B, 3, H, W] float32 normalised, {rep: [rows per image]}); with `rng`, each
+        image is augmented (augment.py)."""
         x = self.pixels[idx].astype(np.float32) / 255.0
         for j, f in enumerate(flips):
             if f:
                 x[j] = x[j, :, ::-1].copy()
+        if rng is not None:
+            x = augment(x, rng)
         x = ((x - MEAN) / STD).transpose(0, 3, 1, 2)
         t = {rep: [flip_rows(rep, self.targets[rep][i], self.width) if f else self.targets[rep][i]
                    for i, f in zip(idx, flips)] for rep in self.reps}

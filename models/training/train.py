@@ -9,7 +9,7 @@ and appends a line of losses to `OUT/log.jsonl`; `OUT/best.pt` keeps the epoch w
 validation loss (the paper's early-stopping criterion). Running the same command again resumes.
 
 Optimiser as the paper: Ranger (RAdam inside Lookahead, k = 6, α = 0.5) with a one-cycle learning
-rate; horizontal flips (p = ½) are the only augmentation, as the paper's.
+rate; horizontal flips (p = ½), and with --augment the photometric and sensor augmentation of augment.py.
 """
 
 import argparse
@@ -125,6 +125,8 @@ def main():
     ap.add_argument("--vertex-weight", type=float, default=0.0, help="weight of L_vertex, the polygon vertices in pixels (loss.py)")
     ap.add_argument("--warmup", type=float, default=0.2, help="share of the one-cycle schedule spent warming up")
     ap.add_argument("--max-steps", type=int, default=0, help="stop after this many steps (smoke runs)")
+    ap.add_argument("--augment", action="store_true", help="photometric and sensor augmentation (augment.py)")
+    ap.add_argument("--max-minutes", type=float, default=0, help="stop cleanly after the epoch that passes this wall time")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     warnings.filterwarnings("ignore", message="Detected call of `lr_scheduler.step()` before `optimizer.step()`")
@@ -179,6 +181,7 @@ def main():
     with open(os.path.join(args.out, "config.json"), "w") as f:
         json.dump(config, f, indent=1)
     step = start_epoch * steps_per_epoch
+    started = time.time()
     for epoch in range(start_epoch, args.epochs):
         t0 = time.time()
         rng = np.random.default_rng(args.seed * 1000 + epoch)
@@ -187,7 +190,7 @@ def main():
         set_train(net, frozen_bn)
         for b in range(steps_per_epoch):
             idx = order[b * args.batch:(b + 1) * args.batch]
-            x, t = ds.batch(idx, rng.random(len(idx)) < 0.5)
+            x, t = ds.batch(idx, rng.random(len(idx)) < 0.5, rng if args.augment else None)
             out = net(torch.from_numpy(x))
             loss = 0.0
             for r in reps:
@@ -233,6 +236,9 @@ def main():
             f.write(json.dumps(row) + "\n")
         print(json.dumps(row), flush=True)
         if args.max_steps and step >= args.max_steps:
+            break
+        if args.max_minutes and time.time() - started > 60 * args.max_minutes:
+            print(f"--max-minutes {args.max_minutes} passed: stopped after epoch {epoch} (last.pt resumes)", flush=True)
             break
 
 

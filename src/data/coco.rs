@@ -34,6 +34,8 @@ pub struct CocoInfo {
     pub scenario: Option<String>,
     /// The free parking slot of each scene (`--scenario parking`).
     pub slots: Option<Vec<CocoSlot>>,
+    /// `synth --style`: the looks the scenes were drawn from (absent: classic).
+    pub styles: Option<Vec<String>>,
 }
 
 /// A free parking slot on the ground (vehicle frame, m).

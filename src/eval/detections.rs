@@ -85,6 +85,41 @@ pub struct DetectionReport {
     /// metric (rep_vs_rep, rep_vs_instance, bbox) → interpolation (voc_all_point,
     /// coco_101_point) → APs.
     pub ap: BTreeMap<String, BTreeMap<String, ApRow>>,
+    /// Confident detections that touch no object of their class.
+    pub false_alarms: FalseAlarms,
+}
+
+/// Detections with score ≥ `score_threshold` whose box overlaps every ground-truth box of
+/// their class in their image by less than `iou` (on a set with nothing to detect: every
+/// confident detection).
+#[derive(Debug, Clone, Serialize)]
+pub struct FalseAlarms {
+    pub score_threshold: f32,
+    pub iou: f64,
+    pub count: usize,
+    pub per_frame: f64,
+}
+
+/// [`FalseAlarms`]' thresholds: the "found" is box IoU ≥ 0.3.
+pub const FALSE_ALARM_SCORE: f32 = 0.5;
+pub const FALSE_ALARM_IOU: f64 = 0.3;
+
+fn false_alarms(ds: &Dataset, gts: &[Gt<'_>], preds: &[Prediction]) -> FalseAlarms {
+    let count = preds
+        .iter()
+        .filter(|p| p.score >= FALSE_ALARM_SCORE)
+        .filter(|p| {
+            gts.iter()
+                .filter(|g| g.image_id == p.image_id && g.category_id == p.category_id)
+                .all(|g| box_iou(&p.bbox, &g.bbox) < FALSE_ALARM_IOU)
+        })
+        .count();
+    FalseAlarms {
+        score_threshold: FALSE_ALARM_SCORE,
+        iou: FALSE_ALARM_IOU,
+        count,
+        per_frame: count as f64 / ds.images.len().max(1) as f64,
+    }
 }
 
 /// The representation name of a shape (polygons by ray count).
@@ -300,5 +335,6 @@ pub fn evaluate(ds: &Dataset, preds: &[Prediction]) -> Result<DetectionReport, E
         predictions: preds.len(),
         iou_threshold: IOU_THRESHOLD,
         ap,
+        false_alarms: false_alarms(ds, &gts, preds),
     })
 }

@@ -39,6 +39,12 @@ pub fn detections_table(r: &DetectionReport, categories: &[&String]) -> String {
             let _ = writeln!(out, " {:.4} |", row.mean);
         }
     }
+    let fa = &r.false_alarms;
+    let _ = writeln!(
+        out,
+        "false alarms (score ≥ {}, box IoU < {} with every object of the class): {} ({:.3} per frame)",
+        fa.score_threshold, fa.iou, fa.count, fa.per_frame
+    );
     if let Some((_, rr, ri)) = PAPER_TABLE_II
         .iter()
         .find(|(k, _, _)| *k == r.representation)

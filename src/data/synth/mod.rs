@@ -13,10 +13,13 @@
 //! [`scene`] places the objects, [`render`] casts every pixel's ray through the camera model,
 //! [`write`] renders a whole dataset to disk.
 
+pub mod look;
 pub mod render;
 pub mod scene;
+pub mod street;
 pub mod write;
 
+pub use look::Style;
 pub use render::{rays, render, rig};
 pub use scene::{Category, Object, ParkingSlot, parking_scene, scene_objects};
 pub use write::{OutFormat, Scenario, SynthOptions, synthesize};

@@ -4,7 +4,9 @@
 use rayon::prelude::*;
 
 use crate::data::DataError;
+use crate::data::synth::look::{Mat, Sensor};
 use crate::data::synth::scene::{EGO_BOXES, Object, dot, hash, ray_aabb, sub};
+use crate::data::synth::street::Street;
 use crate::geometry::camera::{Calibration, Vec3, default_rig};
 
 const SUN: Vec3 = [0.35, 0.25, 0.9];
@@ -130,6 +132,130 @@ pub fn rays(cam: &Calibration) -> Vec<Vec3> {
         .into_par_iter()
         .flat_map_iter(|y| {
             (0..w).map(move |x| cam.camera_to_vehicle_dir(cam.unproject([x as f64, y as f64])))
+        })
+        .collect()
+}
+
+/// The first thing a ray meets: (t, normal, material, instance id), ego car and ground
+/// included; `None`: the sky.
+fn first_hit<'a>(
+    o: Vec3,
+    d: Vec3,
+    street: &'a Street,
+    ego: &'a Mat,
+) -> Option<(f64, Vec3, &'a Mat, u16)> {
+    let mut best: Option<(f64, Vec3, &Mat, u16)> = None;
+    if d[2] < 0.0 {
+        best = Some((-o[2] / d[2], [0.0, 0.0, 1.0], &GROUND, 0));
+    }
+    for (lo, hi) in EGO_BOXES {
+        if let Some((t, n)) = ray_aabb(o, d, lo, hi)
+            && best.is_none_or(|b| t < b.0)
+        {
+            best = Some((t, n, ego, 0));
+        }
+    }
+    for obj in street.objects.iter().chain(&street.props) {
+        let (c, r) = obj.bound;
+        let p = sub(o, c);
+        let b = dot(p, d);
+        let far = best.map_or(f64::INFINITY, |h| h.0);
+        if b * b - (dot(p, p) - r * r) < 0.0 || (b > 0.0 && dot(p, p) > r * r) || -b - r > far {
+            continue;
+        }
+        for (part, mat) in obj.parts.iter().zip(&obj.mats) {
+            if let Some((t, n)) = part.hit(o, d)
+                && best.is_none_or(|h| t < h.0)
+            {
+                best = Some((t, n, mat, obj.id));
+            }
+        }
+    }
+    best
+}
+
+/// Whether anything but the ground lies along the ray (a shadow ray).
+fn blocked(o: Vec3, d: Vec3, street: &Street) -> bool {
+    EGO_BOXES
+        .iter()
+        .any(|(lo, hi)| ray_aabb(o, d, *lo, *hi).is_some())
+        || street.objects.iter().chain(&street.props).any(|obj| {
+            let (c, r) = obj.bound;
+            let p = sub(o, c);
+            let b = dot(p, d);
+            if b * b - (dot(p, p) - r * r) < 0.0 || (b > 0.0 && dot(p, p) > r * r) {
+                return false;
+            }
+            obj.parts.iter().any(|part| part.hit(o, d).is_some())
+        })
+}
+
+/// The ground's place in [`first_hit`]: its colour comes from [`Look::ground`].
+static GROUND: Mat = Mat::Matte([0.0; 3]);
+
+/// One camera's view of a street scene: the image through `sensor` and the instance mask.
+/// `theta` is each pixel's angle from the optical axis ([`thetas`]).
+pub fn render_street(
+    cam: &Calibration,
+    rays: &[Vec3],
+    theta: &[f64],
+    street: &Street,
+    sensor: &Sensor,
+    ego_paint: [f64; 3],
+    seed: u64,
+) -> (Vec<u8>, Vec<u16>) {
+    let (w, h) = (cam.intrinsic.width as usize, cam.intrinsic.height as usize);
+    let o = cam.extrinsic.translation;
+    let look = &street.look;
+    let ego = Mat::Paint {
+        base: ego_paint,
+        gloss: 0.5,
+    };
+    let mut lin = vec![[0.0f64; 3]; w * h];
+    let mut ids = vec![0u16; w * h];
+    lin.par_chunks_mut(w)
+        .zip(ids.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(y, (row, id_row))| {
+            for x in 0..w {
+                let i = y * w + x;
+                if theta[i] > sensor.circle {
+                    continue; // outside the image circle: black, nothing seen
+                }
+                let d = rays[i];
+                let Some((t, n, mat, id)) = first_hit(o, d, street, &ego) else {
+                    row[x] = look.sky(d);
+                    continue;
+                };
+                let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
+                let lift = [p[0] + n[0] * 1e-4, p[1] + n[1] * 1e-4, p[2] + n[2] * 1e-4];
+                let shadowed = look.shadows && blocked(lift, look.sun, street);
+                row[x] = if std::ptr::eq(mat, &GROUND) {
+                    // Under a car or a tree the sky is hidden too: a contact shadow.
+                    let covered = blocked(lift, [0.0, 0.0, 1.0], street);
+                    let light = look.light(n, shadowed);
+                    let g = look.ground(p[0], p[1]);
+                    let k = if covered { 0.45 } else { 1.0 };
+                    [0, 1, 2].map(|c| g[c] * light[c] * k)
+                } else {
+                    look.shade(mat, p, n, d, shadowed)
+                };
+                id_row[x] = id;
+            }
+        });
+    (sensor.develop(&lin, theta, w, seed), ids)
+}
+
+/// Each pixel's angle from the camera's optical axis (radians).
+pub fn thetas(cam: &Calibration) -> Vec<f64> {
+    let (w, h) = (cam.intrinsic.width, cam.intrinsic.height);
+    (0..h)
+        .into_par_iter()
+        .flat_map_iter(|y| {
+            (0..w).map(move |x| {
+                let d = cam.unproject([x as f64, y as f64]);
+                d[0].hypot(d[1]).atan2(d[2])
+            })
         })
         .collect()
 }

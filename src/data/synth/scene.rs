@@ -8,22 +8,22 @@ use crate::geometry::camera::Vec3;
 /// A deterministic generator for scene layouts (SplitMix64): written here so a seed gives the
 /// same dataset whatever crate versions are in the lock file.
 #[derive(Clone)]
-struct Rng(u64);
+pub(super) struct Rng(u64);
 
 impl Rng {
-    fn new(seed: u64, stream: u64) -> Rng {
+    pub(super) fn new(seed: u64, stream: u64) -> Rng {
         let mut r = Rng(seed ^ stream.wrapping_mul(0xA076_1D64_78BD_642F));
         r.next();
         r
     }
-    fn next(&mut self) -> u64 {
+    pub(super) fn next(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let mut z = self.0;
         z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
         z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
         z ^ (z >> 31)
     }
-    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+    pub(super) fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
         lo + (hi - lo) * ((self.next() >> 11) as f64 / (1u64 << 53) as f64)
     }
 }
@@ -60,6 +60,20 @@ pub(super) enum Part {
         c: Vec3,
         r: f64,
     },
+    /// The points within `r` of the segment from `a` to `b` (limbs, poles at an angle).
+    Capsule {
+        a: Vec3,
+        b: Vec3,
+        r: f64,
+    },
+    /// A cylinder of radius `r` around the unit `axis` through `c`, `half` either side of it
+    /// along the axis, with both caps (wheels, discs, posts).
+    Disc {
+        c: Vec3,
+        axis: Vec3,
+        r: f64,
+        half: f64,
+    },
 }
 
 /// One placed object.
@@ -75,6 +89,9 @@ pub struct Object {
     pub yaw: f64,
     pub(super) colour: [f64; 3],
     pub(super) parts: Vec<Part>,
+    /// One material per part (the street styles); empty: every part is `colour`, as the
+    /// classic style draws it.
+    pub(super) mats: Vec<crate::data::synth::look::Mat>,
     /// Bounding sphere for a cheap ray pre-check.
     pub(super) bound: (Vec3, f64),
 }
@@ -86,7 +103,7 @@ pub(super) const EGO_BOXES: [(Vec3, Vec3); 2] = [
     ([-0.93, -0.88, 0.2], [3.73, 0.88, 0.62]),
     ([0.2, -0.75, 0.62], [2.6, 0.75, 1.4]),
 ];
-const EGO_CENTRE: [f64; 2] = [1.4, 0.0];
+pub(super) const EGO_CENTRE: [f64; 2] = [1.4, 0.0];
 
 pub(super) fn sub(a: Vec3, b: Vec3) -> Vec3 {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
@@ -168,6 +185,8 @@ impl Part {
                 }
                 best
             }
+            Part::Capsule { a, b, r } => capsule(o, d, a, b, r),
+            Part::Disc { c, axis, r, half } => disc(o, d, c, axis, r, half),
             Part::Sphere { c, r } => {
                 let p = sub(o, c);
                 let b = dot(p, d);
@@ -184,6 +203,67 @@ impl Part {
             }
         }
     }
+}
+
+/// Ray against a capsule (Quílez's closed form): the side, else the nearer end cap.
+fn capsule(o: Vec3, d: Vec3, a: Vec3, b: Vec3, r: f64) -> Option<(f64, Vec3)> {
+    let ba = sub(b, a);
+    let oa = sub(o, a);
+    let (baba, bard, baoa) = (dot(ba, ba), dot(ba, d), dot(ba, oa));
+    let (rdoa, oaoa) = (dot(d, oa), dot(oa, oa));
+    let qa = baba - bard * bard;
+    let qb = baba * rdoa - baoa * bard;
+    let qc = baba * oaoa - baoa * baoa - r * r * baba;
+    let h = qb * qb - qa * qc;
+    if h < 0.0 {
+        return None;
+    }
+    if qa.abs() > 1e-12 {
+        let t = (-qb - h.sqrt()) / qa;
+        let y = baoa + t * bard;
+        if t > 1e-9 && y > 0.0 && y < baba {
+            let n = [0, 1, 2].map(|k| (oa[k] + t * d[k] - ba[k] * y / baba) / r);
+            return Some((t, n));
+        }
+        if t <= 1e-9 && y > 0.0 && y < baba {
+            return None; // the origin is inside
+        }
+    }
+    // The end caps: spheres at a and b.
+    [a, b]
+        .into_iter()
+        .filter_map(|c| Part::Sphere { c, r }.hit(o, d))
+        .min_by(|x, y| x.0.total_cmp(&y.0))
+}
+
+/// Ray against a capped cylinder with any axis.
+fn disc(o: Vec3, d: Vec3, c: Vec3, u: Vec3, r: f64, half: f64) -> Option<(f64, Vec3)> {
+    let p = sub(o, c);
+    let (pu, du) = (dot(p, u), dot(d, u));
+    let pp = [0, 1, 2].map(|k| p[k] - pu * u[k]);
+    let dp = [0, 1, 2].map(|k| d[k] - du * u[k]);
+    let mut best: Option<(f64, Vec3)> = None;
+    let a = dot(dp, dp);
+    if a > 1e-12 {
+        let b = dot(pp, dp);
+        let disc = b * b - a * (dot(pp, pp) - r * r);
+        if disc >= 0.0 {
+            let t = (-b - disc.sqrt()) / a;
+            if t > 1e-9 && (pu + t * du).abs() <= half {
+                best = Some((t, [0, 1, 2].map(|k| (pp[k] + t * dp[k]) / r)));
+            }
+        }
+    }
+    if du.abs() > 1e-12 {
+        for side in [-1.0, 1.0] {
+            let t = (side * half - pu) / du;
+            let q = [0, 1, 2].map(|k| pp[k] + t * dp[k]);
+            if t > 1e-9 && dot(q, q) <= r * r && best.is_none_or(|b| t < b.0) {
+                best = Some((t, u.map(|x| x * side)));
+            }
+        }
+    }
+    best
 }
 
 fn vehicle(id: u16, x: f64, y: f64, yaw: f64, rng: &mut Rng) -> Object {
@@ -226,6 +306,7 @@ fn vehicle(id: u16, x: f64, y: f64, yaw: f64, rng: &mut Rng) -> Object {
         yaw,
         colour,
         parts,
+        mats: Vec::new(),
         bound: ([x, y, h / 2.0], 0.5 * (l * l + w * w + h * h).sqrt()),
     }
 }
@@ -259,6 +340,7 @@ fn pedestrian(id: u16, x: f64, y: f64, yaw: f64, rng: &mut Rng) -> Object {
                 r: head,
             },
         ],
+        mats: Vec::new(),
         bound: ([x, y, h / 2.0], (r * r + h * h / 4.0).sqrt() + 0.01),
     }
 }
@@ -396,6 +478,45 @@ pub fn parking_scene(seed: u64, index: u64) -> (Vec<Object>, ParkingSlot) {
 mod tests {
     use super::*;
     use crate::geometry::ground::{inside, rectangle};
+
+    #[test]
+    fn capsules_and_discs_are_hit_where_they_are() {
+        let o = [0.0, 0.0, 0.0];
+        // A capsule across the x axis at x = 5, radius 0.5: the ray along x meets it at 4.5.
+        let c = Part::Capsule {
+            a: [5.0, -2.0, 0.0],
+            b: [5.0, 2.0, 0.0],
+            r: 0.5,
+        };
+        let (t, n) = c.hit(o, [1.0, 0.0, 0.0]).unwrap();
+        assert!(
+            (t - 4.5).abs() < 1e-9 && (n[0] + 1.0).abs() < 1e-9,
+            "{t} {n:?}"
+        );
+        // Its end cap: a ray along y at x = 5 meets the cap of b... from below: at y = -2.5.
+        let (t, _) = c.hit([5.0, -10.0, 0.0], [0.0, 1.0, 0.0]).unwrap();
+        assert!((t - 7.5).abs() < 1e-9, "{t}");
+        assert!(c.hit(o, [0.0, 1.0, 0.0]).is_none());
+        // A wheel (axis y, radius 0.3, half width 0.1) at x = 3: hit on its tread at 2.7,
+        // and on its side cap from along the axis.
+        let w = Part::Disc {
+            c: [3.0, 0.0, 0.0],
+            axis: [0.0, 1.0, 0.0],
+            r: 0.3,
+            half: 0.1,
+        };
+        let (t, n) = w.hit(o, [1.0, 0.0, 0.0]).unwrap();
+        assert!(
+            (t - 2.7).abs() < 1e-9 && (n[0] + 1.0).abs() < 1e-9,
+            "{t} {n:?}"
+        );
+        let (t, n) = w.hit([3.0, -5.0, 0.1], [0.0, 1.0, 0.0]).unwrap();
+        assert!(
+            (t - 4.9).abs() < 1e-9 && (n[1] + 1.0).abs() < 1e-9,
+            "{t} {n:?}"
+        );
+        assert!(w.hit([3.0, -5.0, 0.5], [0.0, 1.0, 0.0]).is_none());
+    }
 
     #[test]
     fn parking_scenes_leave_the_slot_free_between_two_cars() {

@@ -4,8 +4,10 @@ use std::path::{Path, PathBuf};
 
 use crate::data::DataError;
 use crate::data::coco::{CocoAnnotation, CocoCategory, CocoFile, CocoImage, CocoInfo, Pose};
-use crate::data::synth::render::{rays, render, rig};
-use crate::data::synth::scene::{Object, scene_objects};
+use crate::data::synth::look::{Sensor, Style};
+use crate::data::synth::render::{rays, render, render_street, rig, thetas};
+use crate::data::synth::scene::{Object, Rng, hash, scene_objects};
+use crate::data::synth::street::street_scene;
 use crate::geometry::camera::{Calibration, Vec3};
 use crate::geometry::mask::Rle;
 
@@ -23,6 +25,8 @@ pub struct SynthOptions {
     pub width: u32,
     pub height: u32,
     pub format: OutFormat,
+    /// The looks, one drawn per scene (seeded); `[Classic]` is the original world.
+    pub styles: Vec<Style>,
     pub progress: bool,
 }
 
@@ -34,6 +38,9 @@ pub enum Scenario {
     /// The paper's parking case: a free slot between two parked cars beside the car
     /// ([`crate::data::synth::scene::parking_scene`]); the slots go into annotations.json.
     Parking,
+    /// The street styles' world with nothing to detect: buildings, poles, trees, bicycles and
+    /// the rest only (a detector's false alarms, counted by `eval detections`).
+    Distractors,
 }
 
 impl Scenario {
@@ -41,6 +48,7 @@ impl Scenario {
         match self {
             Scenario::Street => "street",
             Scenario::Parking => "parking",
+            Scenario::Distractors => "distractors",
         }
     }
 }
@@ -62,7 +70,29 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
             text.as_bytes(),
         )?;
     }
+    if opts.styles.is_empty() {
+        return Err("--style names no style".to_string().into());
+    }
+    if opts.styles.contains(&Style::Classic)
+        && (opts.styles.len() > 1 || opts.scenario == Scenario::Distractors)
+    {
+        return Err(
+            "--style classic is the original world alone: not with other styles or --scenario distractors"
+                .to_string()
+                .into(),
+        );
+    }
+    if opts.scenario == Scenario::Parking && opts.styles != [Style::Classic] {
+        return Err("--scenario parking is drawn in the classic style only"
+            .to_string()
+            .into());
+    }
     let rays: Vec<Vec<Vec3>> = rig.iter().map(rays).collect();
+    let thetas: Vec<Vec<f64>> = if opts.styles == [Style::Classic] {
+        Vec::new()
+    } else {
+        rig.iter().map(thetas).collect()
+    };
     let bar = if opts.progress {
         indicatif::ProgressBar::new(opts.scenes)
     } else {
@@ -76,8 +106,48 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
     let mut coco = Coco::default();
     let mut slots = Vec::new();
     for scene in 0..opts.scenes {
+        if opts.styles != [Style::Classic] {
+            let pick = (hash(opts.seed, scene, 0x5717) * opts.styles.len() as f64) as usize;
+            let style = opts.styles[pick.min(opts.styles.len() - 1)];
+            let street = street_scene(
+                opts.seed,
+                scene,
+                style,
+                opts.scenario == Scenario::Distractors,
+            );
+            let mut rng = Rng::new(opts.seed ^ 0xE60, scene);
+            let ego = [
+                [0.88, 0.88, 0.87],
+                [0.05, 0.05, 0.06],
+                [0.38, 0.39, 0.41],
+                [0.08, 0.16, 0.45],
+            ][(rng.next() % 4) as usize];
+            for (ci, cam) in rig.iter().enumerate() {
+                let sensor = Sensor::new(&mut rng, style);
+                let (rgb, ids) = render_street(
+                    cam,
+                    &rays[ci],
+                    &thetas[ci],
+                    &street,
+                    &sensor,
+                    ego,
+                    opts.seed.wrapping_mul(1_000_003) ^ (scene * 4 + ci as u64),
+                );
+                coco.add_image(
+                    opts,
+                    cam,
+                    rgb,
+                    ids,
+                    &street.objects,
+                    scene,
+                    sensor.jpeg_quality,
+                )?;
+            }
+            bar.inc(1);
+            continue;
+        }
         let objects = match opts.scenario {
-            Scenario::Street => scene_objects(opts.seed, scene),
+            Scenario::Street | Scenario::Distractors => scene_objects(opts.seed, scene),
             Scenario::Parking => {
                 let (objects, slot) = crate::data::synth::scene::parking_scene(opts.seed, scene);
                 slots.push(crate::data::coco::CocoSlot {
@@ -104,6 +174,8 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
             generator: Some(concat!("fisheyedet ", env!("CARGO_PKG_VERSION")).into()),
             scenario: Some(opts.scenario.as_str().into()),
             slots: (opts.scenario == Scenario::Parking).then_some(slots),
+            styles: (opts.styles != [Style::Classic])
+                .then(|| opts.styles.iter().map(|s| s.name().to_string()).collect()),
         }),
         images: coco.images,
         annotations: coco.annotations,
@@ -138,6 +210,22 @@ impl Coco {
         ci: u64,
     ) -> Result<(), DataError> {
         let (rgb, ids) = render(cam, rays, objects, scene, ci);
+        self.add_image(opts, cam, rgb, ids, objects, scene, 0)
+    }
+
+    /// Writes one camera's image (JPEG at `quality`, 0: the encoder's default) and mask, and
+    /// lists them with the annotations of `objects` it shows.
+    #[allow(clippy::too_many_arguments)]
+    fn add_image(
+        &mut self,
+        opts: &SynthOptions,
+        cam: &Calibration,
+        rgb: Vec<u8>,
+        ids: Vec<u16>,
+        objects: &[Object],
+        scene: u64,
+        quality: u8,
+    ) -> Result<(), DataError> {
         let (w, h) = (cam.intrinsic.width, cam.intrinsic.height);
         let stem = format!("{scene:05}_{}", cam.name);
         let ext = if opts.format == OutFormat::Jpeg {
@@ -147,8 +235,16 @@ impl Coco {
         };
         let file = format!("images/{stem}.{ext}");
         let img = image::RgbImage::from_raw(w, h, rgb).ok_or("image buffer size")?;
-        img.save(opts.out.join(&file))
-            .map_err(|e| format!("{file}: {e}"))?;
+        if opts.format == OutFormat::Jpeg && quality > 0 {
+            let f =
+                std::fs::File::create(opts.out.join(&file)).map_err(|e| format!("{file}: {e}"))?;
+            image::codecs::jpeg::JpegEncoder::new_with_quality(std::io::BufWriter::new(f), quality)
+                .encode_image(&img)
+                .map_err(|e| format!("{file}: {e}"))?;
+        } else {
+            img.save(opts.out.join(&file))
+                .map_err(|e| format!("{file}: {e}"))?;
+        }
         let image_id = self.images.len() as u64 + 1;
         self.images.push(CocoImage {
             id: image_id,

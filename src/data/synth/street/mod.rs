@@ -1,0 +1,193 @@
+//! The street world (styles sunny, overcast, dusk, random): vehicles built from parts, people
+//! with limbs, and the things a detector must not report (buildings, poles, trees, bollards,
+//! bins, parked bicycles, hedges, fences, billboards, kerbs), laid out along a street around
+//! the ego car. Objects to detect get ids from 1; the rest ("props") have id 0.
+
+use crate::data::synth::look::{Look, Style};
+use crate::data::synth::scene::{EGO_CENTRE, Object, Rng};
+use crate::geometry::camera::Vec3;
+
+/// One street scene: what is detected, what is not, and its light.
+pub struct Street {
+    pub objects: Vec<Object>,
+    pub props: Vec<Object>,
+    pub look: Look,
+}
+
+mod builder;
+mod people;
+mod props;
+mod vehicles;
+
+use people::person;
+use props::props;
+use vehicles::vehicle;
+
+pub(super) fn weighted<T: Copy>(rng: &mut Rng, items: &[(T, u32)]) -> T {
+    let total: u32 = items.iter().map(|i| i.1).sum();
+    let mut k = (rng.next() % total as u64) as u32;
+    for &(v, w) in items {
+        if k < w {
+            return v;
+        }
+        k -= w;
+    }
+    items[0].0
+}
+
+/// Scene `index` of `seed` in `style`; `empty`: props only (nothing to detect).
+pub fn street_scene(seed: u64, index: u64, style: Style, empty: bool) -> Street {
+    let mut rng = Rng::new(seed ^ 0x57EE_7000, index);
+    let look = Look::new(style, &mut rng, seed.wrapping_mul(31).wrapping_add(index));
+    let (props, mut taken) = props(&look, &mut rng, style);
+    taken.push(footprint(EGO_CENTRE, [4.7, 1.8, 1.5], 0.0));
+    let mut objects = Vec::new();
+    if !empty {
+        place_traffic(&look, &mut rng, style, &mut objects, &mut taken);
+    }
+    Street {
+        objects,
+        props,
+        look,
+    }
+}
+
+/// A ground footprint: the rectangle an object stands on, 0.15 m larger all round.
+pub(super) type Footprint = [[f64; 2]; 4];
+
+pub(super) fn footprint(at: [f64; 2], size: Vec3, yaw: f64) -> Footprint {
+    crate::geometry::ground::rectangle(at, size[0] + 0.3, size[1] + 0.3, yaw)
+}
+
+/// Whether `f` overlaps none of `taken` (a corner of one inside the other, or the centres).
+fn free(taken: &[Footprint], f: &Footprint) -> bool {
+    use crate::geometry::ground::inside;
+    let centre = |r: &Footprint| [0, 1].map(|k| r.iter().map(|p| p[k]).sum::<f64>() / 4.0);
+    taken.iter().all(|t| {
+        !f.iter().any(|p| inside(*p, t))
+            && !t.iter().any(|p| inside(*p, f))
+            && !inside(centre(f), t)
+            && !inside(centre(t), f)
+    })
+}
+
+/// Parked rows along the kerbs, cars in the lanes (some turning), people on the pavements,
+/// in groups and crossing, cyclists at the road's edge: all within ~22 m of the car.
+fn place_traffic(
+    look: &Look,
+    rng: &mut Rng,
+    style: Style,
+    out: &mut Vec<Object>,
+    taken: &mut Vec<Footprint>,
+) {
+    let yaw0 = look.axis[1].atan2(look.axis[0]);
+    let add = |o: Object, taken: &mut Vec<Footprint>, out: &mut Vec<Object>| {
+        let at = [o.centre[0], o.centre[1]];
+        let f = footprint(at, o.size, o.yaw);
+        let near = (at[0] - EGO_CENTRE[0]).hypot(at[1]) < 24.0;
+        if near && free(taken, &f) {
+            taken.push(f);
+            out.push(o);
+        }
+    };
+    // Parked rows (nose to tail, small gaps) on one or both sides.
+    for side in [-1.0f64, 1.0] {
+        if rng.next().is_multiple_of(3) {
+            continue;
+        }
+        let v = side * (look.road_half - 1.15);
+        let mut a = rng.uniform(-22.0, -15.0);
+        while a < 22.0 {
+            let id = out.len() as u16 + 1;
+            let flip = if rng.next().is_multiple_of(5) {
+                std::f64::consts::PI
+            } else {
+                0.0
+            };
+            let yaw = yaw0
+                + flip
+                + rng.uniform(-0.05, 0.05)
+                + if side > 0.0 {
+                    std::f64::consts::PI
+                } else {
+                    0.0
+                };
+            // The same draws twice: once to learn the car's length, once at its place.
+            let l = vehicle(id, [0.0, 0.0], yaw, style, &mut rng.clone()).size[0];
+            let o = vehicle(id, look.world(a + l / 2.0, v), yaw, style, rng);
+            add(o, taken, out);
+            a += l
+                + rng.uniform(0.4, 2.5)
+                + if rng.next().is_multiple_of(6) {
+                    rng.uniform(3.0, 7.0)
+                } else {
+                    0.0
+                };
+        }
+    }
+    // Cars in the lanes, a few turning or at any angle (a car park).
+    for _ in 0..(1 + rng.next() % 5) {
+        let id = out.len() as u16 + 1;
+        let lane = if rng.next().is_multiple_of(2) {
+            -1.0
+        } else {
+            1.0
+        };
+        let v = lane * rng.uniform(1.2, (look.road_half - 2.4).max(1.3));
+        let a = rng.uniform(-20.0, 20.0);
+        let yaw = if rng.next().is_multiple_of(4) {
+            any_heading(rng)
+        } else {
+            yaw0 + if lane > 0.0 {
+                std::f64::consts::PI
+            } else {
+                0.0
+            } + rng.uniform(-0.15, 0.15)
+        };
+        let o = vehicle(id, look.world(a, v), yaw, style, rng);
+        add(o, taken, out);
+    }
+    // People: on the pavements, alone or in groups; some crossing; cyclists at the kerb.
+    let n = 3 + rng.next() % 12;
+    for _ in 0..n {
+        let side = if rng.next().is_multiple_of(2) {
+            -1.0
+        } else {
+            1.0
+        };
+        let crossing = rng.next().is_multiple_of(6);
+        let v = if crossing {
+            rng.uniform(-look.road_half, look.road_half)
+        } else {
+            side * (look.road_half + 0.15 + rng.uniform(0.3, look.pavement))
+        };
+        let a = rng.uniform(-18.0, 18.0);
+        let group = if rng.next().is_multiple_of(4) {
+            2 + rng.next() % 3
+        } else {
+            1
+        };
+        let heading = if crossing {
+            yaw0 + side * std::f64::consts::FRAC_PI_2
+        } else if rng.next().is_multiple_of(2) {
+            yaw0
+        } else {
+            yaw0 + std::f64::consts::PI
+        };
+        for g in 0..group {
+            let id = out.len() as u16 + 1;
+            let at = look.world(
+                a + g as f64 * rng.uniform(0.55, 0.9),
+                v + rng.uniform(-0.4, 0.4),
+            );
+            let o = person(id, at, heading + rng.uniform(-0.4, 0.4), style, rng);
+            add(o, taken, out);
+        }
+    }
+}
+
+/// Any heading. 6.28, not τ: the training sets of models/README.md were drawn with it.
+#[allow(clippy::approx_constant)]
+fn any_heading(rng: &mut Rng) -> f64 {
+    rng.uniform(0.0, 6.28)
+}
