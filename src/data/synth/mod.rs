@@ -14,6 +14,7 @@
 //! [`write`] renders a whole dataset to disk.
 
 pub mod look;
+pub mod material;
 pub mod render;
 pub mod scene;
 pub mod street;

@@ -91,7 +91,7 @@ pub struct Object {
     pub(super) parts: Vec<Part>,
     /// One material per part (the street styles); empty: every part is `colour`, as the
     /// classic style draws it.
-    pub(super) mats: Vec<crate::data::synth::look::Mat>,
+    pub(super) mats: Vec<crate::data::synth::material::Mat>,
     /// Bounding sphere for a cheap ray pre-check.
     pub(super) bound: (Vec3, f64),
 }
