@@ -4,9 +4,9 @@
 #   bin/fisheyedet, bin/libturbojpeg.so.0   the stripped release binary and its JPEG library (~17 MB)
 #   ort/part-NN, ort/SHA256SUMS             .ort-gpu/ as tar.xz cut into parts of PART_MB (default 48)
 # The device tool carries at most 64 MiB of working tree per call, tracked files included, and
-# the tracked tree is 63.2 MiB, 60.7 MiB of them the bundled graphs (models/*.onnx,
+# the tracked tree is ~40 MiB (2026-12-18), most of it the bundled graphs (models/*.onnx,
 # models/int8/), which the GPU job does not use: move them out of the checkout for the device
-# calls, leaving 2.5 MiB (`git checkout -- models` brings them back). Then the ONNX Runtime GPU
+# calls, leaving ~3 MiB (`git checkout -- models` brings them back). Then the ONNX Runtime GPU
 # build (314 MB; 195 MB as xz, four parts) travels over several calls: each carries one part and runs
 # `scripts/gpu-check.sh --stash .gpu-carry/ort/part-NN` (kept on the machine while it stays
 # warm, 30 s between calls), the last carries bin/ and runs scripts/gpu-check.sh

@@ -26,7 +26,31 @@ TRAIN=../../out/synth-train,../../out/synth-train2
     --out ../../out/train-ft-b --reps polygon24 --init-onnx ../../out/train-ft/polygon24.onnx --width 0.3125 --input 272x144 \
     --epochs 8 --batch 16 --lr 3e-4 --warmup 0.1 --poly-weight 10 --lower-rays 2 --vertex-weight 1 --seed 2028)
 .venv-train/bin/python models/training/export.py --checkpoint out/train-ft-b/best.pt --out models/ --frames out/synth-test/images
+# Stage 3, polygon24 on the street world (issue 23, models/README.md): fine-tuned from stage 2 on
+# the street styles sunny, overcast and random (dusk held out), distractor-only streets and the
+# classic set, with photometric and sensor augmentation; picked on street seed 102. Written to
+# out/train-street/; models/README.md says where it went.
+S="--width 640 --height 483"
+[ -f out/street-train/annotations.json ] || $BIN synth --out out/street-train --scenes 1000 --seed 101 --style sunny,overcast,random $S
+[ -f out/classic-train/annotations.json ] || $BIN synth --out out/classic-train --scenes 750 --seed 1 $S
+[ -f out/street-neg/annotations.json ] || $BIN synth --out out/street-neg --scenes 150 --seed 105 --style sunny,overcast,random --scenario distractors $S
+[ -f out/street-val/annotations.json ] || $BIN synth --out out/street-val --scenes 60 --seed 102 --style sunny,overcast,random $S
+(cd models/training && ../../.venv-train/bin/python train.py --data ../../out/street-train,../../out/classic-train,../../out/street-neg \
+    --val ../../out/street-val --out ../../out/train-street --reps polygon24 --init-onnx ../polygon24.onnx --width 0.3125 \
+    --input 272x144 --epochs 9 --batch 16 --lr 5e-4 --warmup 0.1 --poly-weight 10 --lower-rays 2 --vertex-weight 1 \
+    --seed 2031 --augment)
+.venv-train/bin/python models/training/export.py --checkpoint out/train-street/best.pt --out out/train-street --frames out/synth-test/images
+# The held-out sets: classic seed 4242 (above), the training styles on seed 4243, the dusk family,
+# and streets with nothing to detect.
+[ -f out/street-test/annotations.json ] || $BIN synth --out out/street-test --scenes 60 --seed 4243 --style sunny,overcast,random
+[ -f out/dusk-test/annotations.json ] || $BIN synth --out out/dusk-test --scenes 60 --seed 4244 --style dusk
+[ -f out/distractors-test/annotations.json ] || $BIN synth --out out/distractors-test --scenes 60 --seed 4245 --style sunny,overcast,dusk --scenario distractors
 for m in box oriented_box ellipse polygon24; do
   $BIN eval detections --data out/synth-test --model models/$m.onnx --json > out/table2-$m.json
 done
 python3 models/training/table2.py out/table2-{box,oriented_box,ellipse,polygon24}.json
+# The committed graphs store their weights as fp16 (models/README.md); make the int8 graphs
+# (quantize.py) from the fp32 exports before this step.
+for m in box oriented_box ellipse polygon24; do
+  .venv/bin/python scripts/compact-graph.py models/$m.onnx models/$m.onnx
+done
