@@ -163,7 +163,7 @@ impl ApiKeys {
 
 /// Whether a call to `path` needs a key.
 pub fn needs_key(path: &str) -> bool {
-    !OPEN_PATHS.contains(&path) && !crate::server::http::ui::PATHS.contains(&path)
+    !OPEN_PATHS.contains(&path) && !crate::server::http::ui::is_page(path)
 }
 
 #[cfg(test)]

@@ -409,13 +409,19 @@ impl Sensor {
         }
     }
 
-    /// Applies gain, vignetting and the image circle (`theta` per pixel), blur and noise.
+    /// Applies gain, vignetting and the image circle (`theta` per pixel), blur and noise;
+    /// outside the circle the image is black.
     pub fn develop(&self, lin: &[[f64; 3]], theta: &[f64], w: usize, seed: u64) -> Vec<u8> {
+        use rayon::prelude::*;
         let h = lin.len() / w;
         let mut out = vec![0u8; lin.len() * 3];
-        for y in 0..h {
+        out.par_chunks_mut(w * 3).enumerate().for_each(|(y, row)| {
             for x in 0..w {
                 let i = y * w + x;
+                let t = theta[i];
+                if t > self.circle {
+                    continue;
+                }
                 let mut c = lin[i];
                 if self.blur {
                     let mut acc = [0.0; 3];
@@ -430,25 +436,17 @@ impl Sensor {
                     }
                     c = acc.map(|v| v / n);
                 }
-                let t = theta[i];
-                let v = if t > self.circle {
-                    0.0
-                } else {
-                    1.0 - self.vignette * (t / self.circle).powi(3)
-                };
+                let v = 1.0 - self.vignette * (t / self.circle).powi(3);
                 let noise = self.noise
                     * (hash(seed, y as u64, x as u64) + hash(seed ^ 1, x as u64, y as u64) - 1.0);
                 for k in 0..3 {
                     // A soft shoulder instead of clipping, then a display gamma.
                     let lin = c[k] * self.gain[k] * v;
                     let tone = (lin / (1.0 + 0.25 * lin)).max(0.0).powf(1.0 / 1.25);
-                    out[i * 3 + k] = (tone * 255.0 * v.min(1.0).ceil()
-                        + noise * (t <= self.circle) as u8 as f64)
-                        .round()
-                        .clamp(0.0, 255.0) as u8;
+                    row[x * 3 + k] = (tone * 255.0 + noise).round().clamp(0.0, 255.0) as u8;
                 }
             }
-        }
+        });
         out
     }
 }

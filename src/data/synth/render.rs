@@ -5,7 +5,7 @@ use rayon::prelude::*;
 
 use crate::data::DataError;
 use crate::data::synth::look::{Mat, Sensor};
-use crate::data::synth::scene::{EGO_BOXES, Object, dot, hash, ray_aabb, sub};
+use crate::data::synth::scene::{EGO_BOXES, Object, dot, hash, ray_aabb};
 use crate::data::synth::street::Street;
 use crate::geometry::camera::{Calibration, Vec3, default_rig};
 
@@ -78,10 +78,7 @@ pub fn render(
                     }
                 }
                 for obj in objects {
-                    let (c, r) = obj.bound;
-                    let p = sub(o, c);
-                    let b = dot(p, d);
-                    if b * b - (dot(p, p) - r * r) < 0.0 || (b > 0.0 && dot(p, p) > r * r) {
+                    if obj.misses(o, d, f64::INFINITY) {
                         continue;
                     }
                     for part in &obj.parts {
@@ -137,37 +134,34 @@ pub fn rays(cam: &Calibration) -> Vec<Vec3> {
 }
 
 /// The first thing a ray meets: (t, normal, material, instance id), ego car and ground
-/// included; `None`: the sky.
+/// included (the ground has no material: its colour comes from [`Look::ground`]); `None`:
+/// the sky.
 fn first_hit<'a>(
     o: Vec3,
     d: Vec3,
     street: &'a Street,
     ego: &'a Mat,
-) -> Option<(f64, Vec3, &'a Mat, u16)> {
-    let mut best: Option<(f64, Vec3, &Mat, u16)> = None;
+) -> Option<(f64, Vec3, Option<&'a Mat>, u16)> {
+    let mut best: Option<(f64, Vec3, Option<&Mat>, u16)> = None;
     if d[2] < 0.0 {
-        best = Some((-o[2] / d[2], [0.0, 0.0, 1.0], &GROUND, 0));
+        best = Some((-o[2] / d[2], [0.0, 0.0, 1.0], None, 0));
     }
     for (lo, hi) in EGO_BOXES {
         if let Some((t, n)) = ray_aabb(o, d, lo, hi)
             && best.is_none_or(|b| t < b.0)
         {
-            best = Some((t, n, ego, 0));
+            best = Some((t, n, Some(ego), 0));
         }
     }
     for obj in street.objects.iter().chain(&street.props) {
-        let (c, r) = obj.bound;
-        let p = sub(o, c);
-        let b = dot(p, d);
-        let far = best.map_or(f64::INFINITY, |h| h.0);
-        if b * b - (dot(p, p) - r * r) < 0.0 || (b > 0.0 && dot(p, p) > r * r) || -b - r > far {
+        if obj.misses(o, d, best.map_or(f64::INFINITY, |h| h.0)) {
             continue;
         }
         for (part, mat) in obj.parts.iter().zip(&obj.mats) {
             if let Some((t, n)) = part.hit(o, d)
                 && best.is_none_or(|h| t < h.0)
             {
-                best = Some((t, n, mat, obj.id));
+                best = Some((t, n, Some(mat), obj.id));
             }
         }
     }
@@ -180,18 +174,10 @@ fn blocked(o: Vec3, d: Vec3, street: &Street) -> bool {
         .iter()
         .any(|(lo, hi)| ray_aabb(o, d, *lo, *hi).is_some())
         || street.objects.iter().chain(&street.props).any(|obj| {
-            let (c, r) = obj.bound;
-            let p = sub(o, c);
-            let b = dot(p, d);
-            if b * b - (dot(p, p) - r * r) < 0.0 || (b > 0.0 && dot(p, p) > r * r) {
-                return false;
-            }
-            obj.parts.iter().any(|part| part.hit(o, d).is_some())
+            !obj.misses(o, d, f64::INFINITY)
+                && obj.parts.iter().any(|part| part.hit(o, d).is_some())
         })
 }
-
-/// The ground's place in [`first_hit`]: its colour comes from [`Look::ground`].
-static GROUND: Mat = Mat::Matte([0.0; 3]);
 
 /// One camera's view of a street scene: the image through `sensor` and the instance mask.
 /// `theta` is each pixel's angle from the optical axis ([`thetas`]).
@@ -230,15 +216,16 @@ pub fn render_street(
                 let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
                 let lift = [p[0] + n[0] * 1e-4, p[1] + n[1] * 1e-4, p[2] + n[2] * 1e-4];
                 let shadowed = look.shadows && blocked(lift, look.sun, street);
-                row[x] = if std::ptr::eq(mat, &GROUND) {
-                    // Under a car or a tree the sky is hidden too: a contact shadow.
-                    let covered = blocked(lift, [0.0, 0.0, 1.0], street);
-                    let light = look.light(n, shadowed);
-                    let g = look.ground(p[0], p[1]);
-                    let k = if covered { 0.45 } else { 1.0 };
-                    [0, 1, 2].map(|c| g[c] * light[c] * k)
-                } else {
-                    look.shade(mat, p, n, d, shadowed)
+                row[x] = match mat {
+                    Some(mat) => look.shade(mat, p, n, d, shadowed),
+                    None => {
+                        // Under a car or a tree the sky is hidden too: a contact shadow.
+                        let covered = blocked(lift, [0.0, 0.0, 1.0], street);
+                        let light = look.light(n, shadowed);
+                        let g = look.ground(p[0], p[1]);
+                        let k = if covered { 0.45 } else { 1.0 };
+                        [0, 1, 2].map(|c| g[c] * light[c] * k)
+                    }
                 };
                 id_row[x] = id;
             }

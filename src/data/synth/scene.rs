@@ -147,7 +147,37 @@ pub(super) fn ray_aabb(o: Vec3, d: Vec3, lo: Vec3, hi: Vec3) -> Option<(f64, Vec
     Some(if t0 > 1e-9 { (t0, n0) } else { (t1, n1) })
 }
 
+impl Object {
+    /// Whether a ray from `o` along the unit `d` surely misses the object (its bounding
+    /// sphere): every renderer's cheap test before the parts. With `far`, also when the sphere
+    /// lies wholly beyond that distance.
+    pub(super) fn misses(&self, o: Vec3, d: Vec3, far: f64) -> bool {
+        let (c, r) = self.bound;
+        let p = sub(o, c);
+        let b = dot(p, d);
+        b * b - (dot(p, p) - r * r) < 0.0 || (b > 0.0 && dot(p, p) > r * r) || -b - r > far
+    }
+}
+
 impl Part {
+    /// A sphere (centre, radius) that holds the whole part.
+    pub(super) fn sphere(&self) -> (Vec3, f64) {
+        match *self {
+            Part::Box { c, h, .. } => (c, dot(h, h).sqrt()),
+            Part::Cylinder { c, r, z0, z1 } => {
+                let hz = (z1 - z0) / 2.0;
+                ([c[0], c[1], z0 + hz], r.hypot(hz))
+            }
+            Part::Sphere { c, r } => (c, r),
+            Part::Capsule { a, b, r } => {
+                let mid = [0, 1, 2].map(|k| (a[k] + b[k]) / 2.0);
+                let half = sub(b, a);
+                (mid, dot(half, half).sqrt() / 2.0 + r)
+            }
+            Part::Disc { c, r, half, .. } => (c, r.hypot(half)),
+        }
+    }
+
     pub(super) fn hit(&self, o: Vec3, d: Vec3) -> Option<(f64, Vec3)> {
         match *self {
             Part::Box { c, h, yaw } => {

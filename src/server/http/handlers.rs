@@ -172,6 +172,14 @@ fn is_multipart(headers: &HeaderMap) -> bool {
         .is_some_and(|v| v.to_ascii_lowercase().starts_with("multipart/form-data"))
 }
 
+/// The body length a request declares (its Content-Length), if it is a number.
+pub(crate) fn declared_length(headers: &HeaderMap) -> Option<u64> {
+    headers
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<u64>().ok())
+}
+
 /// Reads a request body with `read` under the server's body limits: room for it is reserved
 /// first (`--max-inflight-body-bytes`, by its Content-Length), and it must arrive within
 /// `--body-timeout-s`. The reservation lasts as long as the returned guard.
@@ -180,11 +188,7 @@ pub(crate) async fn receive<T>(
     headers: &HeaderMap,
     read: impl std::future::Future<Output = Result<T, ApiError>>,
 ) -> Result<(T, tokio::sync::OwnedSemaphorePermit), ApiError> {
-    let declared = headers
-        .get(header::CONTENT_LENGTH)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.parse::<u64>().ok());
-    let room = svc.reserve_body(declared)?;
+    let room = svc.reserve_body(declared_length(headers))?;
     let timeout = svc.config.conn.body_timeout;
     let body = tokio::time::timeout(timeout, read).await.map_err(|_| {
         ApiError::new(

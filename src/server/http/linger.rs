@@ -23,12 +23,13 @@ use std::time::Duration;
 
 use axum::body::{Body, Bytes};
 use axum::extract::{Request, State};
-use axum::http::{StatusCode, Version, header};
+use axum::http::{StatusCode, Version};
 use axum::middleware::Next;
 use axum::response::Response;
 use http_body::{Body as _, Frame, SizeHint};
 use http_body_util::BodyExt;
 
+use crate::server::http::handlers::declared_length;
 use crate::server::service::Service;
 
 /// The request body, shared between the handler (which may read it or drop it) and this
@@ -83,11 +84,7 @@ pub async fn drain_unread(State(svc): State<Arc<Service>>, req: Request, next: N
         return next.run(req).await;
     }
     let budget = svc.config.conn.refused_body_drain;
-    let declared = req
-        .headers()
-        .get(header::CONTENT_LENGTH)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.parse::<u64>().ok());
+    let declared = declared_length(req.headers());
     let (parts, body) = req.into_parts();
     let slot = Arc::new(Mutex::new(Some(body)));
     let res = next

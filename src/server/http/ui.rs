@@ -8,13 +8,30 @@ use axum::http::{HeaderValue, header};
 use axum::response::{IntoResponse, Redirect, Response};
 use axum::routing::get;
 
-const INDEX: &str = include_str!("ui/index.html");
-const SCRIPT: &str = include_str!("ui/app.js");
-const STYLE: &str = include_str!("ui/app.css");
-const ICON: &str = include_str!("ui/icon.svg");
+/// The page's files: path, content, content type.
+const FILES: [(&str, &str, &str); 4] = [
+    (
+        "/ui",
+        include_str!("ui/index.html"),
+        "text/html; charset=utf-8",
+    ),
+    (
+        "/ui/app.js",
+        include_str!("ui/app.js"),
+        "text/javascript; charset=utf-8",
+    ),
+    (
+        "/ui/app.css",
+        include_str!("ui/app.css"),
+        "text/css; charset=utf-8",
+    ),
+    ("/ui/icon.svg", include_str!("ui/icon.svg"), "image/svg+xml"),
+];
 
-/// The page's paths (open without a key: they hold no data).
-pub const PATHS: [&str; 5] = ["/", "/ui", "/ui/app.js", "/ui/app.css", "/ui/icon.svg"];
+/// Whether `path` is one of the page's (open without a key: they hold no data).
+pub fn is_page(path: &str) -> bool {
+    path == "/" || FILES.iter().any(|(p, _, _)| *p == path)
+}
 
 /// Only this server's own files, and image blobs the page makes itself.
 const POLICY: &str = "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' blob:; connect-src 'self'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'";
@@ -36,22 +53,10 @@ fn file(body: &'static str, content_type: &'static str) -> Response {
 }
 
 pub fn routes<S: Clone + Send + Sync + 'static>() -> Router<S> {
-    Router::new()
-        .route("/", get(|| async { Redirect::to("/ui") }))
-        .route(
-            "/ui",
-            get(|| async { file(INDEX, "text/html; charset=utf-8") }),
-        )
-        .route(
-            "/ui/app.js",
-            get(|| async { file(SCRIPT, "text/javascript; charset=utf-8") }),
-        )
-        .route(
-            "/ui/app.css",
-            get(|| async { file(STYLE, "text/css; charset=utf-8") }),
-        )
-        .route(
-            "/ui/icon.svg",
-            get(|| async { file(ICON, "image/svg+xml") }),
-        )
+    FILES.iter().fold(
+        Router::new().route("/", get(|| async { Redirect::to("/ui") })),
+        |router, &(path, body, content_type)| {
+            router.route(path, get(move || async move { file(body, content_type) }))
+        },
+    )
 }

@@ -27,63 +27,64 @@ impl Builder {
         }
     }
     pub(super) fn p(&self, l: Vec3) -> Vec3 {
-        let (s, c) = self.yaw.sin_cos();
-        [
-            self.at[0] + c * l[0] - s * l[1],
-            self.at[1] + s * l[0] + c * l[1],
-            l[2],
-        ]
+        let d = self.dir(l);
+        [self.at[0] + d[0], self.at[1] + d[1], d[2]]
     }
     pub(super) fn dir(&self, l: Vec3) -> Vec3 {
         let (s, c) = self.yaw.sin_cos();
         [c * l[0] - s * l[1], s * l[0] + c * l[1], l[2]]
     }
-    pub(super) fn mat(&mut self, m: Mat) -> Mat {
-        // Domain randomisation: any surface may take any colour.
-        let Some(r) = self.random.as_mut() else {
-            return m;
+    /// Adds a part; under domain randomisation two thirds of them take a random colour.
+    fn add(&mut self, part: Part, m: Mat) {
+        self.parts.push(part);
+        let m = match self.random.as_mut() {
+            Some(r) => {
+                if r.next().is_multiple_of(3) {
+                    m
+                } else {
+                    Mat::Matte(rand_colour(r))
+                }
+            }
+            None => m,
         };
-        if !r.next().is_multiple_of(3) {
-            Mat::Matte(rand_colour(r))
-        } else {
-            m
-        }
+        self.mats.push(m);
     }
     /// A box from local `lo` to `hi`.
     pub(super) fn cuboid(&mut self, lo: Vec3, hi: Vec3, m: Mat) {
         let c = [0, 1, 2].map(|k| (lo[k] + hi[k]) / 2.0);
         let h = [0, 1, 2].map(|k| (hi[k] - lo[k]).abs() / 2.0);
-        self.parts.push(Part::Box {
-            c: self.p(c),
-            h,
-            yaw: self.yaw,
-        });
-        let m = self.mat(m);
-        self.mats.push(m);
+        self.add(
+            Part::Box {
+                c: self.p(c),
+                h,
+                yaw: self.yaw,
+            },
+            m,
+        );
     }
     pub(super) fn capsule(&mut self, a: Vec3, b: Vec3, r: f64, m: Mat) {
-        self.parts.push(Part::Capsule {
-            a: self.p(a),
-            b: self.p(b),
-            r,
-        });
-        let m = self.mat(m);
-        self.mats.push(m);
+        self.add(
+            Part::Capsule {
+                a: self.p(a),
+                b: self.p(b),
+                r,
+            },
+            m,
+        );
     }
     pub(super) fn disc(&mut self, c: Vec3, axis: Vec3, r: f64, half: f64, m: Mat) {
-        self.parts.push(Part::Disc {
-            c: self.p(c),
-            axis: self.dir(axis),
-            r,
-            half,
-        });
-        let m = self.mat(m);
-        self.mats.push(m);
+        self.add(
+            Part::Disc {
+                c: self.p(c),
+                axis: self.dir(axis),
+                r,
+                half,
+            },
+            m,
+        );
     }
     pub(super) fn sphere(&mut self, c: Vec3, r: f64, m: Mat) {
-        self.parts.push(Part::Sphere { c: self.p(c), r });
-        let m = self.mat(m);
-        self.mats.push(m);
+        self.add(Part::Sphere { c: self.p(c), r }, m);
     }
     pub(super) fn post(&mut self, x: f64, y: f64, z1: f64, r: f64, m: Mat) {
         self.disc([x, y, z1 / 2.0], [0.0, 0.0, 1.0], r, z1 / 2.0, m);

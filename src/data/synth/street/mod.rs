@@ -35,6 +35,14 @@ pub(super) fn weighted<T: Copy>(rng: &mut Rng, items: &[(T, u32)]) -> T {
     items[0].0
 }
 
+/// [`weighted`] among `items` and one random colour of weight `any` (drawn first).
+pub(super) fn colour_or_any(rng: &mut Rng, items: &[([f64; 3], u32)], any: u32) -> [f64; 3] {
+    let random = crate::data::synth::look::rand_colour(rng);
+    let mut all = items.to_vec();
+    all.push((random, any));
+    weighted(rng, &all)
+}
+
 /// Scene `index` of `seed` in `style`; `empty`: props only (nothing to detect).
 pub fn street_scene(seed: u64, index: u64, style: Style, empty: bool) -> Street {
     let mut rng = Rng::new(seed ^ 0x57EE_7000, index);

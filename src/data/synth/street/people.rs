@@ -2,7 +2,7 @@
 //! with bags, prams or bicycles (cyclists).
 
 use super::builder::Builder;
-use super::weighted;
+use super::{colour_or_any, weighted};
 use crate::data::synth::look::{Mat, Style, mix, rand_colour};
 use crate::data::synth::scene::{Category, Object, Rng};
 
@@ -17,31 +17,25 @@ pub(super) fn person(id: u16, at: [f64; 2], yaw: f64, style: Style, rng: &mut Rn
     };
     let s = height / 1.75;
     let build = rng.uniform(0.85, 1.25);
-    let top = {
-        let any = rand_colour(rng);
-        weighted(
-            rng,
-            &[
-                ([0.08, 0.08, 0.1], 5),
-                ([0.85, 0.85, 0.85], 2),
-                ([0.15, 0.2, 0.4], 3),
-                ([0.5, 0.1, 0.1], 2),
-                (any, 5),
-            ],
-        )
-    };
-    let bottom = {
-        let any = rand_colour(rng);
-        weighted(
-            rng,
-            &[
-                ([0.1, 0.12, 0.2], 6),
-                ([0.08, 0.08, 0.08], 4),
-                ([0.45, 0.4, 0.35], 2),
-                (any, 2),
-            ],
-        )
-    };
+    let top = colour_or_any(
+        rng,
+        &[
+            ([0.08, 0.08, 0.1], 5),
+            ([0.85, 0.85, 0.85], 2),
+            ([0.15, 0.2, 0.4], 3),
+            ([0.5, 0.1, 0.1], 2),
+        ],
+        5,
+    );
+    let bottom = colour_or_any(
+        rng,
+        &[
+            ([0.1, 0.12, 0.2], 6),
+            ([0.08, 0.08, 0.08], 4),
+            ([0.45, 0.4, 0.35], 2),
+        ],
+        2,
+    );
     let stripes = if rng.next().is_multiple_of(4) {
         rng.uniform(0.04, 0.12)
     } else {

@@ -4,7 +4,7 @@
 
 use super::builder::Builder;
 use super::people::bicycle;
-use super::{Footprint, footprint, weighted};
+use super::{Footprint, colour_or_any, footprint, weighted};
 use crate::data::synth::look::{Look, Mat, Style, rand_colour};
 use crate::data::synth::scene::{Category, EGO_CENTRE, Object, Rng};
 use crate::geometry::camera::Vec3;
@@ -61,19 +61,16 @@ pub(super) fn props(look: &Look, rng: &mut Rng, style: Style) -> (Vec<Object>, V
             let width = rng.uniform(6.0, 22.0);
             let depth = rng.uniform(8.0, 14.0);
             let height = rng.uniform(3.5, 16.0);
-            let wall = {
-                let any = rand_colour(rng);
-                weighted(
-                    rng,
-                    &[
-                        ([0.72, 0.66, 0.58], 3),
-                        ([0.55, 0.3, 0.22], 3),
-                        ([0.85, 0.85, 0.82], 2),
-                        ([0.4, 0.42, 0.45], 2),
-                        (any, 1),
-                    ],
-                )
-            };
+            let wall = colour_or_any(
+                rng,
+                &[
+                    ([0.72, 0.66, 0.58], 3),
+                    ([0.55, 0.3, 0.22], 3),
+                    ([0.85, 0.85, 0.82], 2),
+                    ([0.4, 0.42, 0.45], 2),
+                ],
+                1,
+            );
             let at = along(look, a + width / 2.0, side * (front + depth / 2.0));
             let mut b = Builder::new(at, street_yaw, style, rng);
             let facade = Mat::Facade {
@@ -193,13 +190,7 @@ pub(super) fn props(look: &Look, rng: &mut Rng, style: Style) -> (Vec<Object>, V
                 [1.4 * n as f64, 0.3, 1.0]
             } else if kind < 72 {
                 // A bin.
-                let c = {
-                    let any = rand_colour(rng);
-                    weighted(
-                        rng,
-                        &[([0.1, 0.3, 0.15], 2), ([0.15, 0.15, 0.15], 2), (any, 1)],
-                    )
-                };
+                let c = colour_or_any(rng, &[([0.1, 0.3, 0.15], 2), ([0.15, 0.15, 0.15], 2)], 1);
                 b.cuboid(
                     [-0.35, -0.35, 0.0],
                     [0.35, 0.35, rng.uniform(0.9, 1.2)],

@@ -2,8 +2,8 @@
 //! and pillars, wheels with tyres and rims, mirrors, lights and number plates.
 
 use super::builder::Builder;
-use super::weighted;
-use crate::data::synth::look::{Mat, Style, rand_colour};
+use super::{colour_or_any, weighted};
+use crate::data::synth::look::{Mat, Style};
 use crate::data::synth::scene::{Category, Object, Rng};
 
 /// Paint colours in about the real-world mix (white, black, grey and silver most).
@@ -127,13 +127,7 @@ pub(super) fn vehicle(id: u16, at: [f64; 2], yaw: f64, style: Style, rng: &mut R
                     half: cab / 2.0,
                 },
             );
-            let cargo = {
-                let any = rand_colour(rng);
-                weighted(
-                    rng,
-                    &[([0.9, 0.9, 0.9], 4), ([0.3, 0.35, 0.4], 1), (any, 2)],
-                )
-            };
+            let cargo = colour_or_any(rng, &[([0.9, 0.9, 0.9], 4), ([0.3, 0.35, 0.4], 1)], 2);
             b.cuboid(
                 [-hl, -hw, clear + 0.3],
                 [hl - cab - 0.15, hw, h],
