@@ -91,8 +91,17 @@ impl Builder {
     }
     pub(super) fn finish(self, id: u16, category: Category, size: Vec3) -> Object {
         let centre = [self.at[0], self.at[1], size[2] / 2.0];
-        let radius =
-            0.5 * (size[0] * size[0] + size[1] * size[1] + size[2] * size[2]).sqrt() + 0.05;
+        // The bounding sphere holds every part (a lamp's arm, a cyclist's wheels reach past
+        // `size`, which is only the annotated box).
+        let radius = self
+            .parts
+            .iter()
+            .map(|p| {
+                let (c, r) = p.sphere();
+                let d = [0, 1, 2].map(|k| c[k] - centre[k]);
+                (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() + r
+            })
+            .fold(0.0, f64::max);
         Object {
             id,
             category,

@@ -199,3 +199,28 @@ fn place_traffic(
 fn any_heading(rng: &mut Rng) -> f64 {
     rng.uniform(0.0, 6.28)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_part_lies_inside_its_objects_bounding_sphere() {
+        for (k, style) in [Style::Sunny, Style::Dusk, Style::Random]
+            .into_iter()
+            .enumerate()
+        {
+            let s = street_scene(3, k as u64, style, false);
+            assert!(!s.objects.is_empty());
+            for o in s.objects.iter().chain(&s.props) {
+                let (c, r) = o.bound;
+                for p in &o.parts {
+                    let (pc, pr) = p.sphere();
+                    let d = [0, 1, 2].map(|i| pc[i] - c[i]);
+                    let reach = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() + pr;
+                    assert!(reach <= r + 1e-9, "{p:?} reaches {reach} of a bound {r}");
+                }
+            }
+        }
+    }
+}
