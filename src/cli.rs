@@ -51,6 +51,16 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Lay a COCO dataset folder (as `synth` writes it) out as WoodScape publishes its data:
+    /// rgb_images/ (PNG), instance_annotations/, box_2d_annotations/, calibration/.
+    ExportWoodscape {
+        /// Dataset folder (annotations.json).
+        #[arg(long)]
+        data: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// The paper's evaluations on a COCO-format instance dataset.
     Eval {
         #[command(subcommand)]

@@ -56,6 +56,18 @@ pub fn write_fits(
     Ok(())
 }
 
+pub fn export_woodscape(data: &Path, out: &Path) -> Result<()> {
+    let e = fisheyedet::data::woodscape::export::export(data, out)?;
+    eprintln!(
+        "{}: {} images, {} objects in {} polygons",
+        out.display(),
+        e.images,
+        e.objects,
+        e.parts
+    );
+    Ok(())
+}
+
 pub fn import_woodscape(root: &Path, out: &Path) -> Result<()> {
     let imported = fisheyedet::data::woodscape::import(root)?;
     fisheyedet::data::woodscape::write(&imported, out)?;

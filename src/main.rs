@@ -71,6 +71,10 @@ fn main() -> ExitCode {
             init_quiet_logs();
             commands::upper_bound(&data, json)
         }
+        Command::ExportWoodscape { data, out } => {
+            init_quiet_logs();
+            commands::export_woodscape(&data, &out)
+        }
         Command::ImportWoodscape { root, out } => {
             init_quiet_logs();
             commands::import_woodscape(&root, &out)

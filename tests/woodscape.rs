@@ -31,7 +31,10 @@ fn instances_follow_classes_groups_and_z_order() {
             (1, 1, 1300, [60, 40, 40, 40]),
             // The truck triangle: centres on its diagonal are outside (the half-open rule).
             (1, 1, 378, [101, 0, 27, 27]),
-            // The person, whole: 10×40 (nothing above it). The bicycle and the pole are dropped.
+            // The rider (z_order 2), whole above its bicycle: a pedestrian, 10×24.
+            (1, 2, 240, [8, 56, 10, 24]),
+            // The person, whole: 10×40 (nothing above it). The bicycles, the pole, and the
+            // people on a poster and behind glass are dropped.
             (1, 2, 400, [70, 50, 10, 40]),
             // The bus; the road surface is not a class.
             (2, 1, 3072, [0, 0, 64, 48]),
@@ -39,9 +42,12 @@ fn instances_follow_classes_groups_and_z_order() {
     );
     // Calibration of the FV image only (the RV image has none).
     assert_eq!(imported.calibrations.len(), 1);
+    // The published front camera's file, whose image size is written as floats.
     assert!((imported.calibrations[&1].intrinsic.k1 - 339.749).abs() < 1e-12);
+    assert_eq!(imported.calibrations[&1].intrinsic.height, 966);
     assert_eq!(category_of("Train/Tram"), Some(1));
-    assert_eq!(category_of("rider"), None);
+    assert_eq!(category_of("rider"), Some(2));
+    assert_eq!(category_of("bicycle"), None);
 }
 
 #[test]
@@ -58,7 +64,7 @@ fn the_written_folder_reads_back_and_evaluates() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(
         String::from_utf8_lossy(&o.stderr)
-            .contains("2 images, 4 vehicles, 1 pedestrians, 1 calibrations")
+            .contains("2 images, 4 vehicles, 2 pedestrians, 1 calibrations")
     );
     let back = Dataset::load(&out).unwrap();
     let imported = import(&common::fixture("woodscape")).unwrap();
@@ -73,7 +79,7 @@ fn the_written_folder_reads_back_and_evaluates() {
     let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     // The person is an axis rectangle: its box fits exactly.
     assert_eq!(r["by_category"]["pedestrian"]["box"], 1.0);
-    assert_eq!(r["instances"], 5);
+    assert_eq!(r["instances"], 6);
 }
 
 #[test]
@@ -106,4 +112,127 @@ fn malformed_files_are_refused_with_the_file_named() {
             "{body}: {err}"
         );
     }
+}
+
+#[test]
+fn a_synthetic_set_exported_in_woodscape_layout_imports_back_pixel_for_pixel() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, ws, back) = (
+        dir.path().join("synth"),
+        dir.path().join("ws"),
+        dir.path().join("back"),
+    );
+    let run = |args: &[&std::ffi::OsStr]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_fisheyedet"))
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let os = |s: &str| std::ffi::OsString::from(s);
+    run(&[
+        &os("synth"),
+        &os("--out"),
+        data.as_os_str(),
+        &os("--scenes"),
+        &os("1"),
+        &os("--seed"),
+        &os("5"),
+        &os("--style"),
+        &os("sunny"),
+        &os("--width"),
+        &os("320"),
+        &os("--height"),
+        &os("241"),
+    ]);
+    let said = run(&[
+        &os("export-woodscape"),
+        &os("--data"),
+        data.as_os_str(),
+        &os("--out"),
+        ws.as_os_str(),
+    ]);
+    assert!(said.contains("4 images"), "{said}");
+    // The published layout: one file of each kind per image.
+    for (sub, ext) in [
+        ("rgb_images", "png"),
+        ("instance_annotations", "json"),
+        ("box_2d_annotations", "txt"),
+        ("calibration", "json"),
+    ] {
+        for cam in ["FV", "MVL", "MVR", "RV"] {
+            assert!(ws.join(sub).join(format!("00000_{cam}.{ext}")).is_file());
+        }
+    }
+    let cal = std::fs::read_to_string(ws.join("calibration").join("00000_FV.json")).unwrap();
+    assert!(
+        cal.contains("\"height\": 241.0") && cal.contains("\"poly_order\": 4"),
+        "{cal}"
+    );
+    let inst: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(ws.join("instance_annotations").join("00000_FV.json")).unwrap(),
+    )
+    .unwrap();
+    let entry = &inst["00000_FV.png"];
+    assert_eq!(entry["image_width"], 320);
+    assert_eq!(entry["image_channels"], 3);
+    run(&[
+        &os("import-woodscape"),
+        &os("--root"),
+        ws.as_os_str(),
+        &os("--out"),
+        back.as_os_str(),
+    ]);
+    // Every instance comes back with its class and exactly its pixels.
+    let original = Dataset::load(&data).unwrap();
+    let again = Dataset::load(&back).unwrap();
+    assert_eq!(original.images.len(), again.images.len());
+    let by_image = |ds: &Dataset, name: &str| {
+        let id = ds
+            .images
+            .iter()
+            .find(|i| i.file_name.contains(name))
+            .unwrap()
+            .id;
+        let mut v: Vec<(u64, Vec<u32>)> = ds
+            .annotations
+            .iter()
+            .filter(|a| a.image_id == id)
+            .map(|a| (a.category_id, a.mask.counts.clone()))
+            .collect();
+        v.sort();
+        v
+    };
+    let mut instances = 0;
+    for cam in ["FV", "MVL", "MVR", "RV"] {
+        let name = format!("00000_{cam}.");
+        let (a, b) = (by_image(&original, &name), by_image(&again, &name));
+        assert_eq!(a, b, "{cam}");
+        instances += a.len();
+    }
+    assert!(instances > 10, "{instances} instances");
+    // The box rows are the masks' boxes, in WoodScape's 5-class CSV.
+    let boxes =
+        std::fs::read_to_string(ws.join("box_2d_annotations").join("00000_FV.txt")).unwrap();
+    let first = original
+        .annotations
+        .iter()
+        .find(|a| a.image_id == original.images[0].id)
+        .map(|a| rle_bbox(&a.mask))
+        .unwrap();
+    let row = format!(
+        "{},{},{},{}",
+        first[0],
+        first[1],
+        first[0] + first[2],
+        first[1] + first[3]
+    );
+    assert!(
+        boxes
+            .lines()
+            .any(|l| l.ends_with(&row)
+                && (l.starts_with("vehicles,0,") || l.starts_with("person,1,"))),
+        "{row} not in {boxes}"
+    );
 }

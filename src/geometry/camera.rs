@@ -29,20 +29,53 @@ impl From<String> for CameraError {
 }
 
 /// WoodScape's intrinsic block; field order is the file's key order (some readers index by
-/// position).
+/// position). The published files write the image size as floats (`"height": 966.0,
+/// "width": 1280.0`) and `poly_order` as an integer: both forms are read, and the size is
+/// written as the published files write it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Intrinsic {
     pub aspect_ratio: f64,
     pub cx_offset: f64,
     pub cy_offset: f64,
+    #[serde(with = "whole_as_float")]
     pub height: u32,
     pub k1: f64,
     pub k2: f64,
     pub k3: f64,
     pub k4: f64,
     pub model: String,
+    #[serde(deserialize_with = "whole_as_float::deserialize")]
     pub poly_order: u32,
+    #[serde(with = "whole_as_float")]
     pub width: u32,
+}
+
+/// A count that a JSON file may write as `966` or `966.0` (WoodScape's calibrations do the
+/// latter): read from either if it is a whole number in range, written as a float.
+mod whole_as_float {
+    use serde::{Deserialize, Deserializer, Serializer, de::Error};
+
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Number {
+        Int(u64),
+        Float(f64),
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
+        let v = match Number::deserialize(d)? {
+            Number::Int(i) => u32::try_from(i).ok(),
+            Number::Float(f) if f.fract() == 0.0 && (0.0..=u32::MAX as f64).contains(&f) => {
+                Some(f as u32)
+            }
+            Number::Float(_) => None,
+        };
+        v.ok_or_else(|| D::Error::custom("expected a whole number from 0 to 4294967295"))
+    }
+
+    pub fn serialize<S: Serializer>(v: &u32, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_f64(f64::from(*v))
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -440,6 +473,36 @@ mod tests {
                 .to_string()
                 .contains("radial_poly")
         );
+    }
+
+    #[test]
+    fn the_published_calibration_file_reads() {
+        // Laid out as WoodScape publishes its front camera's file (tests/fixtures/woodscape/make.py): the image size is written
+        // as floats ("height": 966.0), which a u32 field alone refused.
+        let text = include_str!("../../tests/fixtures/woodscape/calibration/00000_FV.json");
+        let cal = Calibration::from_json(text).unwrap();
+        assert_eq!((cal.intrinsic.width, cal.intrinsic.height), (1280, 966));
+        assert_eq!(cal.intrinsic.poly_order, 4);
+        assert_eq!(cal.extrinsic.translation, [3.7484, 0.0, 0.6601699999999999]);
+        // Written back as the published file writes it, and read back equal.
+        let out = serde_json::to_string(&cal).unwrap();
+        assert!(
+            out.contains("\"height\":966.0") && out.contains("\"poly_order\":4"),
+            "{out}"
+        );
+        assert_eq!(Calibration::from_json(&out).unwrap(), cal);
+        for (bad, what) in [
+            ("966.5", "whole number"),
+            ("-1.0", "whole number"),
+            ("\"966\"", ""),
+        ] {
+            let t = text.replace("966.0", bad);
+            let err = Calibration::from_json(&t).unwrap_err().to_string();
+            assert!(
+                err.contains("calibration JSON") && err.contains(what),
+                "{bad}: {err}"
+            );
+        }
     }
 
     #[test]

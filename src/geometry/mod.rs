@@ -7,4 +7,5 @@ pub mod clip;
 pub mod ground;
 pub mod iou;
 pub mod mask;
+pub mod outline;
 pub mod shape;

@@ -6,14 +6,22 @@
 //! `annotation` list has per object `tags[0]` (the class), `segmentation` ([[x, y], …] in
 //! pixels), `z_order`, and optionally `group_id`. The import:
 //! - maps classes to the paper's two: **vehicle** ← car, van, truck, bus, trailer, caravan,
-//!   train/tram (WoodScape's "vehicles"); **pedestrian** ← person. Other tags are dropped;
+//!   train/tram (WoodScape's "vehicles"); **pedestrian** ← person and rider (the person on a
+//!   bicycle or motorcycle, which WoodScape's own parser renames "person"). Other tags are
+//!   dropped;
+//! - drops objects whose `states` say they are depicted (a person on a poster) or seen through
+//!   glass, as WoodScape's box script does (they still cover what lies behind them);
 //! - rasterises each polygon with the service's mask rule, then removes what polygons of higher
 //!   `z_order` cover (they are drawn over it, as WoodScape's own mask script paints them);
 //! - merges parts with the same `group_id` *and* the same mapped class into one instance (an
 //!   object split by an occluder; a rider's bicycle, being unmapped, is not merged in).
 //!
-//! The calibration of each image (`calibration/NNNNN_CAM.json`) is read and checked with
-//! [`Calibration`].
+//! The calibration of each image (`calibration/NNNNN_CAM.json`, or
+//! `calibration_data/calibration/` as OmniDet's loader finds it) is read and checked with
+//! [`Calibration`]. Sizes may be written as floats (`"image_width": 1280.0`), as the published
+//! calibrations write theirs.
+
+pub mod export;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -34,7 +42,7 @@ pub const VEHICLE_TAGS: [&str; 7] = [
     "caravan",
     "train/tram",
 ];
-pub const PEDESTRIAN_TAGS: [&str; 1] = ["person"];
+pub const PEDESTRIAN_TAGS: [&str; 2] = ["person", "rider"];
 
 /// The paper's class of a WoodScape tag: 1 vehicle, 2 pedestrian.
 pub fn category_of(tag: &str) -> Option<u64> {
@@ -62,6 +70,33 @@ struct Part {
     mask: Rle,
 }
 
+/// Whether an annotation's `states` mark it as depicted (`"depiction": {"id": "depiction-yes"}`)
+/// or covered by glass (a key with "glass" whose id ends in "-yes"), read as WoodScape's parser
+/// reads them: by the key naming the state and the id's last word.
+fn depicted_or_behind_glass(states: &Value) -> bool {
+    states.as_object().is_some_and(|m| {
+        m.iter().any(|(k, v)| {
+            (k.contains("depiction") || k.contains("glass"))
+                && v["id"]
+                    .as_str()
+                    .or(v.as_str())
+                    .is_some_and(|id| id.rsplit('-').next() == Some("yes"))
+        })
+    })
+}
+
+/// A positive whole number that a file may write as `1280` or `1280.0`.
+fn whole(v: &Value) -> Option<u32> {
+    v.as_u64()
+        .or_else(|| {
+            v.as_f64()
+                .filter(|f| f.fract() == 0.0 && *f >= 0.0 && *f <= u32::MAX as f64)
+                .map(|f| f as u64)
+        })
+        .and_then(|d| u32::try_from(d).ok())
+        .filter(|d| *d > 0)
+}
+
 /// The instances of one WoodScape instance file (for an image of `w`×`h`).
 pub fn instances_of(entry: &Value, w: u32, h: u32) -> Result<Vec<(u64, Rle)>, DataError> {
     let anns = entry["annotation"]
@@ -86,7 +121,8 @@ pub fn instances_of(entry: &Value, w: u32, h: u32) -> Result<Vec<(u64, Rle)>, Da
         }
         let z = a["z_order"].as_f64().unwrap_or(0.0);
         let group = a["group_id"].as_u64();
-        all.push((category_of(tag), z, group, rasterize(&pts, w, h)));
+        let category = category_of(tag).filter(|_| !depicted_or_behind_glass(&a["states"]));
+        all.push((category, z, group, rasterize(&pts, w, h)));
     }
     let mut parts: Vec<Part> = Vec::new();
     for (i, (cat, z, group, mask)) in all.iter().enumerate() {
@@ -160,11 +196,8 @@ pub fn import(root: &Path) -> Result<Imported, DataError> {
         for (image_name, entry) in obj {
             let id = ds.images.len() as u64 + 1;
             let dim = |k: &str| {
-                entry[k]
-                    .as_u64()
-                    .or_else(|| v[k].as_u64())
-                    .and_then(|d| u32::try_from(d).ok())
-                    .filter(|d| *d > 0)
+                whole(&entry[k])
+                    .or_else(|| whole(&v[k]))
                     .ok_or(format!("{}: {image_name}: no positive {k}", path.display()))
             };
             let (w, h) = (dim("image_width")?, dim("image_height")?);
@@ -173,8 +206,13 @@ pub fn import(root: &Path) -> Result<Imported, DataError> {
                 .and_then(|s| s.to_str())
                 .ok_or(format!("{}: bad image name {image_name:?}", path.display()))?;
             let camera = stem.rsplit('_').next().map(str::to_string);
-            let cal_path = root.join("calibration").join(format!("{stem}.json"));
-            if let Ok(text) = std::fs::read_to_string(&cal_path) {
+            let cal_path = ["calibration", "calibration_data/calibration"]
+                .iter()
+                .map(|d| root.join(d).join(format!("{stem}.json")))
+                .find(|p| p.is_file());
+            if let Some(cal_path) = cal_path {
+                let text = std::fs::read_to_string(&cal_path)
+                    .map_err(|e| format!("{}: {e}", cal_path.display()))?;
                 let cal = Calibration::from_json(&text)
                     .map_err(|e| format!("{}: {e}", cal_path.display()))?;
                 calibrations.insert(id, cal);
