@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Checks the deployment files and the load scripts (called by .ci/run):
 #   - hadolint on every Dockerfile (no Docker engine here: the image is linted, not built);
-#   - kubernetes-validate --strict on docker/k8s/*.yaml (KServe CRDs have no bundled schema:
+#   - kubernetes-validate --strict on docker/k8s/**.yaml (the KServe and Kubeflow CRDs have no bundled schema:
 #     warned, not failed);
 #   - the k6 smoke test (tests/load/smoke.js) against a real server started on 127.0.0.1.
 # Installs the pinned tools of scripts/requirements-deploy.txt into .venv-deploy.
@@ -20,7 +20,21 @@ fi
 find . -name 'Dockerfile*' -not -path './target/*' -not -path './.venv*' -print0 |
   xargs -0 -n1 "$venv/bin/hadolint" --config docker/.hadolint.yaml
 echo "check-deploy: hadolint passed"
-"$venv/bin/kubernetes-validate" --strict --quiet docker/k8s/*.yaml docker/k8s/gpu/*.yaml
+"$venv/bin/kubernetes-validate" --strict --quiet docker/k8s/*.yaml docker/k8s/gpu/*.yaml docker/k8s/training/*.yaml
+# The PyTorchJob's pods, as core PodTemplates (the Kubeflow CRD's own schema is not bundled).
+pods="$(mktemp -d)"
+"$venv/bin/python" - docker/k8s/training/pytorchjob.yaml "$pods" <<'PY'
+import sys, yaml
+job = yaml.safe_load(open(sys.argv[1]))
+assert job["kind"] == "PyTorchJob" and set(job["spec"]["pytorchReplicaSpecs"]) <= {"Master", "Worker"}
+for role, spec in job["spec"]["pytorchReplicaSpecs"].items():
+    assert spec["restartPolicy"] in ("OnFailure", "Always", "ExitCode", "Never"), role
+    doc = {"apiVersion": "v1", "kind": "PodTemplate", "metadata": {"name": f"pytorchjob-{role.lower()}"},
+           "template": spec["template"]}
+    yaml.safe_dump(doc, open(f"{sys.argv[2]}/{role}.yaml", "w"))
+PY
+"$venv/bin/kubernetes-validate" --strict --quiet "$pods"/*.yaml
+rm -rf "$pods"
 echo "check-deploy: kubernetes-validate passed"
 
 ./scripts/install-system-deps.sh

@@ -161,3 +161,45 @@ fn ports_probes_and_paths_match_the_server() {
         }
     }
 }
+
+/// The training job passes train.py only options it has, and the training image holds what
+/// the job runs (train.py needs `fisheyedet eval fits` for its targets).
+#[test]
+fn the_training_job_and_image_match_the_trainer() {
+    let train = file("models/training/train.py");
+    let options: BTreeSet<&str> = train
+        .split("add_argument(\"")
+        .skip(1)
+        .filter_map(|s| s.split('"').next())
+        .collect();
+    assert!(options.contains("--device") && options.contains("--amp"));
+    let job = file("docker/k8s/training/pytorchjob.yaml");
+    let mut seen = 0;
+    for line in job.lines().map(str::trim) {
+        let Some(arg) = line.strip_prefix("- --") else {
+            continue;
+        };
+        let name = format!("--{}", arg.split('=').next().unwrap());
+        if name == "--nproc_per_node" {
+            continue; // torchrun's own
+        }
+        assert!(
+            options.contains(name.as_str()),
+            "{name} is not a train.py option"
+        );
+        seen += 1;
+    }
+    assert!(seen >= 10, "{seen} train.py options in the job");
+    assert!(job.contains("- train.py") && job.contains("claimName: fisheyedet-train-data"));
+    assert!(file("docker/k8s/training/pvc.yaml").contains("name: fisheyedet-train-data"));
+    let image = file("docker/Dockerfile.train");
+    for needle in [
+        "COPY models/training ./models/training",
+        "/usr/local/bin/fisheyedet",
+        "requirements.txt",
+        "USER 10001",
+        "ENTRYPOINT [\"torchrun\"]",
+    ] {
+        assert!(image.contains(needle), "Dockerfile.train lacks {needle}");
+    }
+}

@@ -55,6 +55,11 @@ def load_onnx(single: nn.Module, path: str):
 
     model = onnx.load(path)
     inits = {i.name: numpy_helper.to_array(i) for i in model.graph.initializer}
+    # Graphs stored compactly (scripts/compact-graph.py) keep fp16 initialisers, each followed
+    # by a Cast to fp32: the Cast's output is the weight.
+    for node in model.graph.node:
+        if node.op_type == "Cast" and node.input[0] in inits:
+            inits[node.output[0]] = inits[node.input[0]].astype(np.float32)
     convs = {}
     for node in model.graph.node:
         if node.op_type == "Conv":

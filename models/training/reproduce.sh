@@ -1,11 +1,37 @@
 #!/usr/bin/env bash
 # Redoes the bundled graphs end to end: data, training, export, evaluation (Table II).
 # About 3 h on the 2-core CPU machine this was made on (see models/README.md).
+#   models/training/reproduce.sh                 the bundled graphs (CPU)
+#   models/training/reproduce.sh --paper-size    the paper's network, for GPUs (below)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 cargo build --release --locked
 BIN=target/release/fisheyedet
 [ -x .venv-train/bin/python ] || { python3 -m venv .venv-train && .venv-train/bin/pip install -q -r models/training/requirements.txt; }
+if [ "${1:-}" = "--paper-size" ]; then
+  # The paper's network (ResNet18, decoder at 0.3125 of YOLOv3's, 544x288, 13.3 M parameters),
+  # polygon24 and box, for a GPU: data as the bundled graphs' plus the street world, bf16 (or
+  # fp16) autocast, channels-last, one process per GPU under torchrun (LAUNCH, default all the
+  # GPUs of this machine). Measured here on 2 CPU cores: ~3.9 s per 8-frame step, so about
+  # 100 h for this recipe; not run here. The 53 MB graphs are over the 15 MB limit: they are
+  # written to out/paper/, not models/.
+  LAUNCH=${LAUNCH:-"$PWD/.venv-train/bin/torchrun --nproc_per_node=gpu"}
+  S="--width 1280 --height 966"
+  [ -f out/paper-classic/annotations.json ] || $BIN synth --out out/paper-classic --scenes 2500 --seed 1 $S
+  [ -f out/paper-street/annotations.json ] || $BIN synth --out out/paper-street --scenes 2500 --seed 101 --style sunny,overcast,random $S
+  [ -f out/paper-neg/annotations.json ] || $BIN synth --out out/paper-neg --scenes 500 --seed 105 --style sunny,overcast,random --scenario distractors $S
+  [ -f out/street-val/annotations.json ] || $BIN synth --out out/street-val --scenes 60 --seed 102 --style sunny,overcast,random --width 640 --height 483
+  [ -f out/synth-test/annotations.json ] || $BIN synth --out out/synth-test --scenes 100 --seed 4242
+  (cd models/training && $LAUNCH train.py --data ../../out/paper-classic,../../out/paper-street,../../out/paper-neg \
+      --val ../../out/street-val --out ../../out/paper --reps box,polygon24 --width 1.0 --head-width 0.3125 \
+      --input 544x288 --epochs 40 --batch 64 --lr 2e-3 --augment --device auto --amp auto --checkpoint-every 500)
+  .venv-train/bin/python models/training/export.py --checkpoint out/paper/best.pt --out out/paper --frames out/synth-test/images
+  for m in box polygon24; do
+    $BIN eval detections --data out/synth-test --model out/paper/$m.onnx --json > out/paper/table2-$m.json
+  done
+  python3 models/training/table2.py out/paper/table2-{box,polygon24}.json
+  exit 0
+fi
 [ -f out/synth-train/annotations.json ] || $BIN synth --out out/synth-train --scenes 750 --seed 1
 [ -f out/synth-val/annotations.json ] || $BIN synth --out out/synth-val --scenes 100 --seed 9001
 [ -f out/synth-test/annotations.json ] || $BIN synth --out out/synth-test --scenes 100 --seed 4242

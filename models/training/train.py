@@ -4,9 +4,17 @@
     .venv-train/bin/python models/training/train.py --data out/synth-train --val out/synth-val \
         --out out/train --width 0.3125 --input 272x144 --epochs 28
 
-Seeded and resumable: every epoch writes `OUT/last.pt` (model, optimiser, schedule, RNG, epoch)
-and appends a line of losses to `OUT/log.jsonl`; `OUT/best.pt` keeps the epoch with the lowest
-validation loss (the paper's early-stopping criterion). Running the same command again resumes.
+On GPUs and across processes and nodes (docs/training.md):
+
+    torchrun --nproc_per_node 8 models/training/train.py --device cuda ...   # one node
+    torchrun --nnodes 4 --node_rank K --master_addr HOST --nproc_per_node 8 models/training/train.py ...
+
+Seeded and resumable: `OUT/last.pt` (model, optimiser, schedule, the place in the epoch) is
+written every --checkpoint-every steps, at the end of every epoch, and when the run stops early
+(--max-minutes, SIGTERM); running the same command again resumes where it stopped, and gives the
+same weights as a run that was never stopped. `OUT/log.jsonl` has a line per epoch,
+`OUT/steps.jsonl` one per --log-every steps; `OUT/best.pt` keeps the epoch with the lowest
+validation loss (the paper's early-stopping criterion); curves in `OUT/tb/` and `OUT/curves.png`.
 
 Optimiser as the paper: Ranger (RAdam inside Lookahead, k = 6, α = 0.5) with a one-cycle learning
 rate; horizontal flips (p = ½), and with --augment the photometric and sensor augmentation of augment.py.
@@ -21,16 +29,19 @@ import warnings
 
 import numpy as np
 import torch
+from torch.nn.parallel import DistributedDataParallel as DDP
+from tqdm import tqdm
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from curves import Curves  # noqa: E402
 from data import CLASSES, Dataset, kmeans_anchors  # noqa: E402
+from loader import loader  # noqa: E402
 from loss import rep_loss  # noqa: E402
 from model import FisheyeDetNet, SingleRepresentation  # noqa: E402
 from onnx_init import freeze_batchnorm, load_onnx  # noqa: E402
+from runtime import Runtime  # noqa: E402
 
 STRIDES = [8, 16, 32]
-
-
 class Lookahead:
     """Lookahead (Zhang et al. 2019) around an inner optimiser: every k steps the slow weights move
     α of the way to the fast ones and the fast weights restart from them. With RAdam inside, this
@@ -89,22 +100,31 @@ def set_train(net, frozen_bn):
         freeze_batchnorm(net)
 
 
-def evaluate_loss(net, ds, reps, anchors, size, batch, loss_args, frozen_bn):
+def evaluate_loss(net, ds, reps, anchors, size, batch, loss_args, frozen_bn, rt):
+    """Mean validation loss per image; the frames are shared among the processes."""
     net.eval()
     tot, n = 0.0, 0
     with torch.no_grad():
-        for b in range(0, len(ds), batch):
+        for b in range(rt.rank * batch, len(ds), batch * rt.world):
             idx = np.arange(b, min(b + batch, len(ds)))
             x, t = ds.batch(idx, [False] * len(idx))
-            out = net(torch.from_numpy(x))
+            x = torch.from_numpy(x).to(rt.device, memory_format=net_format(net))
+            with rt.autocast():
+                out = net(x)
             for r in reps:
-                tot += float(rep_loss(r, out[r], t[r], anchors[r], STRIDES, len(CLASSES), size, **loss_args)[0]) * len(idx)
+                heads = [h.float() for h in out[r]]
+                tot += float(rep_loss(r, heads, t[r], anchors[r], STRIDES, len(CLASSES), size, **loss_args)[0]) * len(idx)
             n += len(idx)
+    tot, n = rt.sum([tot, n])
     set_train(net, frozen_bn)
     return tot / max(n, 1)
 
 
-def main():
+def net_format(net):
+    return getattr(net, "memory_format", torch.contiguous_format)
+
+
+def arguments():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", required=True, help="dataset folder(s), comma-separated")
     ap.add_argument("--val")
@@ -114,29 +134,46 @@ def main():
     ap.add_argument("--head-width", type=float, default=None, help="decoder width multiplier (default: --width)")
     ap.add_argument("--input", type=parse_size, default=(272, 144), help="WIDTHxHEIGHT")
     ap.add_argument("--epochs", type=int, default=30)
-    ap.add_argument("--batch", type=int, default=16)
-    ap.add_argument("--lr", type=float, default=2e-3, help="one-cycle peak learning rate")
+    ap.add_argument("--batch", type=int, default=16, help="global batch: the sum over all processes")
+    ap.add_argument("--lr", type=float, default=2e-3, help="one-cycle peak learning rate (not scaled with the process count)")
     ap.add_argument("--seed", type=int, default=2026)
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--device", default="auto", help="auto (CUDA when PyTorch sees a GPU), cpu or cuda")
+    ap.add_argument("--amp", default="auto", help="mixed precision: auto (bf16, or fp16 with a gradient scaler, on GPUs; "
+                    "off on the CPU), off, bf16 or fp16")
+    ap.add_argument("--channels-last", default="auto", choices=["auto", "on", "off"],
+                    help="NHWC memory layout (auto: on GPUs)")
+    ap.add_argument("--workers", type=int, default=-1, help="DataLoader workers per process (-1: 0 on the CPU, 6 on a GPU)")
+    ap.add_argument("--threads", type=int, default=2, help="CPU threads per process")
+    ap.add_argument("--checkpoint-every", type=int, default=200, help="also write last.pt every this many steps (0: per epoch)")
+    ap.add_argument("--log-every", type=int, default=20, help="a steps.jsonl line and curve point every this many steps")
     ap.add_argument("--init-onnx", help="start from this exported graph's weights (one representation; "
                     "BatchNorm folded, so its statistics stay frozen: onnx_init.py)")
     ap.add_argument("--poly-weight", type=float, default=5.0, help="L_poly's weight (the paper's λ)")
     ap.add_argument("--lower-rays", type=float, default=0.0, help="extra L_poly weight of the downward rays (loss.ray_weights)")
     ap.add_argument("--vertex-weight", type=float, default=0.0, help="weight of L_vertex, the polygon vertices in pixels (loss.py)")
     ap.add_argument("--warmup", type=float, default=0.2, help="share of the one-cycle schedule spent warming up")
-    ap.add_argument("--max-steps", type=int, default=0, help="stop after this many steps (smoke runs)")
+    ap.add_argument("--max-steps", type=int, default=0, help="end the run's last epoch after this many steps in all")
     ap.add_argument("--augment", action="store_true", help="photometric and sensor augmentation (augment.py)")
-    ap.add_argument("--max-minutes", type=float, default=0, help="stop cleanly after the epoch that passes this wall time")
-    args = ap.parse_args()
-    torch.set_num_threads(args.threads)
+    ap.add_argument("--max-minutes", type=float, default=0, help="stop cleanly (last.pt written) after the step that passes this wall time")
+    return ap.parse_args()
+
+
+def main():
+    args = arguments()
+    rt = Runtime(args.device, args.amp, args.threads)
     warnings.filterwarnings("ignore", message="Detected call of `lr_scheduler.step()` before `optimizer.step()`")
     torch.manual_seed(args.seed)
     reps = args.reps.split(",")
     os.makedirs(args.out, exist_ok=True)
     w, h = args.input
+    # Targets and the pixel cache are made once, by rank 0, then read by all.
+    if not rt.main:
+        rt.barrier()
     folders = [Dataset(d, reps, w, h) for d in args.data.split(",")]
     ds = folders[0] if len(folders) == 1 else Concat(folders)
     val = Dataset(args.val, reps, w, h) if args.val else None
+    if rt.main:
+        rt.barrier()
     anchors_path = os.path.join(args.out, "anchors.json")
     net = FisheyeDetNet(reps, classes=len(CLASSES), width=args.width, head_width=args.head_width)
     frozen_bn = bool(args.init_onnx)
@@ -147,99 +184,195 @@ def main():
         if meta["input"]["width"] != w or meta["input"]["height"] != h or meta["classes"] != CLASSES:
             raise SystemExit(f"{args.init_onnx}: input or classes differ from --input and {CLASSES}")
         anchors = {reps[0]: meta["anchors"]}
-        with open(anchors_path, "w") as f:
-            json.dump(anchors, f)
     elif os.path.exists(anchors_path):
         with open(anchors_path) as f:
             anchors = json.load(f)
     else:
         anchors = {r: kmeans_anchors(np.concatenate([t[:, 3:5] for t in ds.targets[r] if len(t)]), seed=args.seed) for r in reps}
+    if rt.main:
         with open(anchors_path, "w") as f:
             json.dump(anchors, f)
+    gpu = rt.device.type == "cuda"
+    if rt.world > 1 and gpu and not frozen_bn:
+        # One set of BatchNorm statistics over the global batch, as one process would have.
+        # (SyncBatchNorm is CUDA only: on CPU processes each keeps its own.)
+        net = torch.nn.SyncBatchNorm.convert_sync_batchnorm(net)
+    channels_last = args.channels_last == "on" or (args.channels_last == "auto" and gpu)
+    fmt = torch.channels_last if channels_last else torch.contiguous_format
+    net = net.to(rt.device, memory_format=fmt)
     loss_args = {"lambda_poly": args.poly_weight, "lower_rays": args.lower_rays, "lambda_vertex": args.vertex_weight}
     opt = Lookahead(torch.optim.RAdam(net.parameters(), lr=args.lr, weight_decay=1e-4, decoupled_weight_decay=True))
     steps_per_epoch = len(ds) // args.batch
+    if steps_per_epoch == 0:
+        raise SystemExit(f"{len(ds)} training frames make no global batch of {args.batch}")
     sched = torch.optim.lr_scheduler.OneCycleLR(opt.inner, max_lr=args.lr, epochs=args.epochs, steps_per_epoch=steps_per_epoch, pct_start=args.warmup)
-    start_epoch, best = 0, float("inf")
+    start_epoch, start_step, best, sums = 0, 0, float("inf"), {}
     last = os.path.join(args.out, "last.pt")
     if os.path.exists(last):
-        ck = torch.load(last, weights_only=False)
-        net.load_state_dict(ck["model"])
+        ck = torch.load(last, weights_only=False, map_location=rt.device)
+        net.load_state_dict(ck.get("fast_model", ck["model"]))
         opt.load_state_dict(ck["opt"])
-        start_epoch, best = ck["epoch"] + 1, ck["best"]
+        best = ck["best"]
+        # A mid-epoch checkpoint says where in its epoch it stopped; an epoch-end one has none.
+        start_epoch, start_step = (ck["epoch"], ck["next_step"]) if "next_step" in ck else (ck["epoch"] + 1, 0)
+        sums = ck.get("sums", {}) if start_step else {}
         if ck["sched"]["total_steps"] == sched.total_steps:
             sched.load_state_dict(ck["sched"])
         else:
             # Resumed with another --epochs: the one-cycle curve for the new length, at this step.
             print(f"one-cycle schedule re-planned for {args.epochs} epochs", flush=True)
-            for _ in range(start_epoch * steps_per_epoch):
+            for _ in range(start_epoch * steps_per_epoch + start_step):
                 sched.step()
         torch.set_rng_state(ck["torch_rng"])
-        print(f"resumed after epoch {ck['epoch']}", flush=True)
+        if rt.main:
+            print(f"resumed at epoch {start_epoch}, step {start_step}", flush=True)
+    model = DDP(net, device_ids=[rt.local_rank] if gpu else None) if rt.world > 1 else net
+    net.memory_format = fmt
+    workers = args.workers if args.workers >= 0 else (6 if gpu else 0)
     config = dict(vars(args))
-    config["params"] = sum(p.numel() for p in net.parameters())
-    with open(os.path.join(args.out, "config.json"), "w") as f:
-        json.dump(config, f, indent=1)
-    step = start_epoch * steps_per_epoch
-    started = time.time()
+    config.update(params=sum(p.numel() for p in net.parameters()), world=rt.world, runtime=rt.describe())
+    curves = None
+    if rt.main:
+        with open(os.path.join(args.out, "config.json"), "w") as f:
+            json.dump(config, f, indent=1)
+        print(rt.describe(), flush=True)
+        curves = Curves(args.out)
+    step = start_epoch * steps_per_epoch + start_step
+
+    def sync(sums):
+        """The loss sums of every process so far, as their mean over the processes (each took
+        a share of the same global batches)."""
+        keys = sorted(sums)
+        return dict(zip(keys, [v / rt.world for v in rt.sum([sums[k] for k in keys])]))
+
+    def checkpoint(epoch, next_step, sums, path=last):
+        """Rank 0 writes; the model is Lookahead's slow weights (what is evaluated and exported),
+        `fast_model` the weights training goes on from."""
+        with torch.no_grad():
+            fast = {k: v.detach().clone() for k, v in net.state_dict().items()}
+            for p, s in zip(opt.params, opt.slow):
+                p.copy_(s)
+            slow = {k: v.detach().clone() for k, v in net.state_dict().items()}
+            net.load_state_dict(fast)
+        ck = {"model": slow, "fast_model": fast, "opt": opt.state_dict(), "sched": sched.state_dict(), "epoch": epoch,
+              "best": best, "torch_rng": torch.get_rng_state(), "anchors": anchors, "reps": reps,
+              "width": args.width, "head_width": args.head_width, "input": [w, h], "classes": CLASSES}
+        if next_step is not None:
+            ck.update(next_step=next_step, sums=sums)
+        if rt.main:
+            torch.save(ck, path + ".tmp")
+            os.replace(path + ".tmp", path)
+        return ck
+
+    stopped = False
+    kill_at = int(os.environ.get("FISHEYEDET_TRAIN_KILL_AT_STEP", "0"))  # tests/resume: SIGKILL here
     for epoch in range(start_epoch, args.epochs):
         t0 = time.time()
-        rng = np.random.default_rng(args.seed * 1000 + epoch)
-        order = rng.permutation(len(ds))
-        sums = {}
+        first = start_step if epoch == start_epoch else 0
+        steps = steps_per_epoch
+        if args.max_steps:
+            steps = min(steps, args.max_steps - epoch * steps_per_epoch)
+        if steps <= first:
+            break
+        if epoch != start_epoch:
+            sums = {}
         set_train(net, frozen_bn)
-        for b in range(steps_per_epoch):
-            idx = order[b * args.batch:(b + 1) * args.batch]
-            x, t = ds.batch(idx, rng.random(len(idx)) < 0.5, rng if args.augment else None)
-            out = net(torch.from_numpy(x))
+        batches = loader(ds, args.batch, args.seed, epoch, args.augment, rt.rank, rt.world, first, workers, steps, gpu)
+        bar = tqdm(total=steps, initial=first, desc=f"epoch {epoch}", unit="step", dynamic_ncols=True,
+                   disable=None if rt.main else True)
+        step_times = []
+        b = first
+        for x, t in batches:
+            ts = time.time()
+            x = x.to(rt.device, non_blocking=True, memory_format=fmt)
+            with rt.autocast():
+                out = model(x)
             loss = 0.0
+            parts_now = {}
             for r in reps:
-                lr_, parts = rep_loss(r, out[r], t[r], anchors[r], STRIDES, len(CLASSES), (w, h), **loss_args)
+                heads = [hh.float() for hh in out[r]]
+                lr_, parts = rep_loss(r, heads, t[r], anchors[r], STRIDES, len(CLASSES), (w, h), **loss_args)
                 loss = loss + lr_
                 for k, v in parts.items():
-                    sums[f"{r}.{k}"] = sums.get(f"{r}.{k}", 0.0) + float(v.detach())
+                    parts_now[f"{r}.{k}"] = float(v.detach())
+            for k, v in parts_now.items():
+                sums[k] = sums.get(k, 0.0) + v  # this process's share, made global by sync()
             opt.zero_grad()
-            loss.backward()
+            if rt.scaler:
+                rt.scaler.scale(loss).backward()
+                rt.scaler.unscale_(opt)
+            else:
+                loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
-            opt.step()
+            if rt.scaler:
+                rt.scaler.step(opt)
+                rt.scaler.update()
+            else:
+                opt.step()
             sched.step()
             step += 1
-            if b % 20 == 0:
-                print(f"epoch {epoch} step {b}/{steps_per_epoch} loss {float(loss):.3f} ({time.time() - t0:.0f} s)", flush=True)
-            if args.max_steps and step >= args.max_steps:
+            b += 1
+            step_times.append(time.time() - ts)
+            logged = step % args.log_every == 0
+            if logged and rt.world > 1:
+                parts_now = sync(parts_now)
+            if rt.main:
+                bar.update(1)
+                bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
+                if logged:
+                    curves.step(step, sched.get_last_lr()[0], parts_now, sum(parts_now.values()))
+                    if bar.disable:
+                        print(f"epoch {epoch} step {b}/{steps} loss {float(loss.detach()):.3f} ({time.time() - t0:.0f} s)", flush=True)
+            if kill_at and step == kill_at:
+                os.kill(os.getpid(), 9)
+            if rt.should_stop(args.max_minutes):
+                stopped = True
                 break
+            if args.checkpoint_every and step % args.checkpoint_every == 0 and b < steps:
+                sums = sync(sums)
+                checkpoint(epoch, b, sums)
+        bar.close()
+        sums = sync(sums)
+        if stopped and b < steps:
+            checkpoint(epoch, b, sums)
+            if rt.main:
+                print(f"stopped at epoch {epoch}, step {b} of {steps}: last.pt resumes from here", flush=True)
+                curves.draw()
+            break
         row = {"epoch": epoch, "seconds": round(time.time() - t0, 1), "lr": sched.get_last_lr()[0],
-               "train": {k: round(v / (b + 1), 4) for k, v in sums.items()}}
+               "step_s_median": round(float(np.median(step_times)), 4) if step_times else None,
+               "train": {k: round(v / max(b, 1), 4) for k, v in sums.items()}}
         if val is not None:
-            row["val_loss"] = round(evaluate_loss(net, val, reps, anchors, (w, h), args.batch, loss_args, frozen_bn), 4)
-        # The checkpoint carries Lookahead's slow weights as the model (what is evaluated).
+            row["val_loss"] = round(evaluate_loss(net, val, reps, anchors, (w, h), args.batch, loss_args, frozen_bn, rt), 4)
         with torch.no_grad():
             fast = [p.detach().clone() for p in opt.params]
             for p, s in zip(opt.params, opt.slow):
                 p.copy_(s)
             if val is not None:
-                row["val_loss_slow"] = round(evaluate_loss(net, val, reps, anchors, (w, h), args.batch, loss_args, frozen_bn), 4)
-            score = row.get("val_loss_slow", row.get("val_loss", 0.0))
-            model_state = {k: v.clone() for k, v in net.state_dict().items()}
+                row["val_loss_slow"] = round(evaluate_loss(net, val, reps, anchors, (w, h), args.batch, loss_args, frozen_bn, rt), 4)
             for p, f in zip(opt.params, fast):
                 p.copy_(f)
-        ck = {"model": model_state, "opt": opt.state_dict(), "sched": sched.state_dict(), "epoch": epoch,
-              "best": min(best, score), "torch_rng": torch.get_rng_state(), "anchors": anchors, "reps": reps,
-              "width": args.width, "head_width": args.head_width, "input": [w, h], "classes": CLASSES}
+        score = row.get("val_loss_slow", row.get("val_loss", 0.0))
         if score < best:
             best = score
-            torch.save(ck, os.path.join(args.out, "best.pt"))
             row["best"] = True
-        torch.save(ck, last + ".tmp")
-        os.replace(last + ".tmp", last)
-        with open(os.path.join(args.out, "log.jsonl"), "a") as f:
-            f.write(json.dumps(row) + "\n")
-        print(json.dumps(row), flush=True)
-        if args.max_steps and step >= args.max_steps:
+            checkpoint(epoch, None, None, os.path.join(args.out, "best.pt"))
+        checkpoint(epoch, None, None)
+        if rt.main:
+            with open(os.path.join(args.out, "log.jsonl"), "a") as f:
+                f.write(json.dumps(row) + "\n")
+            print(json.dumps(row), flush=True)
+            curves.epoch(step, row)
+        if stopped:
+            if rt.main:
+                print(f"stopped after epoch {epoch} (last.pt resumes)", flush=True)
             break
-        if args.max_minutes and time.time() - started > 60 * args.max_minutes:
-            print(f"--max-minutes {args.max_minutes} passed: stopped after epoch {epoch} (last.pt resumes)", flush=True)
-            break
+    if curves:
+        curves.close()
+    rt.barrier()
+    rt.close()
+    if stopped and rt.stop_requested:
+        sys.exit(143)  # stopped by SIGTERM: not a finished run (a Job restarts it; it resumes)
 
 
 if __name__ == "__main__":

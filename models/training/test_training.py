@@ -1,0 +1,200 @@
+#!/usr/bin/env python3
+"""The trainer's own tests (PyTorch is a 2.9 GB download, so these are not in CI): run them with
+`models/training/test.sh`, which builds fisheyedet and installs .venv-train first.
+
+- two processes (torchrun, gloo) give the weights of one process with the same global batch;
+- a run killed (SIGKILL) mid-epoch and resumed gives the weights of one never killed, and one
+  stopped by SIGTERM saves, exits 143 and resumes the same way;
+- bf16 autocast runs on the CPU; CUDA is used only when PyTorch sees it, and asking for it
+  without one is refused with a message;
+- the curves are drawn (a PNG that opens and is not blank) and TensorBoard events written;
+- scripts/train-woodscape.sh runs end to end on a small WoodScape-layout set and the graph it
+  serves answers /v1 and /v2.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+import unittest
+
+import numpy as np
+import torch
+from PIL import Image
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.normpath(os.path.join(HERE, "..", ".."))
+PY = sys.executable
+TORCHRUN = os.path.join(os.path.dirname(PY), "torchrun")
+BIN = os.environ.get("FISHEYEDET_BIN", os.path.join(ROOT, "target", "debug", "fisheyedet"))
+TMP = tempfile.mkdtemp(prefix="fisheyedet-train-")
+DATA = os.path.join(TMP, "data")
+# Two weights are "the same" within this: float sums in another order (measured 3e-8 after
+# three steps; weights are up to ~5).
+TOLERANCE = 1e-5
+
+
+def setUpModule():
+    subprocess.run([BIN, "synth", "--out", DATA, "--scenes", "4", "--seed", "11", "--width", "320", "--height", "241"],
+                   check=True, capture_output=True)
+
+
+def train(out, *extra, env=None, torchrun=0, check=True):
+    args = ["--data", DATA, "--out", out, "--reps", "polygon24", "--batch", "4", "--seed", "5", "--log-every", "1", *extra]
+    cmd = ([TORCHRUN, "--standalone", f"--nproc_per_node={torchrun}"] if torchrun else [PY]) + [os.path.join(HERE, "train.py"), *args]
+    p = subprocess.run(cmd, cwd=HERE, capture_output=True, text=True, env={**os.environ, **(env or {})}, timeout=900)
+    if check and p.returncode != 0:
+        raise AssertionError(f"{' '.join(cmd)}: exit {p.returncode}\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}")
+    return p
+
+
+def weights(out, key="fast_model"):
+    return torch.load(os.path.join(out, "last.pt"), weights_only=False)[key]
+
+
+def max_diff(a, b):
+    return max(float((a[k].float() - b[k].float()).abs().max()) for k in a)
+
+
+def count_lines(path):
+    with open(path) as f:
+        return sum(1 for _ in f)
+
+
+def epochs(out):
+    with open(os.path.join(out, "log.jsonl")) as f:
+        rows = [json.loads(line) for line in f]
+    for r in rows:
+        r.pop("seconds")
+        r.pop("step_s_median")
+    return rows
+
+
+class Distributed(unittest.TestCase):
+    def test_two_processes_give_the_weights_of_one(self):
+        # Fine-tuned from the bundled graph (BatchNorm statistics frozen, as --init-onnx does):
+        # the only difference left is the order of float sums.
+        common = ["--init-onnx", os.path.join(ROOT, "models", "polygon24.onnx"), "--epochs", "1", "--max-steps", "3",
+                  "--augment", "--checkpoint-every", "0"]
+        one, two = os.path.join(TMP, "one"), os.path.join(TMP, "two")
+        train(one, *common, "--threads", "2")
+        p = train(two, *common, "--threads", "1", torchrun=2)
+        self.assertIn("2 process(es)", p.stdout)
+        a, b = weights(one), weights(two)
+        self.assertLessEqual(max_diff(a, b), TOLERANCE)
+        # And training moved the weights far more than that.
+        start = torch.load(os.path.join(one, "last.pt"), weights_only=False)["model"]
+        self.assertGreater(max_diff(a, start), 100 * TOLERANCE)
+        self.assertEqual(epochs(one), epochs(two))
+        # Only rank 0 wrote: one line per epoch.
+        self.assertEqual(len(epochs(two)), 1)
+
+
+class Resume(unittest.TestCase):
+    common = ["--epochs", "2", "--checkpoint-every", "2", "--augment"]
+
+    def test_a_run_killed_mid_epoch_resumes_to_the_same_weights(self):
+        whole, broken = os.path.join(TMP, "whole"), os.path.join(TMP, "broken")
+        train(whole, *self.common)
+        # 4 steps an epoch: killed at step 7 (after the checkpoint of step 6, mid-epoch 1).
+        p = train(broken, *self.common, env={"FISHEYEDET_TRAIN_KILL_AT_STEP": "7"}, check=False)
+        self.assertEqual(p.returncode, -signal.SIGKILL, p.stderr[-2000:])
+        self.assertEqual(torch.load(os.path.join(broken, "last.pt"), weights_only=False)["next_step"], 2)
+        p = train(broken, *self.common)
+        self.assertIn("resumed at epoch 1, step 2", p.stdout)
+        for key in ("fast_model", "model"):
+            a, b = weights(whole, key), weights(broken, key)
+            self.assertTrue(all(torch.equal(a[k], b[k]) for k in a), key)
+        self.assertEqual(epochs(whole), epochs(broken))
+
+    def test_sigterm_saves_and_the_run_resumes(self):
+        out = os.path.join(TMP, "term")
+        cmd = [PY, os.path.join(HERE, "train.py"), "--data", DATA, "--out", out, "--reps", "polygon24", "--batch", "4",
+               "--seed", "5", "--log-every", "1", "--epochs", "40", "--checkpoint-every", "0"]
+        p = subprocess.Popen(cmd, cwd=HERE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        steps = os.path.join(out, "steps.jsonl")
+        deadline = time.time() + 300
+        while not (os.path.exists(steps) and count_lines(steps) >= 6) and time.time() < deadline:
+            time.sleep(0.2)
+        p.send_signal(signal.SIGTERM)
+        text = p.communicate(timeout=120)[0]
+        self.assertEqual(p.returncode, 143, text[-2000:])
+        self.assertIn("last.pt resumes", text)
+        ck = torch.load(os.path.join(out, "last.pt"), weights_only=False)
+        done = ck["epoch"] * 4 + ck.get("next_step", 4)
+        self.assertGreaterEqual(done, 6)
+        p = train(out, "--epochs", "40", "--checkpoint-every", "0", "--max-steps", str(done + 2))
+        self.assertIn("resumed at epoch", p.stdout)
+        with open(steps) as f:
+            self.assertEqual(json.loads(f.readlines()[-1])["step"], done + 2)
+
+
+class Devices(unittest.TestCase):
+    def test_bf16_autocast_runs_on_the_cpu(self):
+        out = os.path.join(TMP, "bf16")
+        p = train(out, "--device", "cpu", "--amp", "bf16", "--epochs", "1", "--max-steps", "2")
+        self.assertIn("mixed precision bfloat16", p.stdout)
+        row = epochs(out)[0]
+        self.assertTrue(all(np.isfinite(v) for v in row["train"].values()), row)
+
+    def test_cuda_only_when_there(self):
+        out = os.path.join(TMP, "auto")
+        p = train(out, "--device", "auto", "--epochs", "1", "--max-steps", "1")
+        want = "device cuda" if torch.cuda.is_available() else "device cpu"
+        self.assertIn(want, p.stdout)
+        if not torch.cuda.is_available():
+            p = train(os.path.join(TMP, "cuda"), "--device", "cuda", "--epochs", "1", check=False)
+            self.assertNotEqual(p.returncode, 0)
+            self.assertIn("--device cuda: no CUDA device is visible", p.stderr)
+            p = train(os.path.join(TMP, "fp16"), "--device", "cpu", "--amp", "fp16", "--epochs", "1", check=False)
+            self.assertIn("--amp fp16 is for GPUs", p.stderr)
+
+
+class Curves(unittest.TestCase):
+    def test_curves_are_drawn_and_logged(self):
+        out = os.path.join(TMP, "curves")
+        train(out, "--val", DATA, "--epochs", "2")
+        with Image.open(os.path.join(out, "curves.png")) as im:
+            px = np.asarray(im.convert("L"), np.float32)
+        self.assertGreater(im.size[0], 800)
+        # Lines on a white page: many pixels far from white, but most white.
+        self.assertGreater((px < 128).mean(), 0.002)
+        self.assertGreater((px > 240).mean(), 0.5)
+        self.assertTrue(any(f.startswith("events.out.tfevents") for f in os.listdir(os.path.join(out, "tb"))))
+        from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+        ev = EventAccumulator(os.path.join(out, "tb"))
+        ev.Reload()
+        tags = ev.Tags()["scalars"]
+        for t in ("train/loss", "train/lr", "train/polygon24.obj", "train/polygon24.extra", "val/val_loss"):
+            self.assertIn(t, tags)
+        self.assertEqual(len(ev.Scalars("train/loss")), 8)
+
+
+class WoodScape(unittest.TestCase):
+    def test_the_script_runs_end_to_end_and_serves(self):
+        ws = os.path.join(TMP, "woodscape")
+        subprocess.run([BIN, "export-woodscape", "--data", DATA, "--out", ws], check=True, capture_output=True)
+        out = os.path.join(TMP, "ws-run")
+        p = subprocess.run([os.path.join(ROOT, "scripts", "train-woodscape.sh"), ws, out, "--epochs", "1", "--batch", "4"],
+                           cwd=ROOT, capture_output=True, text=True, timeout=1200,
+                           env={**os.environ, "FISHEYEDET_BIN": BIN, "TRAIN_PYTHON": PY})
+        self.assertEqual(p.returncode, 0, p.stdout[-3000:] + p.stderr[-3000:])
+        for f in ("coco/annotations.json", "train/best.pt", "polygon24.onnx", "table2.json", "served.json"):
+            self.assertTrue(os.path.exists(os.path.join(out, f)), f)
+        with open(os.path.join(out, "served.json")) as f:
+            served = json.load(f)
+        self.assertEqual(served["v1_status"], 200)
+        self.assertEqual(served["v2_status"], 200)
+        self.assertIn("detections", served["v1"][0])
+        with open(os.path.join(out, "table2.json")) as f:
+            t2 = json.load(f)
+        self.assertEqual(t2["representation"], "polygon24")
+        self.assertGreater(t2["instances"], 50)
+        self.assertIn("mean", t2["ap"]["rep_vs_instance"]["voc_all_point"])
+
+
+if __name__ == "__main__":
+    unittest.main(verbosity=2)
