@@ -22,6 +22,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .codec_path("crate::server::grpc::codec::BoundedCodec")
         .bytes(".fisheyedet.v1.Frame.image")
         .bytes(".fisheyedet.v1.DetectRequest.image")
+        .bytes(".fisheyedet.v1.RawImage.data")
         .bytes(".inference.ModelInferRequest.raw_input_contents")
         .build_client(true)
         .build_server(true)

@@ -44,6 +44,7 @@ async fn a_grpc_frame_flood_is_refused_before_it_is_decoded() {
             frames: vec![pb::Frame {
                 camera: "FV".into(),
                 image: read(&fixture("white.png")).into(),
+                raw: None,
             }],
             ..Default::default()
         })

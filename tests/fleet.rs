@@ -39,6 +39,7 @@ fn grpc_frames(model: &str) -> pb::DetectFramesRequest {
             .map(|c| pb::Frame {
                 camera: c.to_string(),
                 image: common::synth_frame(c).into(),
+                raw: None,
             })
             .collect(),
         ..Default::default()

@@ -336,6 +336,7 @@ fn set(seq: u64, images: &[Vec<u8>]) -> fisheyedet::server::grpc::pb::DetectFram
             .map(|(i, b)| pb::Frame {
                 camera: format!("C{i}"),
                 image: b.clone().into(),
+                raw: None,
             })
             .collect(),
         options: None,
@@ -506,6 +507,7 @@ async fn grpc_model_names_add_no_metric_series_and_are_echoed_only_in_part() {
         let req = fisheyedet::server::grpc::pb::DetectRequest {
             model: format!("m{i}{}", "y".repeat(2000)),
             image: read(&fixture("white.png")).into(),
+            raw: None,
             options: None,
         };
         let e = g.detect(req).await.unwrap_err();

@@ -29,6 +29,7 @@ fn frame(camera: &str, image: &str) -> pb::Frame {
     pb::Frame {
         camera: camera.into(),
         image: read(&fixture(image)).into(),
+        raw: None,
     }
 }
 
@@ -63,6 +64,7 @@ async fn unary_calls_return_what_the_library_finds() {
                 masks: pb::MaskFormat::Rle as i32,
                 ..Default::default()
             }),
+            raw: None,
         })
         .await
         .unwrap()
@@ -124,6 +126,7 @@ async fn errors_carry_grpc_codes_and_the_stable_code() {
             masks,
             ..Default::default()
         }),
+        raw: None,
     };
     let cases = [
         (

@@ -257,6 +257,7 @@ async fn a_frame_set_with_world_gives_footprints_objects_and_free_space_where_th
         .map(|cam| pb::Frame {
             camera: cam.to_string(),
             image: common::synth_frame(cam).into(),
+            raw: None,
         })
         .collect();
     let r = g

@@ -16,7 +16,7 @@ use crate::engine::error::{Error, Result};
 use crate::engine::model::{HeadOutput, Model};
 use crate::engine::nms::nms;
 use crate::engine::options::DetectOptions;
-use crate::engine::preprocess::{ImageLimits, Placement, Preprocessor, decode_for};
+use crate::engine::preprocess::{ImageLimits, Placement, Preprocessor, RawLayout, decode_for};
 use crate::geometry::shape::Transform;
 
 /// One frame ready for the model: its slot of the batch tensor (3·H·W floats) and how the
@@ -57,6 +57,24 @@ pub fn prepare_encoded(
         placement,
         width: d.width,
         height: d.height,
+    })
+}
+
+/// Prepares a raw camera frame (NV12, YUYV, UYVY, RGB8, BGR8) laid out as `layout` says; the
+/// layout is checked against `bytes` and `limits` before anything is read.
+pub fn prepare_raw(
+    pre: &mut Preprocessor,
+    layout: &RawLayout,
+    bytes: &[u8],
+    limits: ImageLimits,
+) -> Result<PreparedFrame> {
+    let mut tensor = vec![0.0f32; pre.slot_len()];
+    let placement = pre.run_raw(layout, bytes, limits, &mut tensor)?;
+    Ok(PreparedFrame {
+        tensor,
+        placement,
+        width: layout.width,
+        height: layout.height,
     })
 }
 

@@ -48,6 +48,7 @@ pub async fn frame_sets(
             .map(|(camera, image)| pb::Frame {
                 camera: (*camera).into(),
                 image: image.clone().into(),
+                raw: None,
             })
             .collect(),
         ..Default::default()

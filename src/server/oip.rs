@@ -355,7 +355,7 @@ impl Call<'_> {
         let frames = cameras
             .into_iter()
             .zip(images_data.iter().cloned())
-            .map(|(camera, bytes)| FrameInput { camera, bytes })
+            .map(|(camera, bytes)| FrameInput::encoded(camera, bytes))
             .collect();
         let result = svc
             .detect_frames(&entry.name, frames, opts, deadline)

@@ -71,6 +71,36 @@ fn check_image(b: &[u8]) {
     }
 }
 
+/// A raw frame: the first 7 bytes declare the layout (format, width, height, stride: u16s),
+/// the rest is the buffer; the rest of the input again as a part's media type. Whatever the
+/// layout claims, it is checked against the buffer before a pixel is read: no panic, and a
+/// frame that passes fills the model input with finite values.
+fn check_raw(b: &[u8]) {
+    use fisheyedet::engine::preprocess::{PixelFormat, Preprocessor, RawLayout};
+    if b.len() < 7 {
+        return;
+    }
+    let u16_at = |i: usize| u16::from_le_bytes([b[i], b[i + 1]]) as u32;
+    let layout = RawLayout {
+        format: PixelFormat::ALL[b[0] as usize % PixelFormat::ALL.len()],
+        width: u16_at(1) % 300,
+        height: u16_at(3) % 300,
+        stride: u16_at(5) % 2000,
+    };
+    let data = &b[7..];
+    let mut pre = Preprocessor::new(&input_spec());
+    let mut out = vec![0.0f32; pre.slot_len()];
+    if layout.check(data.len(), LIMITS).is_ok() {
+        assert_eq!(layout.byte_len(), data.len() as u64);
+        pre.run_raw(&layout, data, LIMITS, &mut out).unwrap();
+        assert!(out.iter().all(|v| v.is_finite()));
+    } else {
+        assert!(pre.run_raw(&layout, data, LIMITS, &mut out).is_err());
+    }
+    let text = String::from_utf8_lossy(data);
+    let _ = fisheyedet::server::http::raw::layout_of_media_type(&text, "FV");
+}
+
 /// The multipart body parser of the HTTP API, on a body with a fixed boundary.
 fn check_multipart(b: &[u8]) {
     const LIMIT: usize = 1 << 16;
@@ -84,7 +114,7 @@ fn check_multipart(b: &[u8]) {
         .unwrap();
     let parsed = rt.block_on(fisheyedet::server::http::handlers::parts(req, LIMIT));
     if let Ok(parts) = parsed {
-        let total: usize = parts.iter().map(|(_, p)| p.len()).sum();
+        let total: usize = parts.iter().map(|(_, _, p)| p.len()).sum();
         assert!(total <= b.len(), "parts hold more bytes than the body");
     }
 }
@@ -238,10 +268,12 @@ pub fn targets() -> Vec<Target> {
             pb::Frame {
                 camera: "FV".into(),
                 image: vec![1, 2, 3].into(),
+                raw: None,
             },
             pb::Frame {
                 camera: "RV".into(),
                 image: vec![].into(),
+                raw: None,
             },
         ],
         options: Some(pb::Options {
@@ -285,6 +317,24 @@ pub fn targets() -> Vec<Target> {
             check: check_image,
         },
         Target {
+            name: "raw",
+            seeds: vec![
+                // NV12 4x2 packed (12 bytes), RGB8 2x2 with a 7-byte stride, a media type.
+                [
+                    &[0u8, 4, 0, 2, 0, 0, 0][..],
+                    &[16, 80, 160, 235, 16, 80, 160, 235, 128, 128, 90, 240],
+                ]
+                .concat(),
+                [&[3u8, 2, 0, 2, 0, 7, 0][..], &[255u8; 14]].concat(),
+                [
+                    &[1u8, 2, 0, 1, 0, 0, 0][..],
+                    b"application/octet-stream; format=YUYV; width=2; height=1".as_slice(),
+                ]
+                .concat(),
+            ],
+            check: check_raw,
+        },
+        Target {
             name: "multipart",
             seeds: vec![
                 multipart(&[("FV", b"abc"), ("RV", &[0, 1, 2])]),
@@ -300,6 +350,7 @@ pub fn targets() -> Vec<Target> {
                 pb::DetectRequest {
                     model: "p".into(),
                     image: vec![9; 8].into(),
+                    raw: None,
                     options: None,
                 }
                 .encode_to_vec(),

@@ -1,5 +1,6 @@
-//! Camera image → model input: decode (JPEG/PNG), resize (stretch or letterbox, as the model
-//! declares), normalise into one image's slot of the [N, 3, H, W] float tensor.
+//! Camera image → model input: decode (JPEG/PNG) or take a raw frame (NV12, YUYV, UYVY, RGB8,
+//! BGR8: [`raw`]), resize (stretch or letterbox, as the model declares), normalise into one
+//! image's slot of the [N, 3, H, W] float tensor.
 //!
 //! Resizing is `fast_image_resize`'s convolution with a bilinear filter, which matches
 //! Pillow's `Image.resize(..., BILINEAR)` (antialiased when shrinking); training code must
@@ -14,8 +15,10 @@ use crate::engine::error::{Error, Result};
 use crate::geometry::shape::Transform;
 
 mod decode;
+mod raw;
 
 pub use decode::*;
+pub use raw::{PixelFormat, RawLayout};
 
 /// The resize a model input implies for an image of `width`×`height`: the size the image is
 /// scaled to, where it is placed, and the transform from model pixels back to image pixels.
@@ -125,6 +128,14 @@ impl Preprocessor {
         self.resizer
             .resize(&src, &mut dst, &opts)
             .map_err(|e| Error::InvalidImage(format!("resize failed: {e}")))?;
+        self.write_slot(&p, dst.buffer(), out);
+        Ok(p)
+    }
+
+    /// Writes `p.scaled_width`×`p.scaled_height` RGB pixels into `out` (CHW, normalised), at the
+    /// placement's offset, with the padding value around them (letterbox).
+    fn write_slot(&self, p: &Placement, rgb: &[u8], out: &mut [f32]) {
+        let (mw, mh) = (self.input.width as usize, self.input.height as usize);
         let plane = mw * mh;
         let (r, rest) = out.split_at_mut(plane);
         let (g, b) = rest.split_at_mut(plane);
@@ -134,7 +145,7 @@ impl Preprocessor {
             b.fill(self.pad[2]);
         }
         let sw = p.scaled_width as usize;
-        for (row, px_row) in dst.buffer().chunks_exact(sw * 3).enumerate() {
+        for (row, px_row) in rgb.chunks_exact(sw * 3).enumerate() {
             let start = (row + p.top as usize) * mw + p.left as usize;
             let (rr, gg, bb) = (
                 &mut r[start..start + sw],
@@ -147,7 +158,6 @@ impl Preprocessor {
                 bb[i] = self.lut[2][px[2] as usize];
             }
         }
-        Ok(p)
     }
 }
 

@@ -15,7 +15,10 @@ use std::time::{Duration, Instant};
 use futures::{Stream, StreamExt};
 use tonic::{Code, Request, Response, Status, Streaming};
 
-use crate::server::error::ApiError;
+use bytes::Bytes;
+
+use crate::engine::preprocess::{PixelFormat, RawLayout};
+use crate::server::error::{ApiError, ErrorKind};
 use crate::server::grpc::convert::{
     deadline, detection, frames_response, model, options, status, timings,
 };
@@ -47,6 +50,49 @@ pub(crate) fn record(
     svc.observe_request(model, endpoint, &code, t0.elapsed().as_secs_f64());
 }
 
+/// A frame from its encoded `image` or its `raw` frame (one of the two).
+fn frame_input(
+    camera: String,
+    image: Bytes,
+    raw: Option<pb::RawImage>,
+) -> Result<FrameInput, ApiError> {
+    let Some(raw) = raw else {
+        return Ok(FrameInput::encoded(camera, image));
+    };
+    if !image.is_empty() {
+        return Err(ApiError::new(
+            ErrorKind::InvalidRequest,
+            format!("camera {camera:?}: send either image (encoded) or raw, not both"),
+        ));
+    }
+    let format = match pb::PixelFormat::try_from(raw.format) {
+        Ok(pb::PixelFormat::Nv12) => PixelFormat::Nv12,
+        Ok(pb::PixelFormat::Yuyv) => PixelFormat::Yuyv,
+        Ok(pb::PixelFormat::Uyvy) => PixelFormat::Uyvy,
+        Ok(pb::PixelFormat::Rgb8) => PixelFormat::Rgb8,
+        Ok(pb::PixelFormat::Bgr8) => PixelFormat::Bgr8,
+        _ => {
+            return Err(ApiError::new(
+                ErrorKind::InvalidParameter,
+                format!(
+                    "camera {camera:?}: raw.format {} is not a pixel format (NV12, YUYV, UYVY, RGB8, BGR8)",
+                    raw.format
+                ),
+            ));
+        }
+    };
+    Ok(FrameInput {
+        camera,
+        bytes: raw.data,
+        raw: Some(RawLayout {
+            format,
+            width: raw.width,
+            height: raw.height,
+            stride: raw.stride,
+        }),
+    })
+}
+
 async fn run_frames(
     svc: &Service,
     req: pb::DetectFramesRequest,
@@ -56,11 +102,8 @@ async fn run_frames(
     let frames = req
         .frames
         .into_iter()
-        .map(|f| FrameInput {
-            camera: f.camera,
-            bytes: f.image,
-        })
-        .collect();
+        .map(|f| frame_input(f.camera, f.image, f.raw))
+        .collect::<Result<_, _>>()?;
     if req.world {
         let rig = if req.rig.is_empty() {
             "default"
@@ -96,10 +139,7 @@ impl Detector for GrpcDetector {
         let model = req.model.clone();
         let r = async {
             let opts = options(req.options)?;
-            let frames = vec![FrameInput {
-                camera: "image".into(),
-                bytes: req.image,
-            }];
+            let frames = vec![frame_input("image".into(), req.image, req.raw)?];
             let mut r = self
                 .svc
                 .detect_frames(&model, frames, opts, deadline)

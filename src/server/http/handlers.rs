@@ -17,6 +17,7 @@ use crate::engine::options::DetectOptions;
 use crate::engine::pipeline::Timings;
 use crate::server::error::{ApiError, ErrorKind};
 use crate::server::http::error::{ErrorBody, body_error, status_of};
+use crate::server::http::raw;
 use crate::server::http::schema::{FrameSetForm, ImageBody, ImageForm};
 use crate::server::registry::ModelInfo;
 use crate::server::service::{FrameInput, FrameSetResult, Service};
@@ -56,6 +57,17 @@ pub struct DetectQuery {
     pub max_detections: Option<usize>,
     /// Instance masks: none (default), rle (COCO compressed RLE), polygon.
     pub masks: Option<MaskFormat>,
+    /// For an application/octet-stream body (a raw frame): its pixel format, NV12, YUYV,
+    /// UYVY, RGB8 or BGR8.
+    pub format: Option<String>,
+    /// The raw frame's width in pixels.
+    #[param(minimum = 1)]
+    pub width: Option<u32>,
+    /// The raw frame's height in pixels.
+    #[param(minimum = 1)]
+    pub height: Option<u32>,
+    /// Bytes from one row to the next of the raw frame's first plane (default: packed rows).
+    pub stride: Option<u32>,
 }
 
 /// Query options of `frames`: those of `detect`, and the world map. (Its own struct, not a
@@ -202,8 +214,9 @@ pub(crate) async fn receive<T>(
     Ok((body, room))
 }
 
-/// Reads every part of a multipart body as (name, bytes) (public for the fuzz harness).
-pub async fn parts(req: Request, limit: usize) -> Result<Vec<(String, Bytes)>, ApiError> {
+/// Reads every part of a multipart body as (name, content type, bytes) (public for the fuzz
+/// harness).
+pub async fn parts(req: Request, limit: usize) -> Result<Vec<(String, String, Bytes)>, ApiError> {
     let mut mp = Multipart::from_request(req, &())
         .await
         .map_err(|e| ApiError::new(ErrorKind::InvalidRequest, e.body_text()))?;
@@ -235,11 +248,12 @@ pub async fn parts(req: Request, limit: usize) -> Result<Vec<(String, Bytes)>, A
             ));
         }
         let name = field.name().unwrap_or_default().to_string();
+        let media_type = field.content_type().unwrap_or_default().to_string();
         let bytes = field
             .bytes()
             .await
             .map_err(|e| body_error(e.status(), e.body_text(), limit))?;
-        out.push((name, bytes));
+        out.push((name, media_type, bytes));
     }
     Ok(out)
 }
@@ -266,13 +280,14 @@ impl Finish<'_> {
     }
 }
 
-/// Detect objects in one image: the raw body (image/jpeg, image/png) or a multipart part `image`.
+/// Detect objects in one image: the body (image/jpeg, image/png, or a raw frame as
+/// application/octet-stream with its layout in the query) or a multipart part `image`.
 #[utoipa::path(post, tag = "fisheyedet", path = "/v1/models/{name}/detect",
     params(("name" = String, Path), DetectQuery,
         ("x-request-timeout-ms" = Option<f64>, Header, nullable = false, exclusive_minimum = 0.0, maximum = 3600000.0,
             description = "Deadline in milliseconds: the work is dropped, not run, once it passes")),
-    request_body(description = "A JPEG or PNG image, or multipart/form-data with a part named image",
-        content((ImageBody = "image/jpeg"), (ImageBody = "image/png"), (ImageForm = "multipart/form-data"))),
+    request_body(description = "A JPEG or PNG image; a raw frame (application/octet-stream, its layout in the query: format, width, height, stride); or multipart/form-data with a part named image",
+        content((ImageBody = "image/jpeg"), (ImageBody = "image/png"), (ImageBody = "application/octet-stream"), (ImageForm = "multipart/form-data"))),
     responses((status = 200, body = DetectResponse), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody),
         (status = 413, body = ErrorBody), (status = 422, body = ErrorBody), (status = 429, body = ErrorBody),
         (status = 503, body = ErrorBody), (status = 504, body = ErrorBody)))]
@@ -290,25 +305,50 @@ pub async fn detect(
         t0: Instant::now(),
     };
     let r = async {
-        let opts = query(q)?.options();
+        let q = query(q)?;
+        let opts = q.options();
         let deadline = deadline(&headers)?;
         let limit = svc.config.max_body_bytes;
+        let raw_body = headers
+            .get(header::CONTENT_TYPE)
+            .and_then(|v| v.to_str().ok())
+            .is_some_and(raw::is_raw);
+        // Judged once the body is in: a refusal before it is read would reset the connection
+        // under a client still sending megabytes of pixels.
+        let query_layout = || {
+            if raw_body {
+                raw::layout(q.format.as_deref(), q.width, q.height, q.stride, "the query").map(Some)
+            } else if q.format.is_some() || q.width.is_some() || q.height.is_some() || q.stride.is_some() {
+                Err(ApiError::new(
+                    ErrorKind::InvalidParameter,
+                    "format, width, height and stride describe a raw frame: send it as application/octet-stream",
+                ))
+            } else {
+                Ok(None)
+            }
+        };
+        let raw;
         let (bytes, _room) = if is_multipart(&headers) {
             let (mut ps, room) = receive(&svc, &headers, parts(req, limit)).await?;
-            let i = ps.iter().position(|(n, _)| n == "image").ok_or_else(|| {
+            let i = ps.iter().position(|(n, ..)| n == "image").ok_or_else(|| {
                 ApiError::new(
                     ErrorKind::InvalidRequest,
                     "the multipart body has no part named \"image\"",
                 )
             })?;
-            (ps.swap_remove(i).1, room)
+            let (name, media_type, bytes) = ps.swap_remove(i);
+            query_layout()?;
+            raw = raw::layout_of_media_type(&media_type, &name)?;
+            (bytes, room)
         } else {
             let read = async {
                 Bytes::from_request(req, &())
                     .await
                     .map_err(|e| body_error(e.status(), e.body_text(), limit))
             };
-            receive(&svc, &headers, read).await?
+            let got = receive(&svc, &headers, read).await?;
+            raw = query_layout()?;
+            got
         };
         if bytes.is_empty() {
             return Err(ApiError::new(
@@ -319,6 +359,7 @@ pub async fn detect(
         let frames = vec![FrameInput {
             camera: "image".into(),
             bytes,
+            raw,
         }];
         let mut r = svc.detect_frames(&name, frames, opts, deadline).await?;
         let cam = r.cameras.remove(0);
@@ -343,7 +384,7 @@ pub async fn detect(
     params(("name" = String, Path), FramesQuery,
         ("x-request-timeout-ms" = Option<f64>, Header, nullable = false, exclusive_minimum = 0.0, maximum = 3600000.0,
             description = "Deadline in milliseconds: the work is dropped, not run, once it passes")),
-    request_body(content = FrameSetForm, content_type = "multipart/form-data", description = "One part per camera, each a JPEG or PNG"),
+    request_body(content = FrameSetForm, content_type = "multipart/form-data", description = "One part per camera, each a JPEG or PNG, or a raw frame: Content-Type application/octet-stream; format=NV12; width=1280; height=966 (optionally stride=…)"),
     responses((status = 200, description = "The detections (JSON); with render=bev, the bird's-eye picture (PNG)",
             content((FrameSetResult = "application/json"), (ImageBody = "image/png"))), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody),
         (status = 413, body = ErrorBody), (status = 422, body = ErrorBody), (status = 429, body = ErrorBody),
@@ -380,8 +421,17 @@ pub async fn frames(
         let (parts, _room) = receive(&svc, &headers, read).await?;
         let frames: Vec<FrameInput> = parts
             .into_iter()
-            .map(|(camera, bytes)| FrameInput { camera, bytes })
-            .collect();
+            .map(|(camera, media_type, bytes)| {
+                let raw = raw::layout_of_media_type(&media_type, &camera)?;
+                Ok(FrameInput { camera, bytes, raw })
+            })
+            .collect::<Result<_, ApiError>>()?;
+        if q.render.is_some() && frames.iter().any(|f| f.raw.is_some()) {
+            return Err(ApiError::new(
+                ErrorKind::InvalidParameter,
+                "render=bev draws the camera images: send them as JPEG or PNG parts",
+            ));
+        }
         let images: Vec<Bytes> = frames.iter().map(|f| f.bytes.clone()).collect();
         if q.world.unwrap_or(false) || q.render.is_some() {
             let rig = q.rig.as_deref().unwrap_or("default");

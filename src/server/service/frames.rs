@@ -261,7 +261,10 @@ impl Service {
                 tokio::task::spawn_blocking(move || {
                     let _held = (slot, admitted, GaugeGuard::hold(&metrics.preprocess_active));
                     let mut pre = Preprocessor::new(&input);
-                    prepare_encoded(&mut pre, &f.bytes, limits, dct_scaling)
+                    match &f.raw {
+                        Some(layout) => prepare_raw(&mut pre, layout, &f.bytes, limits),
+                        None => prepare_encoded(&mut pre, &f.bytes, limits, dct_scaling),
+                    }
                 })
                 .await
                 .map_err(ApiError::internal)?

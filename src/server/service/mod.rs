@@ -19,8 +19,9 @@ use tokio::sync::{OwnedSemaphorePermit, Semaphore, mpsc};
 use crate::engine::contract::{InputSpec, ModelSpec, Representation};
 use crate::engine::detection::Detection;
 use crate::engine::options::DetectOptions;
-use crate::engine::pipeline::{PreparedFrame, Timings, ms, prepare_encoded};
+use crate::engine::pipeline::{PreparedFrame, Timings, ms, prepare_encoded, prepare_raw};
 use crate::engine::preprocess::Preprocessor;
+use crate::engine::preprocess::RawLayout;
 use crate::server::config::ServeConfig;
 use crate::server::error::{ApiError, ErrorKind, StartError};
 use crate::server::metrics::{GaugeGuard, Metrics, RejectReason};
@@ -40,10 +41,23 @@ pub const UNKNOWN_MODEL: &str = "_unknown";
 /// How much of an unknown model name an error message repeats.
 const MAX_SHOWN_NAME: usize = 64;
 
-/// One camera image of a frame set, still encoded.
+/// One camera image of a frame set: encoded (JPEG, PNG), or a raw frame whose layout `raw`
+/// gives.
 pub struct FrameInput {
     pub camera: String,
     pub bytes: Bytes,
+    pub raw: Option<RawLayout>,
+}
+
+impl FrameInput {
+    /// An encoded image.
+    pub fn encoded(camera: impl Into<String>, bytes: Bytes) -> FrameInput {
+        FrameInput {
+            camera: camera.into(),
+            bytes,
+            raw: None,
+        }
+    }
 }
 
 /// A camera's result.

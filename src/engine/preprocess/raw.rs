@@ -1,0 +1,518 @@
+//! Raw camera frames (no JPEG): NV12, YUYV, UYVY, RGB8, BGR8 buffers as a camera's ISP hands
+//! them over, checked against their declared layout and turned straight into the model input.
+//!
+//! Layouts (`stride` = bytes from one row to the next of the first plane; 0 = packed rows):
+//! - **NV12**: a Y plane of `height` rows, then an interleaved UV plane of `height / 2` rows
+//!   with the same stride (`width / 2` U, V pairs). Width and height must be even.
+//! - **YUYV** / **UYVY**: packed 4:2:2, `2 · width` bytes a row (Y0 U Y1 V / U Y0 V Y1).
+//!   Width must be even.
+//! - **RGB8** / **BGR8**: `3 · width` bytes a row.
+//!
+//! The buffer must be exactly `stride · rows` bytes (NV12: `stride · height · 3 / 2`), and every
+//! size is checked before anything is read. YUV is BT.601 limited range (Y 16–235), as OpenCV's
+//! `COLOR_YUV2RGB_NV12` and most camera ISPs' video output.
+//!
+//! No full-size RGB image is made for the YUV formats (YUYV and UYVY are first split into a
+//! luma and a chroma plane, their one copy): the luma and chroma planes are each
+//! resized to the model's input size (`fast_image_resize`'s bilinear convolution, as for
+//! decoded images), and the colour conversion runs on the small planes. Conversion is affine,
+//! so converting after resizing equals converting before, up to rounding and the clamp of
+//! out-of-range colours (the cross-check against OpenCV + Pillow states the difference).
+
+use fast_image_resize::images::{Image, ImageRef};
+use fast_image_resize::{FilterType, PixelType, ResizeAlg, ResizeOptions, Resizer};
+
+use crate::engine::error::{Error, Result};
+use crate::engine::preprocess::{ImageLimits, Placement, Preprocessor, placement};
+
+/// A raw frame's pixel format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum PixelFormat {
+    Nv12,
+    Yuyv,
+    Uyvy,
+    Rgb8,
+    Bgr8,
+}
+
+impl PixelFormat {
+    pub const ALL: [PixelFormat; 5] = [
+        PixelFormat::Nv12,
+        PixelFormat::Yuyv,
+        PixelFormat::Uyvy,
+        PixelFormat::Rgb8,
+        PixelFormat::Bgr8,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            PixelFormat::Nv12 => "NV12",
+            PixelFormat::Yuyv => "YUYV",
+            PixelFormat::Uyvy => "UYVY",
+            PixelFormat::Rgb8 => "RGB8",
+            PixelFormat::Bgr8 => "BGR8",
+        }
+    }
+
+    /// Parses a format name, any case (`nv12`, `NV12`, …).
+    pub fn parse(s: &str) -> Result<PixelFormat> {
+        PixelFormat::ALL
+            .into_iter()
+            .find(|f| f.as_str().eq_ignore_ascii_case(s))
+            .ok_or_else(|| {
+                Error::InvalidImage(format!(
+                    "unknown pixel format {:?}; expected one of NV12, YUYV, UYVY, RGB8, BGR8",
+                    s.chars().take(32).collect::<String>()
+                ))
+            })
+    }
+
+    /// Bytes of one row of `width` pixels in the first plane.
+    fn row_bytes(self, width: u64) -> u64 {
+        match self {
+            PixelFormat::Nv12 => width,
+            PixelFormat::Yuyv | PixelFormat::Uyvy => 2 * width,
+            PixelFormat::Rgb8 | PixelFormat::Bgr8 => 3 * width,
+        }
+    }
+}
+
+/// How a raw frame's bytes are laid out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RawLayout {
+    pub format: PixelFormat,
+    pub width: u32,
+    pub height: u32,
+    /// Bytes from one row to the next of the first plane; 0 = packed.
+    pub stride: u32,
+}
+
+impl RawLayout {
+    /// The stride in use (the packed row size when `stride` is 0).
+    pub fn row_stride(&self) -> u64 {
+        if self.stride == 0 {
+            self.format.row_bytes(self.width as u64)
+        } else {
+            self.stride as u64
+        }
+    }
+
+    /// The exact buffer size this layout needs.
+    pub fn byte_len(&self) -> u64 {
+        let rows = self.height as u64;
+        let rows = match self.format {
+            PixelFormat::Nv12 => rows + rows / 2,
+            _ => rows,
+        };
+        self.row_stride() * rows
+    }
+
+    /// Checks the layout against the limits and a buffer of `len` bytes, before anything is
+    /// read: sizes, even sides where chroma is subsampled, the stride, the buffer's length.
+    pub fn check(&self, len: usize, limits: ImageLimits) -> Result<()> {
+        let (f, w, h) = (self.format.as_str(), self.width, self.height);
+        if w == 0 || h == 0 {
+            return Err(Error::InvalidImage(format!(
+                "{f} frame is {w}x{h}: width and height must be positive"
+            )));
+        }
+        if w > limits.max_side || h > limits.max_side {
+            return Err(Error::ImageSideTooLong {
+                width: w,
+                height: h,
+                max_side: limits.max_side,
+            });
+        }
+        if w as u64 * h as u64 > limits.max_pixels {
+            return Err(Error::ImageTooLarge {
+                width: w,
+                height: h,
+                max_pixels: limits.max_pixels,
+            });
+        }
+        match self.format {
+            PixelFormat::Nv12 if w % 2 == 1 || h % 2 == 1 => {
+                return Err(Error::InvalidImage(format!(
+                    "NV12 frame is {w}x{h}: its chroma is subsampled 2x2, so width and height must be even"
+                )));
+            }
+            PixelFormat::Yuyv | PixelFormat::Uyvy if w % 2 == 1 => {
+                return Err(Error::InvalidImage(format!(
+                    "{f} frame is {w}x{h}: its chroma is subsampled 2x1, so the width must be even"
+                )));
+            }
+            _ => {}
+        }
+        let need_row = self.format.row_bytes(w as u64);
+        if self.stride != 0 && (self.stride as u64) < need_row {
+            return Err(Error::InvalidImage(format!(
+                "{f} frame {w}x{h}: stride {} is shorter than a row ({need_row} bytes)",
+                self.stride
+            )));
+        }
+        if self.format == PixelFormat::Nv12 && self.row_stride() % 2 == 1 {
+            return Err(Error::InvalidImage(format!(
+                "NV12 frame {w}x{h}: stride {} is odd; the UV plane's pairs need an even stride",
+                self.stride
+            )));
+        }
+        let want = self.byte_len();
+        if len as u64 != want {
+            return Err(Error::InvalidImage(format!(
+                "{f} frame {w}x{h} with stride {} needs {want} bytes, the buffer has {len}",
+                self.row_stride()
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// BT.601 limited range → RGB, in 16.16 fixed point: R = 1.164 (Y − 16) + 1.596 (V − 128),
+/// G = 1.164 (Y − 16) − 0.392 (U − 128) − 0.813 (V − 128), B = 1.164 (Y − 16) + 2.017 (U − 128).
+#[inline]
+fn yuv_to_rgb(y: u8, u: u8, v: u8) -> [u8; 3] {
+    let c = (y as i32 - 16) * 76284;
+    let (d, e) = (u as i32 - 128, v as i32 - 128);
+    let clamp = |x: i32| ((x + 32768) >> 16).clamp(0, 255) as u8;
+    [
+        clamp(c + 104595 * e),
+        clamp(c - 25624 * d - 53281 * e),
+        clamp(c + 132186 * d),
+    ]
+}
+
+/// Interleaved RGB from a luma plane and an interleaved chroma plane of the same size.
+fn planes_to_rgb(y: &[u8], uv: &[u8]) -> Vec<u8> {
+    let mut rgb = vec![0u8; 3 * y.len()];
+    for ((px, y), uv) in rgb.chunks_exact_mut(3).zip(y).zip(uv.chunks_exact(2)) {
+        px.copy_from_slice(&yuv_to_rgb(*y, uv[0], uv[1]));
+    }
+    rgb
+}
+
+impl Preprocessor {
+    /// Resizes, converts and normalises a raw frame (checked with [`RawLayout::check`]) into
+    /// `out` (one image's slot, CHW); returns the placement that maps detections back to the
+    /// frame's pixels.
+    pub fn run_raw(
+        &mut self,
+        layout: &RawLayout,
+        data: &[u8],
+        limits: ImageLimits,
+        out: &mut [f32],
+    ) -> Result<Placement> {
+        layout.check(data.len(), limits)?;
+        let input = self.input().clone();
+        let (mw, mh) = (input.width as usize, input.height as usize);
+        if out.len() != 3 * mw * mh {
+            return Err(Error::Inference(format!(
+                "tensor slot has {} floats, need {}",
+                out.len(),
+                3 * mw * mh
+            )));
+        }
+        let p = placement(&input, layout.width, layout.height);
+        let (sw, sh) = (p.scaled_width, p.scaled_height);
+        let (w, h, stride) = (layout.width, layout.height, layout.row_stride() as u32);
+        // The resized pixels, RGB, sw·sh·3.
+        let rgb: Vec<u8> = match layout.format {
+            PixelFormat::Nv12 => {
+                let (y_plane, uv_plane) = data.split_at((stride * h) as usize);
+                let y = resize(
+                    &mut self.resizer,
+                    PixelType::U8,
+                    y_plane,
+                    stride,
+                    h,
+                    w,
+                    sw,
+                    sh,
+                )?;
+                let uv = resize(
+                    &mut self.resizer,
+                    PixelType::U8x2,
+                    uv_plane,
+                    stride / 2,
+                    h / 2,
+                    w / 2,
+                    sw,
+                    sh,
+                )?;
+                planes_to_rgb(&y, &uv)
+            }
+            PixelFormat::Yuyv | PixelFormat::Uyvy => {
+                // Split into a full-width luma plane and a half-width chroma plane (the one
+                // copy these formats need), then as NV12 with chroma at full height.
+                let (y0, u, y1, v) = if layout.format == PixelFormat::Yuyv {
+                    (0, 1, 2, 3)
+                } else {
+                    (1, 0, 3, 2)
+                };
+                let cw = (w / 2) as usize;
+                let (mut luma, mut chroma) = (
+                    vec![0u8; 2 * cw * h as usize],
+                    vec![0u8; 2 * cw * h as usize],
+                );
+                for (r, row) in data.chunks(stride as usize).take(h as usize).enumerate() {
+                    let (l, c) = (
+                        &mut luma[r * 2 * cw..(r + 1) * 2 * cw],
+                        &mut chroma[r * 2 * cw..(r + 1) * 2 * cw],
+                    );
+                    for (k, q) in row[..4 * cw].chunks_exact(4).enumerate() {
+                        l[2 * k] = q[y0];
+                        l[2 * k + 1] = q[y1];
+                        c[2 * k] = q[u];
+                        c[2 * k + 1] = q[v];
+                    }
+                }
+                let y = resize(&mut self.resizer, PixelType::U8, &luma, w, h, w, sw, sh)?;
+                let uv = resize(
+                    &mut self.resizer,
+                    PixelType::U8x2,
+                    &chroma,
+                    w / 2,
+                    h,
+                    w / 2,
+                    sw,
+                    sh,
+                )?;
+                planes_to_rgb(&y, &uv)
+            }
+            PixelFormat::Rgb8 | PixelFormat::Bgr8 => {
+                let mut px = resize(
+                    &mut self.resizer,
+                    PixelType::U8x3,
+                    data,
+                    stride / 3,
+                    h,
+                    w,
+                    sw,
+                    sh,
+                )?;
+                if layout.format == PixelFormat::Bgr8 {
+                    px.chunks_exact_mut(3).for_each(|c| c.swap(0, 2));
+                }
+                px
+            }
+        };
+        self.write_slot(&p, &rgb, out);
+        Ok(p)
+    }
+}
+
+/// Resizes the `width`×`height` top-left part of an image whose rows hold `row_pixels` pixels
+/// of `pixel` to `sw`×`sh`. A stride that is not a whole number of pixels (an RGB row padded to
+/// 64 bytes) is packed first.
+#[allow(clippy::too_many_arguments)]
+fn resize(
+    resizer: &mut Resizer,
+    pixel: PixelType,
+    data: &[u8],
+    row_pixels: u32,
+    height: u32,
+    width: u32,
+    sw: u32,
+    sh: u32,
+) -> Result<Vec<u8>> {
+    let size = pixel.size() as u32;
+    let bytes_per_row = (data.len() as u32).checked_div(height).unwrap_or(0);
+    let packed;
+    let (src_bytes, src_row) =
+        if bytes_per_row.is_multiple_of(size) && row_pixels * size == bytes_per_row {
+            (&data[..(bytes_per_row * height) as usize], row_pixels)
+        } else {
+            let row = (width * size) as usize;
+            packed = data
+                .chunks(bytes_per_row as usize)
+                .take(height as usize)
+                .flat_map(|r| &r[..row])
+                .copied()
+                .collect::<Vec<u8>>();
+            (&packed[..], width)
+        };
+    let src = ImageRef::new(src_row, height, src_bytes, pixel)
+        .map_err(|e| Error::InvalidImage(format!("raw frame buffer: {e}")))?;
+    let mut dst = Image::new(sw, sh, pixel);
+    let opts = ResizeOptions::new()
+        .resize_alg(ResizeAlg::Convolution(FilterType::Bilinear))
+        .crop(0.0, 0.0, width as f64, height as f64);
+    resizer
+        .resize(&src, &mut dst, &opts)
+        .map_err(|e| Error::InvalidImage(format!("resize failed: {e}")))?;
+    Ok(dst.into_vec())
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use crate::engine::contract::{InputSpec, ResizeMode};
+    use crate::engine::preprocess::raw::{PixelFormat, RawLayout, yuv_to_rgb};
+    use crate::engine::preprocess::{DEFAULT_LIMITS, Preprocessor};
+
+    fn layout(format: PixelFormat, width: u32, height: u32, stride: u32) -> RawLayout {
+        RawLayout {
+            format,
+            width,
+            height,
+            stride,
+        }
+    }
+
+    #[test]
+    fn every_size_is_checked_before_reading() {
+        let ok = layout(PixelFormat::Nv12, 1280, 966, 0);
+        assert_eq!(ok.byte_len(), 1280 * 966 * 3 / 2);
+        assert!(ok.check(1280 * 966 * 3 / 2, DEFAULT_LIMITS).is_ok());
+        let padded = layout(PixelFormat::Nv12, 1280, 966, 1344);
+        assert_eq!(padded.byte_len(), 1344 * 1449);
+        for (l, len, want) in [
+            (
+                ok,
+                1280 * 966,
+                "needs 1854720 bytes, the buffer has 1236480",
+            ),
+            (ok, 1280 * 966 * 2, "needs 1854720 bytes"),
+            (layout(PixelFormat::Nv12, 1281, 966, 0), 0, "must be even"),
+            (layout(PixelFormat::Nv12, 1280, 967, 0), 0, "must be even"),
+            (
+                layout(PixelFormat::Yuyv, 1279, 966, 0),
+                0,
+                "width must be even",
+            ),
+            (layout(PixelFormat::Uyvy, 640, 0, 0), 0, "must be positive"),
+            (
+                layout(PixelFormat::Rgb8, 640, 480, 1000),
+                0,
+                "stride 1000 is shorter than a row (1920 bytes)",
+            ),
+            (layout(PixelFormat::Nv12, 640, 480, 641), 0, "odd"),
+            (
+                layout(PixelFormat::Bgr8, 9000, 2, 0),
+                0,
+                "over the limit of 8192",
+            ),
+            (layout(PixelFormat::Rgb8, 8000, 8000, 0), 0, "pixels"),
+        ] {
+            let e = l.check(len, DEFAULT_LIMITS).unwrap_err().to_string();
+            assert!(e.contains(want), "{l:?} {len}: {e}");
+        }
+        // A stride × height that overflows u32 is computed in u64.
+        let huge = layout(PixelFormat::Rgb8, 8192, 2000, u32::MAX);
+        assert!(
+            huge.check(0, DEFAULT_LIMITS)
+                .unwrap_err()
+                .to_string()
+                .contains("needs")
+        );
+        assert!(PixelFormat::parse("nv12").is_ok());
+        assert!(
+            PixelFormat::parse("I420")
+                .unwrap_err()
+                .to_string()
+                .contains("unknown pixel format")
+        );
+    }
+
+    #[test]
+    fn limited_range_yuv_maps_to_rgb() {
+        assert_eq!(yuv_to_rgb(16, 128, 128), [0, 0, 0]);
+        assert_eq!(yuv_to_rgb(235, 128, 128), [255, 255, 255]);
+        // BT.601 red (255, 0, 0) is Y 81, U 90, V 240.
+        let [r, g, b] = yuv_to_rgb(81, 90, 240);
+        assert!(r >= 254 && g <= 1 && b <= 1, "{r} {g} {b}");
+    }
+
+    /// Every format of the same picture gives the same model input as the RGB8 frame, within
+    /// rounding (the RGB path rounds twice, the YUV paths three times: up to 4 grey levels);
+    /// strides pad rows with garbage that is never read.
+    #[test]
+    fn every_format_of_one_picture_feeds_the_same_input() {
+        let (w, h) = (64u32, 48u32);
+        let input = InputSpec {
+            name: "images".into(),
+            width: 32,
+            height: 24,
+            resize: ResizeMode::Stretch,
+            mean: [0.0; 3],
+            std: [1.0; 3],
+            pad_value: 0.0,
+        };
+        // A grey picture with smooth gradients: subsampled chroma loses nothing of it.
+        let yuv = |x: u32, y: u32| -> [u8; 3] {
+            [(40 + x * 2) as u8, (100 + y) as u8, (150 - x / 2) as u8]
+        };
+        let rgb: Vec<u8> = (0..h)
+            .flat_map(|y| {
+                (0..w).flat_map(move |x| {
+                    let [yy, u, v] = yuv(x, y);
+                    yuv_to_rgb(yy, u, v)
+                })
+            })
+            .collect();
+        let mut pre = Preprocessor::new(&input);
+        let mut run = |l: RawLayout, data: &[u8]| {
+            let mut out = vec![0.0f32; pre.slot_len()];
+            pre.run_raw(&l, data, DEFAULT_LIMITS, &mut out).unwrap();
+            out
+        };
+        let want = run(layout(PixelFormat::Rgb8, w, h, 0), &rgb);
+        let pad = |row: &[u8], stride: usize| {
+            let mut r = row.to_vec();
+            r.resize(stride, 0xAB);
+            r
+        };
+        let bgr: Vec<u8> = rgb.chunks(3).flat_map(|c| [c[2], c[1], c[0]]).collect();
+        let rgb_padded: Vec<u8> = rgb
+            .chunks(3 * w as usize)
+            .flat_map(|r| pad(r, 3 * w as usize + 7))
+            .collect();
+        let mut nv12: Vec<u8> = (0..h)
+            .flat_map(|y| pad(&(0..w).map(|x| yuv(x, y)[0]).collect::<Vec<_>>(), 70))
+            .collect();
+        for y in (0..h).step_by(2) {
+            let row: Vec<u8> = (0..w)
+                .step_by(2)
+                .flat_map(|x| {
+                    let [_, u, v] = yuv(x, y);
+                    [u, v]
+                })
+                .collect();
+            nv12.extend(pad(&row, 70));
+        }
+        let yuyv: Vec<u8> = (0..h)
+            .flat_map(|y| {
+                (0..w).step_by(2).flat_map(move |x| {
+                    let ([y0, u, v], [y1, ..]) = (yuv(x, y), yuv(x + 1, y));
+                    [y0, u, y1, v]
+                })
+            })
+            .collect();
+        let uyvy: Vec<u8> = yuyv
+            .chunks(4)
+            .flat_map(|q| [q[1], q[0], q[3], q[2]])
+            .collect();
+        for (name, l, data) in [
+            ("BGR8", layout(PixelFormat::Bgr8, w, h, 0), &bgr),
+            (
+                "RGB8 padded",
+                layout(PixelFormat::Rgb8, w, h, 3 * w + 7),
+                &rgb_padded,
+            ),
+            ("NV12 padded", layout(PixelFormat::Nv12, w, h, 70), &nv12),
+            ("YUYV", layout(PixelFormat::Yuyv, w, h, 0), &yuyv),
+            ("UYVY", layout(PixelFormat::Uyvy, w, h, 0), &uyvy),
+        ] {
+            let got = run(l, data);
+            let max = got
+                .iter()
+                .zip(&want)
+                .map(|(a, b)| (a - b).abs() * 255.0)
+                .fold(0.0, f32::max);
+            assert!(
+                max <= 4.0 + 1e-4,
+                "{name}: max difference {max} grey levels"
+            );
+        }
+    }
+}
