@@ -76,8 +76,12 @@ async fn schemathesis_finds_nothing_but_random_bytes_that_are_not_images() {
                 .unwrap_or_default();
             // The schema cannot tie frame-set part names to a rig's cameras (world=true).
             let camera_not_in_rig = l.starts_with("[400]") && body.contains("has no camera");
+            // Nor tie the raw-frame query (format, width, height) to an octet-stream body.
+            let raw_layout = l.starts_with("[400]") && body.contains("raw frame");
             assert!(
-                (l.starts_with("[422]") && body.contains("\"invalid_image\"")) || camera_not_in_rig,
+                (l.starts_with("[422]") && body.contains("\"invalid_image\""))
+                    || camera_not_in_rig
+                    || raw_layout,
                 "a schema-valid request was refused for another reason than its image bytes:\n{l}\n{body}\n\n{text}"
             );
         }

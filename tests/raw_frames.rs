@@ -288,7 +288,7 @@ async fn http_takes_raw_frames_and_refuses_bad_buffers() {
             f.nv12.clone(),
             400,
             "invalid_parameter",
-            "unknown pixel format",
+            "unknown variant `I420`",
         ),
         (
             "application/octet-stream",
@@ -439,6 +439,65 @@ async fn grpc_takes_raw_frames_in_detect_frames_and_streams() {
         let e = c.detect_frames(set(vec![frame], 0)).await.unwrap_err();
         assert_eq!(e.code(), tonic::Code::InvalidArgument, "{e:?}");
         assert!(e.message().contains(want), "{}", e.message());
+    }
+    srv.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tritonclient_sends_raw_frames_over_v2_http_and_grpc() {
+    let f = frames();
+    let (srv, dir) = server().await;
+    let (rgb_path, nv12_path) = (dir.path().join("fv.rgb"), dir.path().join("fv.nv12"));
+    std::fs::write(&rgb_path, &f.rgb).unwrap();
+    std::fs::write(&nv12_path, &f.nv12).unwrap();
+    // /v1's answers for the same frames.
+    let c = reqwest::Client::new();
+    let v1 = |q: &'static str, body: Vec<u8>| {
+        c.post(format!("http://{}/v1/models/polygon24/detect{q}", srv.http))
+            .header("content-type", "application/octet-stream")
+            .body(body)
+            .send()
+    };
+    let v1_rgb: Value = v1("?format=RGB8&width=1280&height=966", f.rgb.clone())
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let v1_nv12: Value = v1("?format=NV12&width=1280&height=966", f.nv12.clone())
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let (http, grpc) = (srv.http.to_string(), srv.grpc.to_string());
+    let out = tokio::task::spawn_blocking(move || {
+        common::run_python_file(
+            &common::root().join("tests/crosscheck/tritonclient_raw.py"),
+            &[
+                std::path::Path::new(&http),
+                std::path::Path::new(&grpc),
+                std::path::Path::new("polygon24"),
+                &rgb_path,
+                &nv12_path,
+                std::path::Path::new("1280"),
+                std::path::Path::new("966"),
+            ],
+        )
+    })
+    .await
+    .unwrap();
+    let r: Value = serde_json::from_str(out.trim()).unwrap();
+    for proto in ["http", "grpc"] {
+        let p = &r[proto];
+        assert_eq!(p["rgb"]["detections"], v1_rgb["detections"], "{proto}");
+        assert_eq!(p["nv12"][0]["detections"], v1_nv12["detections"], "{proto}");
+        assert_eq!(p["nv12"][1]["detections"], v1_nv12["detections"], "{proto}");
+        let short = p["short"].as_str().unwrap_or_default();
+        assert!(
+            short.contains("needs 1854720 bytes, the buffer has 1854718"),
+            "{proto}: {short}"
+        );
     }
     srv.shutdown().await;
 }

@@ -8,6 +8,11 @@
 //!   optional input `CAMERA` BYTES [N] (names); outputs `DETECTIONS` BYTES [N] (each the JSON
 //!   of that camera's result, as `/v1` answers it) and `MASKS` BYTES [N] (each the JSON list
 //!   of its detections' COCO RLEs; asking for it turns `masks` to `rle`);
+//! - input `RAW_IMAGE` UINT8: raw camera frames, the same outputs as `IMAGE`. Shape
+//!   [N, H, W, 3] is N packed RGB8 frames (BGR8 with the request parameter
+//!   `pixel_format: "BGR8"`); shape [N, L] is N buffers of L bytes each, laid out as the request
+//!   parameters `pixel_format` (NV12, YUYV, UYVY, RGB8, BGR8), `width`, `height` and optionally
+//!   `stride` say (docs/api.md, "Raw frames");
 //! - input `images` FP32 [N, 3, H, W] (already preprocessed), outputs the raw heads by their
 //!   graph names, FP32 [N, C, h, w]: the plain-tensor path perf_analyzer drives.
 //!
@@ -19,6 +24,7 @@ use bytes::Bytes;
 use crate::engine::contract::ModelSpec;
 use crate::engine::detection::MaskFormat;
 use crate::engine::options::DetectOptions;
+use crate::engine::preprocess::{PixelFormat, RawLayout};
 use crate::server::error::{ApiError, ErrorKind};
 use std::sync::Arc;
 
@@ -30,6 +36,10 @@ pub const CAMERA: &str = "CAMERA";
 pub const DETECTIONS: &str = "DETECTIONS";
 pub const MASKS: &str = "MASKS";
 pub const IMAGES: &str = "images";
+pub const RAW_IMAGE: &str = "RAW_IMAGE";
+
+/// Request parameters of the `RAW_IMAGE` path: the frames' layout.
+const RAW_PARAMS: &[&str] = &["pixel_format", "width", "height", "stride"];
 
 /// Request parameters that are clients' own bookkeeping (tritonclient sends them): accepted
 /// on both paths and not used.
@@ -47,6 +57,7 @@ const CLIENT_PARAMS: &[&str] = &[
 pub enum Data {
     Bytes(Vec<Bytes>),
     Fp32(Vec<f32>),
+    Uint8(Bytes),
 }
 
 impl Data {
@@ -54,12 +65,14 @@ impl Data {
         match self {
             Data::Bytes(_) => "BYTES",
             Data::Fp32(_) => "FP32",
+            Data::Uint8(_) => "UINT8",
         }
     }
     pub fn len(&self) -> usize {
         match self {
             Data::Bytes(v) => v.len(),
             Data::Fp32(v) => v.len(),
+            Data::Uint8(v) => v.len(),
         }
     }
     pub fn is_empty(&self) -> bool {
@@ -176,6 +189,11 @@ fn metadata(entry: &ModelEntry, spec: &ModelSpec) -> ModelMetadata {
             bytes(IMAGE),
             bytes(CAMERA),
             TensorMeta {
+                name: RAW_IMAGE.into(),
+                datatype: "UINT8",
+                shape: vec![-1, -1, -1, 3],
+            },
+            TensorMeta {
                 name: IMAGES.into(),
                 datatype: "FP32",
                 shape: vec![-1, 3, spec.input.height as i64, spec.input.width as i64],
@@ -201,7 +219,11 @@ pub fn elements(shape: &[i64]) -> Result<usize, ApiError> {
     })
 }
 
-fn options(params: &[(String, Param)], masks_asked: bool) -> Result<DetectOptions, ApiError> {
+fn options(
+    params: &[(String, Param)],
+    masks_asked: bool,
+    raw: bool,
+) -> Result<DetectOptions, ApiError> {
     let mut o = DetectOptions::default();
     let num = |k: &str, p: &Param| match p {
         Param::Float(v) => Ok(*v),
@@ -240,6 +262,7 @@ fn options(params: &[(String, Param)], masks_asked: bool) -> Result<DetectOption
                 }
             }
             k if CLIENT_PARAMS.contains(&k) => {}
+            k if raw && RAW_PARAMS.contains(&k) => {}
             other => {
                 return Err(ApiError::new(
                     ErrorKind::InvalidParameter,
@@ -270,9 +293,9 @@ pub async fn infer(
     deadline: Option<tokio::time::Instant>,
 ) -> Result<InferResponse, ApiError> {
     for t in &req.inputs {
-        if ![IMAGE, CAMERA, IMAGES].contains(&t.name.as_str()) {
+        if ![IMAGE, CAMERA, IMAGES, RAW_IMAGE].contains(&t.name.as_str()) {
             return Err(bad(format!(
-                "unknown input {:?} (IMAGE, CAMERA or images)",
+                "unknown input {:?} (IMAGE, RAW_IMAGE, CAMERA or images)",
                 t.name.chars().take(64).collect::<String>()
             )));
         }
@@ -293,10 +316,12 @@ pub async fn infer(
     };
     let (model_version, outputs) = if let Some(images) = find(&req, IMAGE) {
         call.frames(images).await?
+    } else if let Some(raw) = find(&req, RAW_IMAGE) {
+        call.raw_frames(raw).await?
     } else if let Some(tensor) = find(&req, IMAGES) {
         call.tensors(tensor).await?
     } else {
-        return Err(bad("the request has neither an IMAGE nor an images input"));
+        return Err(bad("the request has no IMAGE, RAW_IMAGE or images input"));
     };
     Ok(InferResponse {
         model_name: entry.name.clone(),
@@ -320,7 +345,6 @@ struct Call<'a> {
 
 impl Call<'_> {
     async fn frames(&self, images: &Tensor) -> Result<(String, Vec<Tensor>), ApiError> {
-        let (svc, entry, req, deadline) = (self.svc, self.entry, self.req, self.deadline);
         let Data::Bytes(images_data) = &images.data else {
             return Err(bad("input IMAGE is BYTES (encoded JPEG or PNG images)"));
         };
@@ -330,33 +354,168 @@ impl Call<'_> {
                 "input IMAGE has shape [N], N of 1 to {MAX_CAMERAS} frames"
             )));
         }
-        for o in &req.outputs {
-            if o != DETECTIONS && o != MASKS {
+        let cameras = self.cameras(n)?;
+        let frames = cameras
+            .into_iter()
+            .zip(images_data.iter().cloned())
+            .map(|(camera, bytes)| FrameInput::encoded(camera, bytes))
+            .collect();
+        self.answer(frames, n, false).await
+    }
+
+    /// `RAW_IMAGE`: N raw frames, [N, H, W, 3] RGB8/BGR8 or [N, L] buffers laid out as the
+    /// parameters say; each frame's layout is checked against its bytes before it is read.
+    async fn raw_frames(&self, input: &Tensor) -> Result<(String, Vec<Tensor>), ApiError> {
+        let Data::Uint8(data) = &input.data else {
+            return Err(bad("input RAW_IMAGE is UINT8"));
+        };
+        let dims: Vec<usize> = input
+            .shape
+            .iter()
+            .map(|d| usize::try_from(*d).unwrap_or(0))
+            .collect();
+        let n = dims.first().copied().unwrap_or(0);
+        if n == 0 || n > MAX_CAMERAS {
+            return Err(bad(format!(
+                "input RAW_IMAGE has N of 1 to {MAX_CAMERAS} frames first, not shape {:?}",
+                input.shape
+            )));
+        }
+        let param = |k: &str| {
+            self.req
+                .parameters
+                .iter()
+                .find(|(name, _)| name == k)
+                .map(|(_, p)| p)
+        };
+        let count = |k: &str| -> Result<Option<u32>, ApiError> {
+            match param(k) {
+                None => Ok(None),
+                Some(Param::Int(v)) => u32::try_from(*v).map(Some).map_err(|_| {
+                    ApiError::new(
+                        ErrorKind::InvalidParameter,
+                        format!("parameter {k} must be a whole number from 0 to 4294967295"),
+                    )
+                }),
+                Some(_) => Err(ApiError::new(
+                    ErrorKind::InvalidParameter,
+                    format!("parameter {k} must be an integer"),
+                )),
+            }
+        };
+        let format = match param("pixel_format") {
+            None => None,
+            Some(Param::Str(s)) => Some(
+                PixelFormat::parse(s)
+                    .map_err(|e| ApiError::new(ErrorKind::InvalidParameter, e.to_string()))?,
+            ),
+            Some(_) => {
+                return Err(ApiError::new(
+                    ErrorKind::InvalidParameter,
+                    "parameter pixel_format must be a string",
+                ));
+            }
+        };
+        let layout = match dims.as_slice() {
+            [_, h, w, 3] => {
+                let format = match format {
+                    None | Some(PixelFormat::Rgb8) => PixelFormat::Rgb8,
+                    Some(PixelFormat::Bgr8) => PixelFormat::Bgr8,
+                    Some(f) => {
+                        return Err(bad(format!(
+                            "RAW_IMAGE [N, H, W, 3] holds RGB8 or BGR8 frames, not {}: send {} as [N, bytes]",
+                            f.as_str(),
+                            f.as_str()
+                        )));
+                    }
+                };
+                if count("width")?.is_some()
+                    || count("height")?.is_some()
+                    || count("stride")?.is_some()
+                {
+                    return Err(ApiError::new(
+                        ErrorKind::InvalidParameter,
+                        "RAW_IMAGE [N, H, W, 3] takes its size from its shape: no width, height or stride",
+                    ));
+                }
+                RawLayout {
+                    format,
+                    width: u32::try_from(*w).unwrap_or(u32::MAX),
+                    height: u32::try_from(*h).unwrap_or(u32::MAX),
+                    stride: 0,
+                }
+            }
+            [_, _] => {
+                let need = |k: &str| {
+                    ApiError::new(
+                        ErrorKind::InvalidParameter,
+                        format!(
+                            "RAW_IMAGE [N, bytes] needs the parameter {k} (pixel_format, width, height; optionally stride)"
+                        ),
+                    )
+                };
+                RawLayout {
+                    format: format.ok_or_else(|| need("pixel_format"))?,
+                    width: count("width")?.ok_or_else(|| need("width"))?,
+                    height: count("height")?.ok_or_else(|| need("height"))?,
+                    stride: count("stride")?.unwrap_or(0),
+                }
+            }
+            _ => {
                 return Err(bad(format!(
-                    "with IMAGE the outputs are DETECTIONS and MASKS, not {:?}",
-                    o.chars().take(64).collect::<String>()
+                    "input RAW_IMAGE has shape [N, H, W, 3] or [N, bytes], not {:?}",
+                    input.shape
                 )));
             }
-        }
-        let masks_asked = req.outputs.iter().any(|o| o == MASKS);
-        let opts = options(&req.parameters, masks_asked)?;
-        let cameras: Vec<String> = match find(req, CAMERA) {
-            None if n == 4 => ["FV", "MVL", "MVR", "RV"].map(String::from).to_vec(),
-            None => (0..n).map(|i| format!("camera{i}")).collect(),
+        };
+        let per_frame = data.len() / n;
+        let cameras = self.cameras(n)?;
+        let frames = cameras
+            .into_iter()
+            .enumerate()
+            .map(|(i, camera)| FrameInput {
+                camera,
+                bytes: data.slice(i * per_frame..(i + 1) * per_frame),
+                raw: Some(layout),
+            })
+            .collect();
+        self.answer(frames, n, true).await
+    }
+
+    /// The camera names of N frames: the `CAMERA` input, else FV, MVL, MVR, RV for four.
+    fn cameras(&self, n: usize) -> Result<Vec<String>, ApiError> {
+        match find(self.req, CAMERA) {
+            None if n == 4 => Ok(["FV", "MVL", "MVR", "RV"].map(String::from).to_vec()),
+            None => Ok((0..n).map(|i| format!("camera{i}")).collect()),
             Some(Tensor {
                 data: Data::Bytes(names),
                 ..
             }) if names.len() == n => names
                 .iter()
                 .map(|b| String::from_utf8(b.to_vec()).map_err(|_| bad("CAMERA names are UTF-8")))
-                .collect::<Result<_, _>>()?,
-            Some(_) => return Err(bad("input CAMERA is BYTES with one name per IMAGE")),
-        };
-        let frames = cameras
-            .into_iter()
-            .zip(images_data.iter().cloned())
-            .map(|(camera, bytes)| FrameInput::encoded(camera, bytes))
-            .collect();
+                .collect(),
+            Some(_) => Err(bad("input CAMERA is BYTES with one name per frame")),
+        }
+    }
+
+    /// Runs a frame set and answers DETECTIONS (and MASKS).
+    async fn answer(
+        &self,
+        frames: Vec<FrameInput>,
+        n: usize,
+        raw: bool,
+    ) -> Result<(String, Vec<Tensor>), ApiError> {
+        let (svc, entry, req, deadline) = (self.svc, self.entry, self.req, self.deadline);
+        for o in &req.outputs {
+            if o != DETECTIONS && o != MASKS {
+                return Err(bad(format!(
+                    "with IMAGE or RAW_IMAGE the outputs are DETECTIONS and MASKS, not {:?}",
+                    o.chars().take(64).collect::<String>()
+                )));
+            }
+        }
+        let masks_asked = req.outputs.iter().any(|o| o == MASKS);
+        let opts = options(&req.parameters, masks_asked, raw)?;
         let result = svc
             .detect_frames(&entry.name, frames, opts, deadline)
             .await?;
@@ -484,8 +643,14 @@ pub fn raw_data(datatype: &str, raw: &Bytes, n: usize) -> Result<Data, ApiError>
             }
             Ok(Data::Bytes(out))
         }
+        "UINT8" => {
+            if raw.len() != n {
+                return Err(bad(format!("{} bytes for {n} UINT8 values", raw.len())));
+            }
+            Ok(Data::Uint8(raw.clone()))
+        }
         other => Err(bad(format!(
-            "datatype {:?} is not offered (BYTES, FP32)",
+            "datatype {:?} is not offered (BYTES, FP32, UINT8)",
             other.chars().take(16).collect::<String>()
         ))),
     }
@@ -503,5 +668,6 @@ pub fn write_raw(data: &Data, out: &mut Vec<u8>) {
         Data::Fp32(v) => v
             .iter()
             .for_each(|f| out.extend_from_slice(&f.to_le_bytes())),
+        Data::Uint8(v) => out.extend_from_slice(v),
     }
 }

@@ -32,8 +32,8 @@ def run(client, module, graph, images):
         meta = {"inputs": [{"name": i.name, "datatype": i.datatype, "shape": list(i.shape)} for i in meta.inputs],
                 "outputs": [{"name": o.name, "datatype": o.datatype, "shape": list(o.shape)} for o in meta.outputs]}
     names = [i["name"] for i in meta["inputs"]]
-    assert names == ["IMAGE", "CAMERA", "images"], names
-    images_meta = meta["inputs"][2]
+    assert names == ["IMAGE", "CAMERA", "RAW_IMAGE", "images"], names
+    images_meta = meta["inputs"][3]
     _, c, h, w = [int(d) for d in images_meta["shape"]]
     out["metadata_outputs"] = [o["name"] for o in meta["outputs"]]
 

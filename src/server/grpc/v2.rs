@@ -80,9 +80,16 @@ pub fn request(r: v2::ModelInferRequest) -> Result<InferRequest, ApiError> {
                 Data::Bytes(c.bytes_contents.into_iter().map(Bytes::from).collect())
             }
             (None, Some(c)) if t.datatype == "FP32" => Data::Fp32(c.fp32_contents),
+            (None, Some(c)) if t.datatype == "UINT8" => Data::Uint8(Bytes::from(
+                c.uint_contents
+                    .iter()
+                    .map(|v| u8::try_from(*v))
+                    .collect::<Result<Vec<u8>, _>>()
+                    .map_err(|_| bad(format!("input {}: UINT8 contents are 0 to 255", t.name)))?,
+            )),
             _ => {
                 return Err(bad(format!(
-                    "input {}: give raw_input_contents or BYTES/FP32 contents",
+                    "input {}: give raw_input_contents or BYTES/FP32/UINT8 contents",
                     t.name
                 )));
             }

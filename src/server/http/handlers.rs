@@ -57,9 +57,8 @@ pub struct DetectQuery {
     pub max_detections: Option<usize>,
     /// Instance masks: none (default), rle (COCO compressed RLE), polygon.
     pub masks: Option<MaskFormat>,
-    /// For an application/octet-stream body (a raw frame): its pixel format, NV12, YUYV,
-    /// UYVY, RGB8 or BGR8.
-    pub format: Option<String>,
+    /// For an application/octet-stream body (a raw frame): its pixel format.
+    pub format: Option<RawFormat>,
     /// The raw frame's width in pixels.
     #[param(minimum = 1)]
     pub width: Option<u32>,
@@ -68,6 +67,35 @@ pub struct DetectQuery {
     pub height: Option<u32>,
     /// Bytes from one row to the next of the raw frame's first plane (default: packed rows).
     pub stride: Option<u32>,
+}
+
+/// A raw frame's pixel format in a query (`docs/api.md`, "Raw frames").
+#[derive(Debug, Clone, Copy, Deserialize, utoipa::ToSchema)]
+#[allow(clippy::upper_case_acronyms)]
+pub enum RawFormat {
+    #[serde(alias = "nv12")]
+    NV12,
+    #[serde(alias = "yuyv")]
+    YUYV,
+    #[serde(alias = "uyvy")]
+    UYVY,
+    #[serde(alias = "rgb8")]
+    RGB8,
+    #[serde(alias = "bgr8")]
+    BGR8,
+}
+
+impl RawFormat {
+    fn pixel_format(self) -> crate::engine::preprocess::PixelFormat {
+        use crate::engine::preprocess::PixelFormat as P;
+        match self {
+            RawFormat::NV12 => P::Nv12,
+            RawFormat::YUYV => P::Yuyv,
+            RawFormat::UYVY => P::Uyvy,
+            RawFormat::RGB8 => P::Rgb8,
+            RawFormat::BGR8 => P::Bgr8,
+        }
+    }
 }
 
 /// Query options of `frames`: those of `detect`, and the world map. (Its own struct, not a
@@ -317,7 +345,14 @@ pub async fn detect(
         // under a client still sending megabytes of pixels.
         let query_layout = || {
             if raw_body {
-                raw::layout(q.format.as_deref(), q.width, q.height, q.stride, "the query").map(Some)
+                raw::layout(
+                    q.format.map(|f| f.pixel_format().as_str()),
+                    q.width,
+                    q.height,
+                    q.stride,
+                    "the query",
+                )
+                .map(Some)
             } else if q.format.is_some() || q.width.is_some() || q.height.is_some() || q.stride.is_some() {
                 Err(ApiError::new(
                     ErrorKind::InvalidParameter,

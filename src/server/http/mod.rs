@@ -72,6 +72,7 @@ use crate::server::service::{CameraResult, FrameSetResult, Service};
         handlers::RigInfo,
         handlers::RigList,
         handlers::Render,
+        handlers::RawFormat,
         crate::engine::detection::Ground,
         crate::engine::world::World,
         crate::engine::world::WorldObject,

@@ -292,7 +292,7 @@ pub fn parse(headers: &HeaderMap, body: Bytes) -> Result<(InferRequest, BinaryOu
             None => None,
         };
         let data = match (i.datatype.as_str(), size, &i.data) {
-            ("BYTES" | "FP32", Some(size), None) => {
+            ("BYTES" | "FP32" | "UINT8", Some(size), None) => {
                 oip::raw_data(&i.datatype, &take(&mut binary, size)?, n)?
             }
             ("BYTES", None, Some(d)) => Data::Bytes(
@@ -315,7 +315,15 @@ pub fn parse(headers: &HeaderMap, body: Bytes) -> Result<(InferRequest, BinaryOu
                     ))
                 })?)
             }
-            ("BYTES" | "FP32", _, _) => {
+            ("UINT8", None, Some(d)) => Data::Uint8(Bytes::from(
+                serde_json::from_str::<Vec<u8>>(d.get()).map_err(|e| {
+                    bad(format!(
+                        "input {}: UINT8 data is a flat list of numbers 0 to 255: {e}",
+                        i.name
+                    ))
+                })?,
+            )),
+            ("BYTES" | "FP32" | "UINT8", _, _) => {
                 return Err(bad(format!(
                     "input {}: give either data or binary_data_size",
                     i.name
@@ -323,7 +331,7 @@ pub fn parse(headers: &HeaderMap, body: Bytes) -> Result<(InferRequest, BinaryOu
             }
             (other, _, _) => {
                 return Err(bad(format!(
-                    "input {}: datatype {other:?} is not offered (BYTES, FP32)",
+                    "input {}: datatype {other:?} is not offered (BYTES, FP32, UINT8)",
                     i.name
                 )));
             }
@@ -398,6 +406,7 @@ fn encode(r: oip::InferResponse, binary: &BinaryOutputs) -> Result<Response, Api
                         .map(|b| Value::from(String::from_utf8_lossy(b)))
                         .collect(),
                     Data::Fp32(v) => v.iter().map(|f| Value::from(*f)).collect(),
+                    Data::Uint8(v) => v.iter().map(|b| Value::from(*b)).collect(),
                 };
             }
             o
