@@ -443,6 +443,25 @@ async fn grpc_takes_raw_frames_in_detect_frames_and_streams() {
     srv.shutdown().await;
 }
 
+/// Runs a tritonclient script of tests/crosscheck/ against the server (its HTTP and gRPC
+/// addresses, the model, then `args`) and reads the JSON it prints.
+async fn tritonclient(script: &str, srv: &fisheyedet::server::Running, args: &[&str]) -> Value {
+    let mut all = vec![
+        srv.http.to_string(),
+        srv.grpc.to_string(),
+        "polygon24".into(),
+    ];
+    all.extend(args.iter().map(|a| a.to_string()));
+    let path = common::root().join("tests/crosscheck").join(script);
+    let out = tokio::task::spawn_blocking(move || {
+        let args: Vec<&std::path::Path> = all.iter().map(std::path::Path::new).collect();
+        common::run_python_file(&path, &args)
+    })
+    .await
+    .unwrap();
+    serde_json::from_str(out.trim()).unwrap()
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn tritonclient_sends_raw_frames_over_v2_http_and_grpc() {
     let f = frames();
@@ -470,24 +489,17 @@ async fn tritonclient_sends_raw_frames_over_v2_http_and_grpc() {
         .json()
         .await
         .unwrap();
-    let (http, grpc) = (srv.http.to_string(), srv.grpc.to_string());
-    let out = tokio::task::spawn_blocking(move || {
-        common::run_python_file(
-            &common::root().join("tests/crosscheck/tritonclient_raw.py"),
-            &[
-                std::path::Path::new(&http),
-                std::path::Path::new(&grpc),
-                std::path::Path::new("polygon24"),
-                &rgb_path,
-                &nv12_path,
-                std::path::Path::new("1280"),
-                std::path::Path::new("966"),
-            ],
-        )
-    })
-    .await
-    .unwrap();
-    let r: Value = serde_json::from_str(out.trim()).unwrap();
+    let r = tritonclient(
+        "tritonclient_raw.py",
+        &srv,
+        &[
+            rgb_path.to_str().unwrap(),
+            nv12_path.to_str().unwrap(),
+            "1280",
+            "966",
+        ],
+    )
+    .await;
     for proto in ["http", "grpc"] {
         let p = &r[proto];
         assert_eq!(p["rgb"]["detections"], v1_rgb["detections"], "{proto}");
@@ -498,6 +510,44 @@ async fn tritonclient_sends_raw_frames_over_v2_http_and_grpc() {
             short.contains("needs 1854720 bytes, the buffer has 1854718"),
             "{proto}: {short}"
         );
+    }
+    srv.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tritonclient_shared_memory_gives_the_inline_answers() {
+    let f = frames();
+    let (srv, dir) = server().await;
+    let nv12_path = dir.path().join("fv.nv12");
+    std::fs::write(&nv12_path, &f.nv12).unwrap();
+    let r = tritonclient(
+        "tritonclient_shm.py",
+        &srv,
+        &[nv12_path.to_str().unwrap(), "1280", "966"],
+    )
+    .await;
+    for proto in ["http", "grpc"] {
+        let p = &r[proto];
+        assert_eq!(
+            p["status"].as_array().map(Vec::len),
+            Some(1),
+            "{proto}: {p}"
+        );
+        assert_eq!(p["status"][0]["byte_size"], 2 * 1_854_720, "{proto}");
+        assert!(!p["inline"][0]["detections"].as_array().unwrap().is_empty());
+        assert_eq!(p["shm"], p["inline"], "{proto}");
+        assert_eq!(
+            p["offset"][0]["detections"], p["inline"][1]["detections"],
+            "{proto}"
+        );
+        let past = p["errors"]["past_end"].as_str().unwrap_or_default();
+        assert!(past.contains("is past region"), "{proto}: {past}");
+        let unknown = p["errors"]["unknown"].as_str().unwrap_or_default();
+        assert!(
+            unknown.contains("no shared-memory region \"no_such_region\""),
+            "{proto}: {unknown}"
+        );
+        assert_eq!(p["after_unregister"], 0, "{proto}");
     }
     srv.shutdown().await;
 }

@@ -18,6 +18,7 @@ pub mod registry;
 pub mod reload;
 pub mod request_id;
 pub mod service;
+pub mod shm;
 pub mod tls;
 pub mod worker;
 
@@ -145,6 +146,8 @@ impl Running {
         if tokio::time::timeout(timeout, self.done).await.is_err() {
             tracing::warn!(?timeout, "shutdown timed out with work still in flight");
         }
+        // Clients' shared-memory regions are unmapped (a request still running keeps its own).
+        self.service.shm.unregister("");
     }
 }
 

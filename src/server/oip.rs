@@ -58,6 +58,15 @@ pub enum Data {
     Bytes(Vec<Bytes>),
     Fp32(Vec<f32>),
     Uint8(Bytes),
+    /// An input whose bytes are in a registered shared-memory region (the tensor's
+    /// `shared_memory_region`, `shared_memory_offset`, `shared_memory_byte_size` parameters),
+    /// read by [`infer`] in the raw form of `datatype`.
+    Region {
+        datatype: String,
+        region: String,
+        offset: u64,
+        byte_size: u64,
+    },
 }
 
 impl Data {
@@ -66,6 +75,7 @@ impl Data {
             Data::Bytes(_) => "BYTES",
             Data::Fp32(_) => "FP32",
             Data::Uint8(_) => "UINT8",
+            Data::Region { .. } => "REGION",
         }
     }
     pub fn len(&self) -> usize {
@@ -73,6 +83,7 @@ impl Data {
             Data::Bytes(v) => v.len(),
             Data::Fp32(v) => v.len(),
             Data::Uint8(v) => v.len(),
+            Data::Region { .. } => 0,
         }
     }
     pub fn is_empty(&self) -> bool {
@@ -289,9 +300,21 @@ fn find<'a>(req: &'a InferRequest, name: &str) -> Option<&'a Tensor> {
 pub async fn infer(
     svc: &Service,
     entry: &ModelEntry,
-    req: InferRequest,
+    mut req: InferRequest,
     deadline: Option<tokio::time::Instant>,
 ) -> Result<InferResponse, ApiError> {
+    for t in &mut req.inputs {
+        if let Data::Region {
+            datatype,
+            region,
+            offset,
+            byte_size,
+        } = &t.data
+        {
+            let bytes = svc.shm.read(region, *offset, *byte_size)?;
+            t.data = raw_data(datatype, &bytes, elements(&t.shape)?)?;
+        }
+    }
     for t in &req.inputs {
         if ![IMAGE, CAMERA, IMAGES, RAW_IMAGE].contains(&t.name.as_str()) {
             return Err(bad(format!(
@@ -609,6 +632,39 @@ impl Call<'_> {
     }
 }
 
+/// An input's shared-memory reference from its parameters, if it names a region:
+/// `shared_memory_region` (string), `shared_memory_byte_size`, optional `shared_memory_offset`.
+pub fn region_of(
+    name: &str,
+    datatype: &str,
+    region: Option<&Param>,
+    byte_size: Option<&Param>,
+    offset: Option<&Param>,
+) -> Result<Option<Data>, ApiError> {
+    let Some(region) = region else {
+        return Ok(None);
+    };
+    let Param::Str(region) = region else {
+        return Err(bad(format!(
+            "input {name}: shared_memory_region is a region name"
+        )));
+    };
+    let count = |p: Option<&Param>, what: &str, default: Option<u64>| match p {
+        Some(Param::Int(v)) => {
+            u64::try_from(*v).map_err(|_| bad(format!("input {name}: {what} is a byte count")))
+        }
+        Some(Param::Float(v)) if v.fract() == 0.0 && *v >= 0.0 => Ok(*v as u64),
+        None => default.ok_or_else(|| bad(format!("input {name}: {what} is missing"))),
+        Some(_) => Err(bad(format!("input {name}: {what} is a byte count"))),
+    };
+    Ok(Some(Data::Region {
+        datatype: datatype.to_string(),
+        region: region.clone(),
+        byte_size: count(byte_size, "shared_memory_byte_size", None)?,
+        offset: count(offset, "shared_memory_offset", Some(0))?,
+    }))
+}
+
 /// A tensor's elements from the protocol's raw form (the binary extension over REST,
 /// `raw_input_contents` over gRPC): FP32 little-endian; BYTES each a u32 LE length, then the
 /// bytes (slices of `raw`, not copies). `n` is the element count the shape declares.
@@ -669,5 +725,6 @@ pub fn write_raw(data: &Data, out: &mut Vec<u8>) {
             .iter()
             .for_each(|f| out.extend_from_slice(&f.to_le_bytes())),
         Data::Uint8(v) => out.extend_from_slice(v),
+        Data::Region { .. } => {}
     }
 }

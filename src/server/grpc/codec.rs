@@ -91,6 +91,12 @@ mod v2 {
     impl WireLimits for v2::ModelMetadataRequest {}
     impl WireLimits for v2::ModelMetadataResponse {}
     impl WireLimits for v2::ModelInferResponse {}
+    impl WireLimits for v2::SystemSharedMemoryStatusRequest {}
+    impl WireLimits for v2::SystemSharedMemoryStatusResponse {}
+    impl WireLimits for v2::SystemSharedMemoryRegisterRequest {}
+    impl WireLimits for v2::SystemSharedMemoryRegisterResponse {}
+    impl WireLimits for v2::SystemSharedMemoryUnregisterRequest {}
+    impl WireLimits for v2::SystemSharedMemoryUnregisterResponse {}
 
     /// Parameter maps, tensor lists, shapes and BYTES contents: every field whose decoded
     /// form is much larger than its encoding.

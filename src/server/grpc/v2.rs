@@ -74,7 +74,22 @@ pub fn request(r: v2::ModelInferRequest) -> Result<InferRequest, ApiError> {
     let mut inputs = Vec::with_capacity(r.inputs.len());
     for (i, t) in r.inputs.into_iter().enumerate() {
         let n = oip::elements(&t.shape)?;
+        let p = |k: &str| t.parameters.get(k).map(param).transpose();
+        let region = oip::region_of(
+            &t.name,
+            &t.datatype,
+            p("shared_memory_region")?.as_ref(),
+            p("shared_memory_byte_size")?.as_ref(),
+            p("shared_memory_offset")?.as_ref(),
+        )?;
         let data = match (r.raw_input_contents.get(i), t.contents) {
+            (None, None) if region.is_some() => region.unwrap_or(Data::Uint8(Bytes::new())),
+            _ if region.is_some() => {
+                return Err(bad(format!(
+                    "input {}: give shared_memory_region or the data, not both",
+                    t.name
+                )));
+            }
             (Some(raw), None) => oip::raw_data(&t.datatype, raw, n)?,
             (None, Some(c)) if t.datatype == "BYTES" => {
                 Data::Bytes(c.bytes_contents.into_iter().map(Bytes::from).collect())
@@ -154,6 +169,47 @@ impl GrpcInferenceService for V2 {
         result.map(Response::new).map_err(status)
     }
 
+    async fn system_shared_memory_status(
+        &self,
+        req: Request<v2::SystemSharedMemoryStatusRequest>,
+    ) -> Result<Response<v2::SystemSharedMemoryStatusResponse>, Status> {
+        let regions = self.svc.shm.status(&req.get_ref().name).map_err(status)?;
+        Ok(Response::new(v2::SystemSharedMemoryStatusResponse {
+            regions: regions
+                .into_iter()
+                .map(|r| {
+                    let s = v2::system_shared_memory_status_response::RegionStatus {
+                        name: r.name.clone(),
+                        key: r.key,
+                        offset: r.offset,
+                        byte_size: r.byte_size,
+                    };
+                    (r.name, s)
+                })
+                .collect(),
+        }))
+    }
+
+    async fn system_shared_memory_register(
+        &self,
+        req: Request<v2::SystemSharedMemoryRegisterRequest>,
+    ) -> Result<Response<v2::SystemSharedMemoryRegisterResponse>, Status> {
+        let r = req.into_inner();
+        self.svc
+            .shm
+            .register(&r.name, &r.key, r.offset, r.byte_size)
+            .map_err(status)?;
+        Ok(Response::new(v2::SystemSharedMemoryRegisterResponse {}))
+    }
+
+    async fn system_shared_memory_unregister(
+        &self,
+        req: Request<v2::SystemSharedMemoryUnregisterRequest>,
+    ) -> Result<Response<v2::SystemSharedMemoryUnregisterResponse>, Status> {
+        self.svc.shm.unregister(&req.get_ref().name);
+        Ok(Response::new(v2::SystemSharedMemoryUnregisterResponse {}))
+    }
+
     /// Live while no inference worker is stuck (as `/health/live`).
     async fn server_live(
         &self,
@@ -189,7 +245,7 @@ impl GrpcInferenceService for V2 {
         Ok(Response::new(v2::ServerMetadataResponse {
             name: "fisheyedet".into(),
             version: env!("CARGO_PKG_VERSION").into(),
-            extensions: vec!["binary_tensor_data".into()],
+            extensions: vec!["binary_tensor_data".into(), "system_shared_memory".into()],
         }))
     }
 

@@ -10,6 +10,7 @@ pub mod schema;
 pub mod serve;
 pub mod ui;
 pub mod v2;
+pub mod v2_shm;
 
 use std::sync::Arc;
 

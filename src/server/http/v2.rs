@@ -64,13 +64,14 @@ pub fn routes() -> Router<Arc<Service>> {
         )
         .route("/v2/models/{name}/infer", post(infer))
         .route("/v2/models/{name}/versions/{version}/infer", post(infer_v))
+        .merge(crate::server::http::v2_shm::routes())
 }
 
 async fn server_metadata() -> Json<Value> {
     Json(json!({
         "name": "fisheyedet",
         "version": env!("CARGO_PKG_VERSION"),
-        "extensions": ["binary_tensor_data"],
+        "extensions": ["binary_tensor_data", "system_shared_memory"],
     }))
 }
 
@@ -291,7 +292,24 @@ pub fn parse(headers: &HeaderMap, body: Bytes) -> Result<(InferRequest, BinaryOu
             ),
             None => None,
         };
+        let p = |k: &str| i.parameters.get(k).map(param).transpose();
+        let region = oip::region_of(
+            &i.name,
+            &i.datatype,
+            p("shared_memory_region")?.as_ref(),
+            p("shared_memory_byte_size")?.as_ref(),
+            p("shared_memory_offset")?.as_ref(),
+        )?;
         let data = match (i.datatype.as_str(), size, &i.data) {
+            _ if region.is_some() && (size.is_some() || i.data.is_some()) => {
+                return Err(bad(format!(
+                    "input {}: give shared_memory_region or the data, not both",
+                    i.name
+                )));
+            }
+            ("BYTES" | "FP32" | "UINT8", None, None) if region.is_some() => {
+                region.unwrap_or(Data::Uint8(Bytes::new()))
+            }
             ("BYTES" | "FP32" | "UINT8", Some(size), None) => {
                 oip::raw_data(&i.datatype, &take(&mut binary, size)?, n)?
             }
@@ -407,6 +425,7 @@ fn encode(r: oip::InferResponse, binary: &BinaryOutputs) -> Result<Response, Api
                         .collect(),
                     Data::Fp32(v) => v.iter().map(|f| Value::from(*f)).collect(),
                     Data::Uint8(v) => v.iter().map(|b| Value::from(*b)).collect(),
+                    Data::Region { .. } => Value::Null,
                 };
             }
             o

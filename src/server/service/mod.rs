@@ -109,6 +109,8 @@ pub struct Service {
     pub keys: Option<crate::server::auth::ApiKeys>,
     /// Turns true once, at shutdown (read by admission, awaited by streams that must end).
     stopping: tokio::sync::watch::Sender<bool>,
+    /// Clients' registered shared-memory regions (the v2 `system_shared_memory` extension).
+    pub shm: crate::server::shm::SharedMemory,
 }
 
 impl Service {
@@ -153,6 +155,7 @@ impl Service {
             config,
             metrics,
             stopping: tokio::sync::watch::Sender::new(false),
+            shm: crate::server::shm::SharedMemory::new(Default::default()),
         });
         for (name, path) in discover(&service.config.models)? {
             let (entry, file) = service.register(name, &path, true);

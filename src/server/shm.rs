@@ -1,0 +1,327 @@
+//! System shared memory (the v2 protocol's `system_shared_memory` extension, as Triton has it):
+//! a client on the same host puts its frames in a POSIX shared-memory object, registers it
+//! under a name, and then names the region in its infer requests instead of sending the
+//! bytes. Transport-neutral: `http/v2.rs` and `grpc/v2.rs` call [`SharedMemory`].
+//!
+//! - A key is a POSIX shm name (`/frames`, as tritonclient's `shared_memory` utilities make
+//!   them): it is opened as `/dev/shm/frames`, read-only, never following a symbolic link, and
+//!   only if it is a regular file. Keys with other slashes, `.` or `..` are refused.
+//! - The mapped part (offset, byte_size) must lie within the object; at most
+//!   [`ShmLimits::max_regions`] regions and [`ShmLimits::max_bytes`] mapped bytes in all.
+//! - An input that names a region is a slice of the mapping, bounds-checked on every request;
+//!   a request holds its own reference, so unregistering (or shutting down) during a request
+//!   unmaps when that request is done.
+
+use std::collections::BTreeMap;
+use std::os::unix::fs::OpenOptionsExt;
+use std::sync::{Arc, Mutex};
+
+use bytes::Bytes;
+
+use crate::server::error::{ApiError, ErrorKind};
+
+/// Where shared-memory objects live (Linux's tmpfs for `shm_open`).
+pub const SHM_DIR: &str = "/dev/shm";
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ShmLimits {
+    pub max_regions: usize,
+    pub max_bytes: u64,
+}
+
+impl Default for ShmLimits {
+    fn default() -> Self {
+        ShmLimits {
+            max_regions: 64,
+            max_bytes: 4 << 30,
+        }
+    }
+}
+
+/// A registered region, as its status reports it.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct RegionStatus {
+    pub name: String,
+    pub key: String,
+    pub offset: u64,
+    pub byte_size: u64,
+}
+
+struct Region {
+    status: RegionStatus,
+    map: Arc<memmap2::Mmap>,
+}
+
+/// The mapping as the owner of a request's bytes (keeps it mapped while they are used).
+struct Mapped(Arc<memmap2::Mmap>);
+
+impl AsRef<[u8]> for Mapped {
+    fn as_ref(&self) -> &[u8] {
+        &self.0[..]
+    }
+}
+
+#[derive(Default)]
+pub struct SharedMemory {
+    limits: ShmLimits,
+    regions: Mutex<BTreeMap<String, Region>>,
+}
+
+fn err(kind: ErrorKind, message: String) -> ApiError {
+    ApiError::new(kind, message)
+}
+
+fn short(s: &str) -> String {
+    s.chars().take(64).collect()
+}
+
+impl SharedMemory {
+    pub fn new(limits: ShmLimits) -> SharedMemory {
+        SharedMemory {
+            limits,
+            regions: Mutex::default(),
+        }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, BTreeMap<String, Region>> {
+        // A panic while holding the lock leaves the map as it was: keep using it.
+        self.regions.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Maps `byte_size` bytes at `offset` of the object `key` under `name`.
+    pub fn register(
+        &self,
+        name: &str,
+        key: &str,
+        offset: u64,
+        byte_size: u64,
+    ) -> Result<(), ApiError> {
+        let bad = |m: String| err(ErrorKind::InvalidParameter, m);
+        if name.is_empty() || name.len() > 64 || !name.bytes().all(|b| b.is_ascii_graphic()) {
+            return Err(bad(format!(
+                "region name {:?}: 1 to 64 printable ASCII characters",
+                short(name)
+            )));
+        }
+        let file = key.trim_start_matches('/');
+        if file.is_empty()
+            || file.len() > 255
+            || file.contains('/')
+            || file == "."
+            || file == ".."
+            || file.contains('\0')
+        {
+            return Err(bad(format!(
+                "key {:?} is not a POSIX shared-memory name (\"/name\", no other slash)",
+                short(key)
+            )));
+        }
+        if byte_size == 0 {
+            return Err(bad(format!("region {name:?}: byte_size must be positive")));
+        }
+        {
+            let regions = self.lock();
+            if regions.contains_key(name) {
+                return Err(err(
+                    ErrorKind::InvalidRequest,
+                    format!("region {name:?} is already registered; unregister it first"),
+                ));
+            }
+            let mapped: u64 = regions.values().map(|r| r.status.byte_size).sum();
+            if regions.len() >= self.limits.max_regions
+                || mapped.saturating_add(byte_size) > self.limits.max_bytes
+            {
+                return Err(err(
+                    ErrorKind::QueueFull,
+                    format!(
+                        "shared memory is full: {} regions, {mapped} bytes mapped (limits {} regions, {} bytes)",
+                        regions.len(),
+                        self.limits.max_regions,
+                        self.limits.max_bytes
+                    ),
+                ));
+            }
+        }
+        let path = std::path::Path::new(SHM_DIR).join(file);
+        let f = std::fs::OpenOptions::new()
+            .read(true)
+            .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
+            .open(&path)
+            .map_err(|e| {
+                bad(format!(
+                    "key {key:?}: cannot open the shared-memory object: {e}"
+                ))
+            })?;
+        let meta = f.metadata().map_err(|e| bad(format!("key {key:?}: {e}")))?;
+        if !meta.is_file() {
+            return Err(bad(format!("key {key:?} is not a shared-memory object")));
+        }
+        let end = offset.checked_add(byte_size).filter(|e| *e <= meta.len()).ok_or_else(|| {
+            bad(format!(
+                "region {name:?}: offset {offset} + byte_size {byte_size} is past the object's {} bytes",
+                meta.len()
+            ))
+        })?;
+        let len =
+            usize::try_from(end - offset).map_err(|_| bad("byte_size is too large".into()))?;
+        // SAFETY-free: memmap2's map is `unsafe` because another process may change the bytes
+        // under us; that only changes which pixels a request reads (every size is checked on
+        // our own copy of the offsets, never on the mapped bytes), so a client racing its own
+        // frames gets its own garbage, as with any raw buffer.
+        let map = map_readonly(&f, offset, len)
+            .map_err(|e| bad(format!("key {key:?}: cannot map it: {e}")))?;
+        let mut regions = self.lock();
+        if regions.contains_key(name) {
+            return Err(err(
+                ErrorKind::InvalidRequest,
+                format!("region {name:?} is already registered; unregister it first"),
+            ));
+        }
+        regions.insert(
+            name.to_string(),
+            Region {
+                status: RegionStatus {
+                    name: name.to_string(),
+                    key: key.to_string(),
+                    offset,
+                    byte_size,
+                },
+                map: Arc::new(map),
+            },
+        );
+        Ok(())
+    }
+
+    /// Unregisters `name`, or every region when `name` is empty. Unknown names are not an
+    /// error (as Triton does).
+    pub fn unregister(&self, name: &str) {
+        let mut regions = self.lock();
+        if name.is_empty() {
+            regions.clear();
+        } else {
+            regions.remove(name);
+        }
+    }
+
+    /// The status of `name`, or of every region when `name` is empty.
+    pub fn status(&self, name: &str) -> Result<Vec<RegionStatus>, ApiError> {
+        let regions = self.lock();
+        if name.is_empty() {
+            return Ok(regions.values().map(|r| r.status.clone()).collect());
+        }
+        regions
+            .get(name)
+            .map(|r| vec![r.status.clone()])
+            .ok_or_else(|| {
+                err(
+                    ErrorKind::NotFound,
+                    format!("no shared-memory region {:?}", short(name)),
+                )
+            })
+    }
+
+    /// `byte_size` bytes at `offset` within region `name` (offsets relative to the region).
+    pub fn read(&self, name: &str, offset: u64, byte_size: u64) -> Result<Bytes, ApiError> {
+        let regions = self.lock();
+        let r = regions.get(name).ok_or_else(|| {
+            err(
+                ErrorKind::InvalidRequest,
+                format!("no shared-memory region {:?} is registered", short(name)),
+            )
+        })?;
+        let end = offset
+            .checked_add(byte_size)
+            .filter(|e| *e <= r.status.byte_size)
+            .ok_or_else(|| {
+                err(
+                    ErrorKind::InvalidRequest,
+                    format!(
+                        "shared_memory_offset {offset} + shared_memory_byte_size {byte_size} is past region {name:?}'s {} bytes",
+                        r.status.byte_size
+                    ),
+                )
+            })?;
+        let map = r.map.clone();
+        drop(regions);
+        Ok(Bytes::from_owner(Mapped(map)).slice(offset as usize..end as usize))
+    }
+}
+
+/// A read-only mapping of `len` bytes at `offset` of `f`.
+#[allow(unsafe_code)]
+fn map_readonly(f: &std::fs::File, offset: u64, len: usize) -> std::io::Result<memmap2::Mmap> {
+    // SAFETY: see `register`: the mapping is read-only and only its bytes (never sizes we
+    // act on) can change under us.
+    unsafe { memmap2::MmapOptions::new().offset(offset).len(len).map(f) }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use crate::server::shm::{SHM_DIR, SharedMemory, ShmLimits};
+
+    #[test]
+    fn regions_are_checked_before_and_after_mapping() {
+        let tag = std::process::id();
+        let file = format!("fisheyedet_unit_{tag}");
+        let path = std::path::Path::new(SHM_DIR).join(&file);
+        std::fs::write(&path, (0..=255u8).cycle().take(10_000).collect::<Vec<u8>>()).unwrap();
+        let link = std::path::Path::new(SHM_DIR).join(format!("fisheyedet_unit_link_{tag}"));
+        let _ = std::fs::remove_file(&link);
+        std::os::unix::fs::symlink("/etc/hostname", &link).unwrap();
+        let shm = SharedMemory::new(ShmLimits {
+            max_regions: 2,
+            max_bytes: 9_000,
+        });
+        let key = format!("/{file}");
+        shm.register("a", &key, 100, 4000).unwrap();
+        assert_eq!(&shm.read("a", 0, 3).unwrap()[..], &[100, 101, 102]);
+        let refused = |name: &str, key: &str, offset: u64, size: u64| {
+            shm.register(name, key, offset, size).unwrap_err().message
+        };
+        assert!(refused("a", &key, 0, 10).contains("already registered"));
+        assert!(refused("b", &key, 9_000, 1_001).contains("past the object's 10000 bytes"));
+        assert!(refused("b", &key, 0, 0).contains("positive"));
+        assert!(refused("b", "/../etc/passwd", 0, 10).contains("not a POSIX shared-memory name"));
+        assert!(refused("b", "/a/b", 0, 10).contains("not a POSIX shared-memory name"));
+        assert!(refused("", &key, 0, 10).contains("region name"));
+        let link_key = format!("/fisheyedet_unit_link_{tag}");
+        assert!(
+            refused("b", &link_key, 0, 1).contains("cannot open"),
+            "a symbolic link is never followed"
+        );
+        assert!(refused("b", "/no_such_object_here", 0, 1).contains("cannot open"));
+        assert!(refused("b", &key, 0, 6_000).contains("shared memory is full"));
+        shm.register("b", &key, 0, 5_000).unwrap();
+        assert!(refused("c", &key, 0, 1).contains("shared memory is full"));
+        // Reads are bounded by the region, and a read outlives its region's unregistering.
+        assert!(
+            shm.read("a", 3_999, 2)
+                .unwrap_err()
+                .message
+                .contains("past region")
+        );
+        assert!(
+            shm.read("a", u64::MAX, 2)
+                .unwrap_err()
+                .message
+                .contains("past region")
+        );
+        let held = shm.read("a", 10, 5).unwrap();
+        shm.unregister("a");
+        assert!(
+            shm.read("a", 0, 1)
+                .unwrap_err()
+                .message
+                .contains("no shared-memory region")
+        );
+        assert_eq!(&held[..], &[110, 111, 112, 113, 114]);
+        assert_eq!(shm.status("").unwrap().len(), 1);
+        assert!(shm.status("a").is_err());
+        shm.unregister("");
+        assert!(shm.status("").unwrap().is_empty());
+        std::fs::remove_file(&path).unwrap();
+        std::fs::remove_file(&link).unwrap();
+    }
+}
