@@ -22,7 +22,7 @@ use fisheyedet::engine::detection::Detection;
 use fisheyedet::engine::model::{HeadOutput, Model, SessionOptions};
 use fisheyedet::engine::options::DetectOptions;
 use fisheyedet::engine::pipeline::{Pipeline, PreparedFrame};
-use fisheyedet::engine::preprocess::DEFAULT_LIMITS;
+use fisheyedet::engine::preprocess::{DEFAULT_LIMITS, RawLayout, decode_image, nv12_of};
 use fisheyedet::engine::providers::Providers;
 use fisheyedet::server::config::{ServeConfig, default_sessions};
 use fisheyedet::server::loadgen::{self, percentile};
@@ -43,6 +43,14 @@ struct Row {
     set_p99_ms: f64,
     clients: usize,
     failed_sets: usize,
+    /// The same load with the frames sent raw (NV12, `Frame.raw`): no JPEG decoding.
+    nv12_frames_per_s: f64,
+    nv12_over_raw: f64,
+    nv12_set_p50_ms: f64,
+    nv12_set_p99_ms: f64,
+    /// One client sending one NV12 set at a time: the latency of an idle server.
+    idle_nv12_set_p50_ms: f64,
+    failed_nv12_sets: usize,
 }
 
 #[derive(Debug, Serialize)]
@@ -141,8 +149,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             sessions,
             clients,
         };
-        let svc = rt.block_on(service(args, &providers, &jpegs, phase))?;
+        let [svc, nv12, idle] = rt.block_on(service(args, &providers, &jpegs, phase))?;
         let frames_per_s = CAMERAS.len() as f64 * svc.sets_per_s();
+        let nv12_per_s = CAMERAS.len() as f64 * nv12.sets_per_s();
         let row = Row {
             batch: b,
             raw_frames_per_s: raw_fps,
@@ -153,6 +162,12 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             set_p99_ms: percentile(&svc.set_ms, 0.99),
             clients,
             failed_sets: svc.failed,
+            nv12_frames_per_s: nv12_per_s,
+            nv12_over_raw: nv12_per_s / raw_fps,
+            nv12_set_p50_ms: percentile(&nv12.set_ms, 0.5),
+            nv12_set_p99_ms: percentile(&nv12.set_ms, 0.99),
+            idle_nv12_set_p50_ms: percentile(&idle.set_ms, 0.5),
+            failed_nv12_sets: nv12.failed + idle.failed,
         };
         eprintln!("bench: {row:?}");
         report.rows.push(row);
@@ -220,13 +235,14 @@ struct Phase {
 }
 
 /// The real server at `--max-batch` `phase.batch`, driven over gRPC by `phase.clients`
-/// closed-loop clients.
+/// closed-loop clients with the JPEGs, then with the same frames as NV12, then by one client
+/// with NV12 (idle latency).
 async fn service(
     args: &BenchArgs,
     providers: &Providers,
     jpegs: &[Vec<u8>],
     phase: Phase,
-) -> Result<loadgen::Load> {
+) -> Result<[loadgen::Load; 3]> {
     let b = phase.batch;
     // A models folder of its own holding the graph as "bench".
     let dir = std::env::temp_dir().join(format!("fisheyedet-bench-{}-{b}", std::process::id()));
@@ -247,7 +263,7 @@ async fn serve_and_load(
     jpegs: &[Vec<u8>],
     phase: &Phase,
     dir: &Path,
-) -> Result<loadgen::Load> {
+) -> Result<[loadgen::Load; 3]> {
     let Phase {
         batch: b,
         sessions,
@@ -279,10 +295,25 @@ async fn serve_and_load(
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     let frames: Vec<(&str, Vec<u8>)> = CAMERAS.iter().copied().zip(jpegs.iter().cloned()).collect();
+    let nv12: Vec<(&str, RawLayout, Vec<u8>)> = CAMERAS
+        .iter()
+        .zip(jpegs)
+        .map(|(camera, jpeg)| {
+            let (layout, data) = nv12_of(&decode_image(jpeg, DEFAULT_LIMITS)?);
+            Ok((*camera, layout, data))
+        })
+        .collect::<Result<_>>()?;
     let duration = Duration::from_secs_f64(args.seconds);
-    let load = loadgen::frame_sets(srv.grpc, "bench", &frames, clients, duration).await;
+    let loads = async {
+        Ok::<_, String>([
+            loadgen::frame_sets(srv.grpc, "bench", &frames, clients, duration).await?,
+            loadgen::raw_frame_sets(srv.grpc, "bench", &nv12, clients, duration).await?,
+            loadgen::raw_frame_sets(srv.grpc, "bench", &nv12, 1, duration).await?,
+        ])
+    }
+    .await;
     srv.shutdown().await;
-    load.map_err(anyhow::Error::msg)
+    loads.map_err(anyhow::Error::msg)
 }
 
 /// The frames through the CPU provider and through `providers`, as one batch each.
@@ -341,12 +372,12 @@ fn print_table(r: &Report) {
     );
     println!();
     println!(
-        "| batch | raw frames/s | raw batch p50 ms | service frames/s | service / raw | set p50 / p99 ms | clients | failed sets |"
+        "| batch | raw frames/s | raw batch p50 ms | JPEG: service frames/s | service / raw | set p50 / p99 ms | NV12: service frames/s | service / raw | set p50 / p99 ms | idle NV12 set p50 ms | clients | failed sets |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     for row in &r.rows {
         println!(
-            "| {} | {:.1} | {:.2} | {:.1} | **{:.2}** | {:.1} / {:.1} | {} | {} |",
+            "| {} | {:.1} | {:.2} | {:.1} | **{:.2}** | {:.1} / {:.1} | {:.1} | **{:.2}** | {:.1} / {:.1} | {:.1} | {} | {} |",
             row.batch,
             row.raw_frames_per_s,
             row.raw_batch_p50_ms,
@@ -354,8 +385,13 @@ fn print_table(r: &Report) {
             row.service_over_raw,
             row.set_p50_ms,
             row.set_p99_ms,
+            row.nv12_frames_per_s,
+            row.nv12_over_raw,
+            row.nv12_set_p50_ms,
+            row.nv12_set_p99_ms,
+            row.idle_nv12_set_p50_ms,
             row.clients,
-            row.failed_sets
+            row.failed_sets + row.failed_nv12_sets
         );
     }
     if let Some(a) = &r.against_cpu {

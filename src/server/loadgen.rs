@@ -5,6 +5,7 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use crate::engine::preprocess::{PixelFormat, RawLayout};
 use crate::server::grpc::pb;
 
 /// What a phase measured.
@@ -41,16 +42,60 @@ pub async fn frame_sets(
     clients: usize,
     phase: Duration,
 ) -> Result<Load, String> {
+    let frames = frames
+        .iter()
+        .map(|(camera, image)| pb::Frame {
+            camera: (*camera).into(),
+            image: image.clone().into(),
+            raw: None,
+        })
+        .collect();
+    sets_of(grpc, model, frames, clients, phase).await
+}
+
+/// [`frame_sets`] with raw frames ((camera, layout, bytes)) sent as `Frame.raw`.
+pub async fn raw_frame_sets(
+    grpc: SocketAddr,
+    model: &str,
+    frames: &[(&str, RawLayout, Vec<u8>)],
+    clients: usize,
+    phase: Duration,
+) -> Result<Load, String> {
+    let format = |f: PixelFormat| match f {
+        PixelFormat::Nv12 => pb::PixelFormat::Nv12,
+        PixelFormat::Yuyv => pb::PixelFormat::Yuyv,
+        PixelFormat::Uyvy => pb::PixelFormat::Uyvy,
+        PixelFormat::Rgb8 => pb::PixelFormat::Rgb8,
+        PixelFormat::Bgr8 => pb::PixelFormat::Bgr8,
+    };
+    let frames = frames
+        .iter()
+        .map(|(camera, l, data)| pb::Frame {
+            camera: (*camera).into(),
+            image: Default::default(),
+            raw: Some(pb::RawImage {
+                format: format(l.format) as i32,
+                width: l.width,
+                height: l.height,
+                stride: l.stride,
+                data: data.clone().into(),
+            }),
+        })
+        .collect();
+    sets_of(grpc, model, frames, clients, phase).await
+}
+
+/// [`frame_sets`] for any frames (encoded or raw).
+async fn sets_of(
+    grpc: SocketAddr,
+    model: &str,
+    frames: Vec<pb::Frame>,
+    clients: usize,
+    phase: Duration,
+) -> Result<Load, String> {
     let request = Arc::new(pb::DetectFramesRequest {
         model: model.into(),
-        frames: frames
-            .iter()
-            .map(|(camera, image)| pb::Frame {
-                camera: (*camera).into(),
-                image: image.clone().into(),
-                raw: None,
-            })
-            .collect(),
+        frames,
         ..Default::default()
     });
     let channel = tonic::transport::Endpoint::from_shared(format!("http://{grpc}"))

@@ -18,7 +18,7 @@ mod decode;
 mod raw;
 
 pub use decode::*;
-pub use raw::{PixelFormat, RawLayout};
+pub use raw::{PixelFormat, RawLayout, nv12_of};
 
 /// The resize a model input implies for an image of `width`×`height`: the size the image is
 /// scaled to, where it is placed, and the transform from model pixels back to image pixels.

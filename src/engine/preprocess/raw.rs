@@ -181,6 +181,36 @@ fn yuv_to_rgb(y: u8, u: u8, v: u8) -> [u8; 3] {
     ]
 }
 
+/// An RGB image as the NV12 frame a camera would hand over (BT.601 limited range, chroma
+/// averaged over each 2×2 block; an odd last row or column is dropped): for benchmarks and
+/// tests that need camera frames.
+pub fn nv12_of(rgb: &image::RgbImage) -> (RawLayout, Vec<u8>) {
+    let (w, h) = (rgb.width() as usize & !1, rgb.height() as usize & !1);
+    let px = |x: usize, y: usize| rgb.get_pixel(x as u32, y as u32).0.map(f32::from);
+    let mut data = Vec::with_capacity(w * h * 3 / 2);
+    for y in 0..h {
+        for x in 0..w {
+            let [r, g, b] = px(x, y);
+            data.push((16.0 + 0.257 * r + 0.504 * g + 0.098 * b).round() as u8);
+        }
+    }
+    for y in (0..h).step_by(2) {
+        for x in (0..w).step_by(2) {
+            let q = [px(x, y), px(x + 1, y), px(x, y + 1), px(x + 1, y + 1)];
+            let [r, g, b] = [0, 1, 2].map(|c| q.iter().map(|p| p[c]).sum::<f32>() / 4.0);
+            data.push((128.0 - 0.148 * r - 0.291 * g + 0.439 * b).round() as u8);
+            data.push((128.0 + 0.439 * r - 0.368 * g - 0.071 * b).round() as u8);
+        }
+    }
+    let layout = RawLayout {
+        format: PixelFormat::Nv12,
+        width: w as u32,
+        height: h as u32,
+        stride: 0,
+    };
+    (layout, data)
+}
+
 /// Interleaved RGB from a luma plane and an interleaved chroma plane of the same size.
 fn planes_to_rgb(y: &[u8], uv: &[u8]) -> Vec<u8> {
     let mut rgb = vec![0u8; 3 * y.len()];

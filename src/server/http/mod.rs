@@ -119,6 +119,7 @@ pub fn router(svc: Arc<Service>) -> Router {
         .route("/health/ready", get(ready))
         .route("/openapi.json", get(openapi))
         .merge(v2::routes())
+        .merge(v2_shm::routes())
         .merge(ui::routes())
         .fallback(not_found)
         .layer(DefaultBodyLimit::max(limit))

@@ -64,7 +64,6 @@ pub fn routes() -> Router<Arc<Service>> {
         )
         .route("/v2/models/{name}/infer", post(infer))
         .route("/v2/models/{name}/versions/{version}/infer", post(infer_v))
-        .merge(crate::server::http::v2_shm::routes())
 }
 
 async fn server_metadata() -> Json<Value> {
