@@ -48,9 +48,14 @@ struct Row {
     nv12_over_raw: f64,
     nv12_set_p50_ms: f64,
     nv12_set_p99_ms: f64,
-    /// One client sending one NV12 set at a time: the latency of an idle server.
-    idle_nv12_set_p50_ms: f64,
-    failed_nv12_sets: usize,
+    /// The NV12 frames in a shared-memory region, sent as v2 requests naming it.
+    shm_frames_per_s: f64,
+    shm_over_raw: f64,
+    shm_set_p50_ms: f64,
+    shm_set_p99_ms: f64,
+    /// One client sending one shared-memory NV12 set at a time: an idle server's latency.
+    idle_shm_set_p50_ms: f64,
+    failed_raw_sets: usize,
 }
 
 #[derive(Debug, Serialize)]
@@ -149,9 +154,10 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             sessions,
             clients,
         };
-        let [svc, nv12, idle] = rt.block_on(service(args, &providers, &jpegs, phase))?;
+        let [svc, nv12, shm, idle] = rt.block_on(service(args, &providers, &jpegs, phase))?;
         let frames_per_s = CAMERAS.len() as f64 * svc.sets_per_s();
         let nv12_per_s = CAMERAS.len() as f64 * nv12.sets_per_s();
+        let shm_per_s = CAMERAS.len() as f64 * shm.sets_per_s();
         let row = Row {
             batch: b,
             raw_frames_per_s: raw_fps,
@@ -166,8 +172,12 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             nv12_over_raw: nv12_per_s / raw_fps,
             nv12_set_p50_ms: percentile(&nv12.set_ms, 0.5),
             nv12_set_p99_ms: percentile(&nv12.set_ms, 0.99),
-            idle_nv12_set_p50_ms: percentile(&idle.set_ms, 0.5),
-            failed_nv12_sets: nv12.failed + idle.failed,
+            shm_frames_per_s: shm_per_s,
+            shm_over_raw: shm_per_s / raw_fps,
+            shm_set_p50_ms: percentile(&shm.set_ms, 0.5),
+            shm_set_p99_ms: percentile(&shm.set_ms, 0.99),
+            idle_shm_set_p50_ms: percentile(&idle.set_ms, 0.5),
+            failed_raw_sets: nv12.failed + shm.failed + idle.failed,
         };
         eprintln!("bench: {row:?}");
         report.rows.push(row);
@@ -235,14 +245,14 @@ struct Phase {
 }
 
 /// The real server at `--max-batch` `phase.batch`, driven over gRPC by `phase.clients`
-/// closed-loop clients with the JPEGs, then with the same frames as NV12, then by one client
-/// with NV12 (idle latency).
+/// closed-loop clients with the JPEGs, then with the same frames as NV12 over gRPC, then as NV12
+/// in a shared-memory region (v2), then by one client from shared memory (idle latency).
 async fn service(
     args: &BenchArgs,
     providers: &Providers,
     jpegs: &[Vec<u8>],
     phase: Phase,
-) -> Result<[loadgen::Load; 3]> {
+) -> Result<[loadgen::Load; 4]> {
     let b = phase.batch;
     // A models folder of its own holding the graph as "bench".
     let dir = std::env::temp_dir().join(format!("fisheyedet-bench-{}-{b}", std::process::id()));
@@ -263,7 +273,7 @@ async fn serve_and_load(
     jpegs: &[Vec<u8>],
     phase: &Phase,
     dir: &Path,
-) -> Result<[loadgen::Load; 3]> {
+) -> Result<[loadgen::Load; 4]> {
     let Phase {
         batch: b,
         sessions,
@@ -304,15 +314,32 @@ async fn serve_and_load(
         })
         .collect::<Result<_>>()?;
     let duration = Duration::from_secs_f64(args.seconds);
+    // The four NV12 frames one after another in a shared-memory object, as a camera process
+    // on this host would leave them.
+    let key = format!("fisheyedet-bench-{}", std::process::id());
+    let shm_path = Path::new(fisheyedet::server::shm::SHM_DIR).join(&key);
+    let set: Vec<u8> = nv12
+        .iter()
+        .flat_map(|(_, _, d)| d.iter().copied())
+        .collect();
+    std::fs::write(&shm_path, &set).with_context(|| format!("writing {}", shm_path.display()))?;
+    let layout = nv12[0].1;
     let loads = async {
+        srv.service
+            .shm
+            .register("bench", &format!("/{key}"), 0, set.len() as u64)
+            .map_err(|e| e.message)?;
+        let n = CAMERAS.len();
         Ok::<_, String>([
             loadgen::frame_sets(srv.grpc, "bench", &frames, clients, duration).await?,
             loadgen::raw_frame_sets(srv.grpc, "bench", &nv12, clients, duration).await?,
-            loadgen::raw_frame_sets(srv.grpc, "bench", &nv12, 1, duration).await?,
+            loadgen::shm_sets(srv.grpc, "bench", "bench", layout, n, clients, duration).await?,
+            loadgen::shm_sets(srv.grpc, "bench", "bench", layout, n, 1, duration).await?,
         ])
     }
     .await;
     srv.shutdown().await;
+    let _ = std::fs::remove_file(&shm_path);
     loads.map_err(anyhow::Error::msg)
 }
 
@@ -372,12 +399,12 @@ fn print_table(r: &Report) {
     );
     println!();
     println!(
-        "| batch | raw frames/s | raw batch p50 ms | JPEG: service frames/s | service / raw | set p50 / p99 ms | NV12: service frames/s | service / raw | set p50 / p99 ms | idle NV12 set p50 ms | clients | failed sets |"
+        "| batch | raw frames/s | raw batch p50 ms | JPEG: frames/s | / raw | set p50 / p99 ms | NV12 gRPC: frames/s | / raw | set p50 / p99 ms | NV12 shm: frames/s | / raw | set p50 / p99 ms | idle shm set p50 ms | clients | failed sets |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for row in &r.rows {
         println!(
-            "| {} | {:.1} | {:.2} | {:.1} | **{:.2}** | {:.1} / {:.1} | {:.1} | **{:.2}** | {:.1} / {:.1} | {:.1} | {} | {} |",
+            "| {} | {:.1} | {:.2} | {:.1} | **{:.2}** | {:.1} / {:.1} | {:.1} | **{:.2}** | {:.1} / {:.1} | {:.1} | **{:.2}** | {:.1} / {:.1} | {:.1} | {} | {} |",
             row.batch,
             row.raw_frames_per_s,
             row.raw_batch_p50_ms,
@@ -389,9 +416,13 @@ fn print_table(r: &Report) {
             row.nv12_over_raw,
             row.nv12_set_p50_ms,
             row.nv12_set_p99_ms,
-            row.idle_nv12_set_p50_ms,
+            row.shm_frames_per_s,
+            row.shm_over_raw,
+            row.shm_set_p50_ms,
+            row.shm_set_p99_ms,
+            row.idle_shm_set_p50_ms,
             row.clients,
-            row.failed_sets + row.failed_nv12_sets
+            row.failed_sets + row.failed_raw_sets
         );
     }
     if let Some(a) = &r.against_cpu {

@@ -326,14 +326,16 @@ fn bench_measures_raw_and_service_at_each_batch_size_and_refuses_a_missing_provi
     for (row, b) in rows.iter().zip([1, 3]) {
         assert_eq!(row["batch"], b);
         assert_eq!(row["failed_sets"], 0, "{row}");
-        assert_eq!(row["failed_nv12_sets"], 0, "{row}");
+        assert_eq!(row["failed_raw_sets"], 0, "{row}");
         for k in [
             "raw_frames_per_s",
             "service_frames_per_s",
             "service_over_raw",
             "nv12_frames_per_s",
             "nv12_over_raw",
-            "idle_nv12_set_p50_ms",
+            "shm_frames_per_s",
+            "shm_over_raw",
+            "idle_shm_set_p50_ms",
         ] {
             assert!(row[k].as_f64().unwrap() > 0.0, "{k}: {row}");
         }

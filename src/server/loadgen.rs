@@ -98,31 +98,111 @@ async fn sets_of(
         frames,
         ..Default::default()
     });
-    let channel = tonic::transport::Endpoint::from_shared(format!("http://{grpc}"))
+    let client = pb::detector_client::DetectorClient::new(channel(grpc).await?);
+    closed_loop(clients, phase, move || {
+        let (mut client, req) = (client.clone(), request.clone());
+        async move { client.detect_frames((*req).clone()).await.is_ok() }
+    })
+    .await
+}
+
+/// A gRPC channel with flow-control windows for raw frames.
+async fn channel(grpc: SocketAddr) -> Result<tonic::transport::Channel, String> {
+    tonic::transport::Endpoint::from_shared(format!("http://{grpc}"))
         .map_err(|e| e.to_string())?
+        .initial_stream_window_size(Some(8 << 20))
+        .initial_connection_window_size(Some(32 << 20))
         .connect()
         .await
-        .map_err(|e| format!("cannot connect to {grpc}: {e}"))?;
-    let client = pb::detector_client::DetectorClient::new(channel);
-    let send = |mut client: pb::detector_client::DetectorClient<tonic::transport::Channel>,
-                req: Arc<pb::DetectFramesRequest>| async move {
-        let t = Instant::now();
-        let ok = client.detect_frames((*req).clone()).await.is_ok();
-        (ok, t.elapsed().as_secs_f64() * 1000.0)
+        .map_err(|e| format!("cannot connect to {grpc}: {e}"))
+}
+
+/// Frame sets whose frames lie in the registered shared-memory region `region` (as
+/// `n` × `layout.byte_len()` bytes from its start), sent as KServe v2 ModelInfer requests
+/// naming the region: what a camera client on the same host sends.
+pub async fn shm_sets(
+    grpc: SocketAddr,
+    model: &str,
+    region: &str,
+    layout: RawLayout,
+    n: usize,
+    clients: usize,
+    phase: Duration,
+) -> Result<Load, String> {
+    use pb::inference::infer_parameter::ParameterChoice as P;
+    use pb::inference::{InferParameter, ModelInferRequest, model_infer_request};
+    let param = |c: P| InferParameter {
+        parameter_choice: Some(c),
     };
+    let len = layout.byte_len();
+    let input = model_infer_request::InferInputTensor {
+        name: "RAW_IMAGE".into(),
+        datatype: "UINT8".into(),
+        shape: vec![n as i64, len as i64],
+        parameters: [
+            (
+                "shared_memory_region".to_string(),
+                param(P::StringParam(region.into())),
+            ),
+            (
+                "shared_memory_byte_size".to_string(),
+                param(P::Int64Param((n as u64 * len) as i64)),
+            ),
+        ]
+        .into(),
+        contents: None,
+    };
+    let request = Arc::new(ModelInferRequest {
+        model_name: model.into(),
+        parameters: [
+            (
+                "pixel_format".to_string(),
+                param(P::StringParam(layout.format.as_str().into())),
+            ),
+            (
+                "width".to_string(),
+                param(P::Int64Param(layout.width.into())),
+            ),
+            (
+                "height".to_string(),
+                param(P::Int64Param(layout.height.into())),
+            ),
+        ]
+        .into(),
+        inputs: vec![input],
+        ..Default::default()
+    });
+    let client = pb::inference::grpc_inference_service_client::GrpcInferenceServiceClient::new(
+        channel(grpc).await?,
+    );
+    closed_loop(clients, phase, move || {
+        let (mut client, req) = (client.clone(), request.clone());
+        async move { client.model_infer((*req).clone()).await.is_ok() }
+    })
+    .await
+}
+
+/// Three calls to warm up, then `clients` closed-loop clients calling `send` for `phase`.
+async fn closed_loop<F, Fut>(clients: usize, phase: Duration, send: F) -> Result<Load, String>
+where
+    F: Fn() -> Fut + Clone + Send + 'static,
+    Fut: std::future::Future<Output = bool> + Send,
+{
     for _ in 0..3 {
-        send(client.clone(), request.clone()).await;
+        send().await;
     }
     let t0 = Instant::now();
     let tasks: Vec<_> = (0..clients)
         .map(|_| {
-            let (client, request) = (client.clone(), request.clone());
+            let send = send.clone();
             tokio::spawn(async move {
                 let (mut ok, mut failed) = (Vec::new(), 0usize);
                 while t0.elapsed() < phase {
-                    match send(client.clone(), request.clone()).await {
-                        (true, ms) => ok.push(ms),
-                        (false, _) => failed += 1,
+                    let t = Instant::now();
+                    if send().await {
+                        ok.push(t.elapsed().as_secs_f64() * 1000.0);
+                    } else {
+                        failed += 1;
                     }
                 }
                 (ok, failed)

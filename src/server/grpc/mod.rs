@@ -325,6 +325,11 @@ pub async fn serve(
             tracing::info_span!("grpc", request_id = %id, path = %req.uri().path())
         })
         .max_concurrent_streams(conn.max_streams)
+        // Flow-control windows for raw frames (1.85 MB an NV12 camera, 7.4 MB a set): with
+        // HTTP/2's 64 KiB default a set waits on over a hundred window updates. The connection
+        // window bounds what one connection may have in flight unread (32 MiB).
+        .initial_stream_window_size(Some(8 << 20))
+        .initial_connection_window_size(Some(32 << 20))
         .http2_keepalive_interval(Some(conn.keepalive))
         .http2_keepalive_timeout(Some(Duration::from_secs(20)))
         .http2_max_pending_accept_reset_streams(Some(20))
