@@ -278,6 +278,9 @@ impl Worker {
         let t0 = Instant::now();
         let result = self.pipeline.infer(jobs.iter().map(|j| &j.frame));
         let inference = t0.elapsed();
+        // Not busy once the graph has run, before any answer leaves: a client that got its
+        // answer and then asks /health/live must not see this batch as still running.
+        self.health.end(self.index);
         self.metrics
             .batch_size
             .with_label_values(&label)
