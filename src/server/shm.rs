@@ -6,14 +6,18 @@
 //! - A key is a POSIX shm name (`/frames`, as tritonclient's `shared_memory` utilities make
 //!   them): it is opened as `/dev/shm/frames`, read-only, never following a symbolic link, and
 //!   only if it is a regular file. Keys with other slashes, `.` or `..` are refused.
-//! - The mapped part (offset, byte_size) must lie within the object; at most
-//!   [`ShmLimits::max_regions`] regions and [`ShmLimits::max_bytes`] mapped bytes in all.
-//! - An input that names a region is a slice of the mapping, bounds-checked on every request;
-//!   a request holds its own reference, so unregistering (or shutting down) during a request
-//!   unmaps when that request is done.
+//! - The registered part (offset, byte_size) must lie within the object; at most
+//!   [`ShmLimits::max_regions`] regions and [`ShmLimits::max_bytes`] registered bytes in all.
+//! - An input that names a region is read from the object with `pread` at the region's offset,
+//!   bounds-checked on every request. Not a memory map: a client that truncates its object
+//!   after registering it would make a read of a mapped page past the end raise SIGBUS and kill
+//!   the server; a `pread` of a truncated object comes back short, and that request alone is
+//!   refused. The cost is one copy of the frames.
+//! - Unregistering (or shutting down) closes the object; a request that has read its bytes
+//!   goes on with them.
 
 use std::collections::BTreeMap;
-use std::os::unix::fs::OpenOptionsExt;
+use std::os::unix::fs::{FileExt, OpenOptionsExt};
 use std::sync::{Arc, Mutex};
 
 use bytes::Bytes;
@@ -49,16 +53,7 @@ pub struct RegionStatus {
 
 struct Region {
     status: RegionStatus,
-    map: Arc<memmap2::Mmap>,
-}
-
-/// The mapping as the owner of a request's bytes (keeps it mapped while they are used).
-struct Mapped(Arc<memmap2::Mmap>);
-
-impl AsRef<[u8]> for Mapped {
-    fn as_ref(&self) -> &[u8] {
-        &self.0[..]
-    }
+    file: Arc<std::fs::File>,
 }
 
 #[derive(Default)]
@@ -134,7 +129,7 @@ impl SharedMemory {
                 return Err(err(
                     ErrorKind::QueueFull,
                     format!(
-                        "shared memory is full: {} regions, {mapped} bytes mapped (limits {} regions, {} bytes)",
+                        "shared memory is full: {} regions, {mapped} bytes registered (limits {} regions, {} bytes)",
                         regions.len(),
                         self.limits.max_regions,
                         self.limits.max_bytes
@@ -162,14 +157,9 @@ impl SharedMemory {
                 meta.len()
             ))
         })?;
-        let len =
-            usize::try_from(end - offset).map_err(|_| bad("byte_size is too large".into()))?;
-        // SAFETY-free: memmap2's map is `unsafe` because another process may change the bytes
-        // under us; that only changes which pixels a request reads (every size is checked on
-        // our own copy of the offsets, never on the mapped bytes), so a client racing its own
-        // frames gets its own garbage, as with any raw buffer.
-        let map = map_readonly(&f, offset, len)
-            .map_err(|e| bad(format!("key {key:?}: cannot map it: {e}")))?;
+        if usize::try_from(end - offset).is_err() {
+            return Err(bad("byte_size is too large".into()));
+        }
         let mut regions = self.lock();
         if regions.contains_key(name) {
             return Err(err(
@@ -186,7 +176,7 @@ impl SharedMemory {
                     offset,
                     byte_size,
                 },
-                map: Arc::new(map),
+                file: Arc::new(f),
             },
         );
         Ok(())
@@ -241,18 +231,26 @@ impl SharedMemory {
                     ),
                 )
             })?;
-        let map = r.map.clone();
+        let (file, start) = (r.file.clone(), r.status.offset + offset);
         drop(regions);
-        Ok(Bytes::from_owner(Mapped(map)).slice(offset as usize..end as usize))
+        let len = usize::try_from(end - offset).map_err(|_| {
+            err(
+                ErrorKind::InvalidRequest,
+                "shared_memory_byte_size is too large".into(),
+            )
+        })?;
+        let mut buf = vec![0u8; len];
+        file.read_exact_at(&mut buf, start).map_err(|e| {
+            err(
+                ErrorKind::InvalidRequest,
+                format!(
+                    "region {name:?}: its object no longer holds bytes {start}..{}: {e}",
+                    start + len as u64
+                ),
+            )
+        })?;
+        Ok(Bytes::from(buf))
     }
-}
-
-/// A read-only mapping of `len` bytes at `offset` of `f`.
-#[allow(unsafe_code)]
-fn map_readonly(f: &std::fs::File, offset: u64, len: usize) -> std::io::Result<memmap2::Mmap> {
-    // SAFETY: see `register`: the mapping is read-only and only its bytes (never sizes we
-    // act on) can change under us.
-    unsafe { memmap2::MmapOptions::new().offset(offset).len(len).map(f) }
 }
 
 #[cfg(test)]
@@ -262,7 +260,7 @@ mod tests {
     use crate::server::shm::{SHM_DIR, SharedMemory, ShmLimits};
 
     #[test]
-    fn regions_are_checked_before_and_after_mapping() {
+    fn regions_are_checked_when_registered_and_on_every_read() {
         let tag = std::process::id();
         let file = format!("fisheyedet_unit_{tag}");
         let path = std::path::Path::new(SHM_DIR).join(&file);
@@ -295,7 +293,7 @@ mod tests {
         assert!(refused("b", &key, 0, 6_000).contains("shared memory is full"));
         shm.register("b", &key, 0, 5_000).unwrap();
         assert!(refused("c", &key, 0, 1).contains("shared memory is full"));
-        // Reads are bounded by the region, and a read outlives its region's unregistering.
+        // Reads are bounded by the region, and bytes read outlive their region's unregistering.
         assert!(
             shm.read("a", 3_999, 2)
                 .unwrap_err()
@@ -317,6 +315,16 @@ mod tests {
                 .contains("no shared-memory region")
         );
         assert_eq!(&held[..], &[110, 111, 112, 113, 114]);
+        // The client truncates its object under a registered region: that read is refused,
+        // the server lives on (a memory map would have raised SIGBUS here).
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open(&path)
+            .unwrap()
+            .set_len(100)
+            .unwrap();
+        let e = shm.read("b", 0, 5_000).unwrap_err().message;
+        assert!(e.contains("no longer holds bytes 0..5000"), "{e}");
         assert_eq!(shm.status("").unwrap().len(), 1);
         assert!(shm.status("a").is_err());
         shm.unregister("");
