@@ -9,14 +9,16 @@ use axum::extract::{FromRequest, Multipart, Path, Query, Request, State};
 use axum::http::{HeaderMap, HeaderName, StatusCode, header};
 use axum::response::IntoResponse;
 use bytes::Bytes;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 use crate::engine::contract::Representation;
-use crate::engine::detection::{Detection, MaskFormat};
+use crate::engine::detection::Detection;
 use crate::engine::options::DetectOptions;
 use crate::engine::pipeline::Timings;
 use crate::server::error::{ApiError, ErrorKind};
 use crate::server::http::error::{ErrorBody, body_error, status_of};
+use crate::server::http::query::query;
+pub use crate::server::http::query::{DetectQuery, FramesQuery, RawFormat, Render};
 use crate::server::http::raw;
 use crate::server::http::schema::{FrameSetForm, ImageBody, ImageForm};
 use crate::server::registry::ModelInfo;
@@ -40,114 +42,6 @@ impl<T: Serialize> IntoResponse for Versioned<T> {
 
 /// Relative deadline in milliseconds: past it, the request is dropped, not run.
 pub const REQUEST_TIMEOUT: HeaderName = HeaderName::from_static("x-request-timeout-ms");
-
-/// Query options of `detect` and `frames`.
-#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
-#[serde(deny_unknown_fields)]
-#[into_params(parameter_in = Query)]
-pub struct DetectQuery {
-    /// Minimum objectness × class probability, 0..1 (default 0.25).
-    #[param(minimum = 0.0, maximum = 1.0)]
-    pub score_threshold: Option<f32>,
-    /// NMS IoU threshold, 0..1 (default 0.7).
-    #[param(minimum = 0.0, maximum = 1.0)]
-    pub iou_threshold: Option<f64>,
-    /// At most this many detections per image (default 300).
-    #[param(minimum = 1, maximum = 10000)]
-    pub max_detections: Option<usize>,
-    /// Instance masks: none (default), rle (COCO compressed RLE), polygon.
-    pub masks: Option<MaskFormat>,
-    /// For an application/octet-stream body (a raw frame): its pixel format.
-    pub format: Option<RawFormat>,
-    /// The raw frame's width in pixels.
-    #[param(minimum = 1)]
-    pub width: Option<u32>,
-    /// The raw frame's height in pixels.
-    #[param(minimum = 1)]
-    pub height: Option<u32>,
-    /// Bytes from one row to the next of the raw frame's first plane (default: packed rows).
-    pub stride: Option<u32>,
-}
-
-/// A raw frame's pixel format in a query (`docs/api.md`, "Raw frames").
-#[derive(Debug, Clone, Copy, Deserialize, utoipa::ToSchema)]
-#[allow(clippy::upper_case_acronyms)]
-pub enum RawFormat {
-    #[serde(alias = "nv12")]
-    NV12,
-    #[serde(alias = "yuyv")]
-    YUYV,
-    #[serde(alias = "uyvy")]
-    UYVY,
-    #[serde(alias = "rgb8")]
-    RGB8,
-    #[serde(alias = "bgr8")]
-    BGR8,
-}
-
-impl RawFormat {
-    fn pixel_format(self) -> crate::engine::preprocess::PixelFormat {
-        use crate::engine::preprocess::PixelFormat as P;
-        match self {
-            RawFormat::NV12 => P::Nv12,
-            RawFormat::YUYV => P::Yuyv,
-            RawFormat::UYVY => P::Uyvy,
-            RawFormat::RGB8 => P::Rgb8,
-            RawFormat::BGR8 => P::Bgr8,
-        }
-    }
-}
-
-/// Query options of `frames`: those of `detect`, and the world map. (Its own struct, not a
-/// flattened one: serde cannot deny unknown fields through a flatten.)
-#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
-#[serde(deny_unknown_fields)]
-#[into_params(parameter_in = Query)]
-pub struct FramesQuery {
-    /// Minimum objectness × class probability, 0..1 (default 0.25).
-    #[param(minimum = 0.0, maximum = 1.0)]
-    pub score_threshold: Option<f32>,
-    /// NMS IoU threshold, 0..1 (default 0.7).
-    #[param(minimum = 0.0, maximum = 1.0)]
-    pub iou_threshold: Option<f64>,
-    /// At most this many detections per image (default 300).
-    #[param(minimum = 1, maximum = 10000)]
-    pub max_detections: Option<usize>,
-    /// Instance masks: none (default), rle (COCO compressed RLE), polygon.
-    pub masks: Option<MaskFormat>,
-    /// Add each detection's ground footprint and the `world` map around the car (objects
-    /// from all cameras, occupancy grid), placing the cameras with `rig`.
-    pub world: Option<bool>,
-    /// The rig whose calibrations place the cameras, with world=true (default `default`;
-    /// see GET /v1/rigs); without world it is not used.
-    pub rig: Option<String>,
-    /// bev: answer a PNG instead of JSON: the camera images with their detections around a
-    /// bird's-eye map of the ground (world=true implied).
-    pub render: Option<Render>,
-}
-
-/// `frames?render=`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, utoipa::ToSchema)]
-#[serde(rename_all = "lowercase")]
-pub enum Render {
-    Bev,
-}
-
-impl DetectQuery {
-    fn options(&self) -> DetectOptions {
-        DetectOptions::with_overrides(
-            self.score_threshold,
-            self.iou_threshold,
-            self.max_detections,
-            self.masks,
-        )
-    }
-}
-
-fn query<Q>(q: Result<Query<Q>, QueryRejection>) -> Result<Q, ApiError> {
-    let Query(q) = q.map_err(|e| ApiError::new(ErrorKind::InvalidParameter, e.body_text()))?;
-    Ok(q)
-}
 
 pub(crate) fn deadline(headers: &HeaderMap) -> Result<Option<tokio::time::Instant>, ApiError> {
     let Some(v) = headers.get(&REQUEST_TIMEOUT) else {
@@ -346,7 +240,7 @@ pub async fn detect(
         let query_layout = || {
             if raw_body {
                 raw::layout(
-                    q.format.map(|f| f.pixel_format().as_str()),
+                    q.format.map(RawFormat::pixel_format),
                     q.width,
                     q.height,
                     q.stride,

@@ -5,6 +5,7 @@ pub mod error;
 pub mod guard;
 pub mod handlers;
 pub mod linger;
+pub mod query;
 pub mod raw;
 pub mod schema;
 pub mod serve;

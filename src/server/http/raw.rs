@@ -16,7 +16,7 @@ pub fn is_raw(media_type: &str) -> bool {
 
 /// The layout given as `format`, `width`, `height` and optional `stride`.
 pub fn layout(
-    format: Option<&str>,
+    format: Option<PixelFormat>,
     width: Option<u32>,
     height: Option<u32>,
     stride: Option<u32>,
@@ -30,10 +30,8 @@ pub fn layout(
             ),
         )
     };
-    let format = PixelFormat::parse(format.ok_or_else(|| missing("format"))?)
-        .map_err(|e| ApiError::new(ErrorKind::InvalidParameter, e.to_string()))?;
     Ok(RawLayout {
-        format,
+        format: format.ok_or_else(|| missing("format"))?,
         width: width.ok_or_else(|| missing("width"))?,
         height: height.ok_or_else(|| missing("height"))?,
         stride: stride.unwrap_or(0),
@@ -63,7 +61,12 @@ pub fn layout_of_media_type(media_type: &str, part: &str) -> Result<Option<RawLa
             })
         };
         match k.as_str() {
-            "format" => format = Some(v),
+            "format" => {
+                format = Some(
+                    PixelFormat::parse(v)
+                        .map_err(|e| ApiError::new(ErrorKind::InvalidParameter, e.to_string()))?,
+                )
+            }
             "width" => width = Some(number(v)?),
             "height" => height = Some(number(v)?),
             "stride" => stride = Some(number(v)?),
