@@ -11,7 +11,7 @@ use std::hint::black_box;
 
 use fisheyedet::engine::contract::{InputSpec, ResizeMode};
 use fisheyedet::engine::preprocess::{
-    DEFAULT_LIMITS, PixelFormat, Preprocessor, RawLayout, decode_for, decode_image,
+    DEFAULT_LIMITS, PixelFormat, Preprocessor, RawLayout, decode_for, decode_image, nv12_of,
 };
 
 fn bench(c: &mut Criterion) {
@@ -100,38 +100,24 @@ fn bench(c: &mut Criterion) {
     // Raw frames (no JPEG) of the same 1280x966 picture into the 272x144 input: NV12 (the
     // target: at most 0.6 ms), YUYV, and RGB8 for comparison.
     let rgb = decode_image(&fv, DEFAULT_LIMITS).expect("decodes");
+    let (layout, nv12) = nv12_of(&rgb);
+    // YUYV from the NV12 planes: each row takes its pair's chroma from the 2x2 block's.
     let (w, h) = (1280usize, 966usize);
-    let px = |x: usize, y: usize| rgb.get_pixel(x as u32, y as u32).0;
-    let luma =
-        |p: [u8; 3]| (16.0 + 0.257 * p[0] as f32 + 0.504 * p[1] as f32 + 0.098 * p[2] as f32) as u8;
-    let cb = |p: [u8; 3]| {
-        (128.0 - 0.148 * p[0] as f32 - 0.291 * p[1] as f32 + 0.439 * p[2] as f32) as u8
-    };
-    let cr = |p: [u8; 3]| {
-        (128.0 + 0.439 * p[0] as f32 - 0.368 * p[1] as f32 - 0.071 * p[2] as f32) as u8
-    };
-    let mut nv12: Vec<u8> = (0..h)
-        .flat_map(|y| (0..w).map(move |x| (x, y)))
-        .map(|(x, y)| luma(px(x, y)))
-        .collect();
-    for y in (0..h).step_by(2) {
-        for x in (0..w).step_by(2) {
-            nv12.extend([cb(px(x, y)), cr(px(x, y))]);
-        }
-    }
+    let (luma, chroma) = nv12.split_at(w * h);
     let yuyv: Vec<u8> = (0..h)
         .flat_map(|y| (0..w).step_by(2).map(move |x| (x, y)))
         .flat_map(|(x, y)| {
+            let c = (y / 2) * w + x;
             [
-                luma(px(x, y)),
-                cb(px(x, y)),
-                luma(px(x + 1, y)),
-                cr(px(x, y)),
+                luma[y * w + x],
+                chroma[c],
+                luma[y * w + x + 1],
+                chroma[c + 1],
             ]
         })
         .collect();
     for (name, format, data) in [
-        ("raw_nv12_1280x966_for_272x144", PixelFormat::Nv12, &nv12),
+        ("raw_nv12_1280x966_for_272x144", layout.format, &nv12),
         ("raw_yuyv_1280x966_for_272x144", PixelFormat::Yuyv, &yuyv),
         (
             "raw_rgb8_1280x966_for_272x144",

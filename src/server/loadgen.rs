@@ -5,7 +5,8 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crate::engine::preprocess::{PixelFormat, RawLayout};
+use crate::engine::preprocess::RawLayout;
+use crate::server::grpc::convert::pb_pixel_format;
 use crate::server::grpc::pb;
 
 /// What a phase measured.
@@ -61,20 +62,13 @@ pub async fn raw_frame_sets(
     clients: usize,
     phase: Duration,
 ) -> Result<Load, String> {
-    let format = |f: PixelFormat| match f {
-        PixelFormat::Nv12 => pb::PixelFormat::Nv12,
-        PixelFormat::Yuyv => pb::PixelFormat::Yuyv,
-        PixelFormat::Uyvy => pb::PixelFormat::Uyvy,
-        PixelFormat::Rgb8 => pb::PixelFormat::Rgb8,
-        PixelFormat::Bgr8 => pb::PixelFormat::Bgr8,
-    };
     let frames = frames
         .iter()
         .map(|(camera, l, data)| pb::Frame {
             camera: (*camera).into(),
             image: Default::default(),
             raw: Some(pb::RawImage {
-                format: format(l.format) as i32,
+                format: pb_pixel_format(l.format) as i32,
                 width: l.width,
                 height: l.height,
                 stride: l.stride,

@@ -7,6 +7,7 @@ use tonic::{Code, Request, Status};
 use crate::engine::detection::{Detection, MaskFormat, Segmentation};
 use crate::engine::options::DetectOptions;
 use crate::engine::pipeline::Timings;
+use crate::engine::preprocess::PixelFormat;
 use crate::server::error::{ApiError, ErrorKind};
 use crate::server::grpc::pb;
 use crate::server::registry::ModelInfo;
@@ -222,4 +223,29 @@ pub fn model(i: ModelInfo) -> pb::Model {
             .collect(),
         gpu_device: i.gpu_device,
     }
+}
+
+/// `fisheyedet.v1.PixelFormat` ↔ the engine's pixel formats, in one table.
+const PIXEL_FORMATS: [(pb::PixelFormat, PixelFormat); 5] = [
+    (pb::PixelFormat::Nv12, PixelFormat::Nv12),
+    (pb::PixelFormat::Yuyv, PixelFormat::Yuyv),
+    (pb::PixelFormat::Uyvy, PixelFormat::Uyvy),
+    (pb::PixelFormat::Rgb8, PixelFormat::Rgb8),
+    (pb::PixelFormat::Bgr8, PixelFormat::Bgr8),
+];
+
+/// The pixel format a `RawImage.format` names; `None` for unspecified or unknown values.
+pub fn pixel_format(wire: i32) -> Option<PixelFormat> {
+    PIXEL_FORMATS
+        .iter()
+        .find(|(p, _)| *p as i32 == wire)
+        .map(|(_, f)| *f)
+}
+
+/// The wire value of a pixel format.
+pub fn pb_pixel_format(format: PixelFormat) -> pb::PixelFormat {
+    PIXEL_FORMATS
+        .iter()
+        .find(|(_, f)| *f == format)
+        .map_or(pb::PixelFormat::Unspecified, |(p, _)| *p)
 }

@@ -17,7 +17,7 @@ use tonic::{Code, Request, Response, Status, Streaming};
 
 use bytes::Bytes;
 
-use crate::engine::preprocess::{PixelFormat, RawLayout};
+use crate::engine::preprocess::RawLayout;
 use crate::server::error::{ApiError, ErrorKind};
 use crate::server::grpc::convert::{
     deadline, detection, frames_response, model, options, status, timings,
@@ -65,22 +65,15 @@ fn frame_input(
             format!("camera {camera:?}: send either image (encoded) or raw, not both"),
         ));
     }
-    let format = match pb::PixelFormat::try_from(raw.format) {
-        Ok(pb::PixelFormat::Nv12) => PixelFormat::Nv12,
-        Ok(pb::PixelFormat::Yuyv) => PixelFormat::Yuyv,
-        Ok(pb::PixelFormat::Uyvy) => PixelFormat::Uyvy,
-        Ok(pb::PixelFormat::Rgb8) => PixelFormat::Rgb8,
-        Ok(pb::PixelFormat::Bgr8) => PixelFormat::Bgr8,
-        _ => {
-            return Err(ApiError::new(
-                ErrorKind::InvalidParameter,
-                format!(
-                    "camera {camera:?}: raw.format {} is not a pixel format (NV12, YUYV, UYVY, RGB8, BGR8)",
-                    raw.format
-                ),
-            ));
-        }
-    };
+    let format = convert::pixel_format(raw.format).ok_or_else(|| {
+        ApiError::new(
+            ErrorKind::InvalidParameter,
+            format!(
+                "camera {camera:?}: raw.format {} is not a pixel format (NV12, YUYV, UYVY, RGB8, BGR8)",
+                raw.format
+            ),
+        )
+    })?;
     Ok(FrameInput {
         camera,
         bytes: raw.data,
