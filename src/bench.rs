@@ -83,7 +83,7 @@ struct Report {
     against_cpu: Option<Agreement>,
 }
 
-fn default_frames() -> Vec<PathBuf> {
+pub fn default_frames() -> Vec<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
     ["fv", "mvl", "mvr", "rv"]
         .iter()
@@ -211,7 +211,19 @@ fn prepared(pipeline: &mut Pipeline, jpegs: &[Vec<u8>]) -> Result<Vec<PreparedFr
 
 /// Raw ONNX Runtime at batch `b`: frames/s and the median batch time.
 fn raw(args: &BenchArgs, providers: &Providers, jpegs: &[Vec<u8>], b: usize) -> Result<(f64, f64)> {
-    let model = Model::load(&args.model, &session_options(providers, b))?;
+    raw_rate(&args.model, providers, jpegs, b, args.seconds)
+}
+
+/// Raw ONNX Runtime on `model` at batch `b` for `seconds` (at least 3 batches): frames/s and
+/// the median batch time. `Model::run` back to back on one prepared batch of `jpegs`.
+pub fn raw_rate(
+    model: &Path,
+    providers: &Providers,
+    jpegs: &[Vec<u8>],
+    b: usize,
+    seconds: f64,
+) -> Result<(f64, f64)> {
+    let model = Model::load(model, &session_options(providers, b))?;
     let mut pipeline = Pipeline::new(model);
     let frames = prepared(&mut pipeline, jpegs)?;
     let batch: Vec<f32> = frames
@@ -223,7 +235,7 @@ fn raw(args: &BenchArgs, providers: &Providers, jpegs: &[Vec<u8>], b: usize) -> 
     for _ in 0..3 {
         pipeline.model.run(batch.clone(), b)?;
     }
-    let phase = Duration::from_secs_f64(args.seconds);
+    let phase = Duration::from_secs_f64(seconds);
     let mut times = Vec::new();
     let t0 = Instant::now();
     while t0.elapsed() < phase || times.len() < 3 {

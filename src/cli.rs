@@ -61,6 +61,10 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Run a graph over recorded drives (MCAP files with one compressed-image topic per
+    /// camera, or image folders): a Parquet detections table and an MCAP of annotations for
+    /// Foxglove. Resumes a killed run; --shard K/N splits the work between machines.
+    Process(Box<ProcessArgs>),
     /// The paper's evaluations on a COCO-format instance dataset.
     Eval {
         #[command(subcommand)]
@@ -269,6 +273,66 @@ pub struct DetectFramesArgs {
 }
 
 #[derive(clap::Args)]
+pub struct ProcessArgs {
+    /// The .onnx model.
+    #[arg(long, env = "FISHEYEDET_MODEL")]
+    pub model: PathBuf,
+    /// Recordings: .mcap files, folders of .mcap files, image folders (`NNNNN_FV.png`, …) or
+    /// WoodScape roots (their rgb_images/).
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+    /// Output folder (detections/, annotations/, summary/; _work/ while a run goes on).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The cameras of a frame set, in order.
+    #[arg(long, value_delimiter = ',', default_value = "FV,MVL,MVR,RV")]
+    pub cameras: Vec<String>,
+    /// A camera's topic, as CAMERA=TOPIC (repeat for each); without any, image topics are
+    /// matched by the words in their names (front/fv, left/mvl, right/mvr, rear/back/rv).
+    #[arg(long = "topic", value_parser = parse_topic)]
+    pub topics: Vec<(String, String)>,
+    /// Frames of one set are at most this many milliseconds apart.
+    #[arg(long, default_value_t = 20.0)]
+    pub tolerance_ms: f64,
+    /// The frame rate that times an image folder's sets.
+    #[arg(long, default_value_t = 10.0)]
+    pub folder_fps: f64,
+    /// Frames per ONNX Runtime batch.
+    #[arg(long, default_value_t = 8)]
+    pub batch: usize,
+    /// Frame sets per chunk: what a killed run redoes at most, and the unit of sharding.
+    #[arg(long, default_value_t = 100)]
+    pub chunk_sets: u64,
+    /// This run's share of the work, K/N (0 ≤ K < N); a Kubernetes Indexed Job passes
+    /// JOB_COMPLETION_INDEX as K.
+    #[arg(long, default_value = "0/1")]
+    pub shard: String,
+    /// Ground contacts, merged objects and the map topic from the rig's calibrations.
+    #[arg(long)]
+    pub world: bool,
+    /// A rig folder (a WoodScape calibration JSON per camera, optional ego.json); the built-in
+    /// default rig otherwise.
+    #[arg(long)]
+    pub rig: Option<PathBuf>,
+    /// Do not write the annotations MCAP.
+    #[arg(long)]
+    pub no_annotations: bool,
+    /// Then measure raw ONNX Runtime on the same graph and batch for this many seconds and
+    /// print both rates.
+    #[arg(long)]
+    pub compare_raw: Option<f64>,
+    #[command(flatten)]
+    pub run: RunArgs,
+}
+
+fn parse_topic(s: &str) -> Result<(String, String), String> {
+    let (cam, topic) = s
+        .split_once('=')
+        .ok_or_else(|| format!("{s:?}: expected CAMERA=TOPIC"))?;
+    Ok((cam.to_string(), topic.to_string()))
+}
+
+#[derive(clap::Args)]
 pub struct DetectArgs {
     /// The .onnx model.
     #[arg(long, env = "FISHEYEDET_MODEL")]
@@ -276,6 +340,17 @@ pub struct DetectArgs {
     /// JPEG or PNG images; all go through the model as one batch.
     #[arg(required = true)]
     pub images: Vec<PathBuf>,
+    /// Write the image with the detections drawn (PNG or JPEG by extension). With several
+    /// images, the image's index is appended to the file stem.
+    #[arg(long)]
+    pub draw: Option<PathBuf>,
+    #[command(flatten)]
+    pub run: RunArgs,
+}
+
+/// How a graph runs and what it keeps: `detect`, `detect-frames` and `process` share these.
+#[derive(clap::Args)]
+pub struct RunArgs {
     /// Minimum objectness x class probability.
     #[arg(long, default_value_t = options::DEFAULT_SCORE_THRESHOLD)]
     pub score_threshold: f32,
@@ -288,17 +363,14 @@ pub struct DetectArgs {
     /// At most this many candidates (best scores) into NMS.
     #[arg(long, default_value_t = options::DEFAULT_MAX_CANDIDATES)]
     pub max_candidates: usize,
-    /// Instance masks in the output.
+    /// Instance masks in the output (`process`: COCO RLE counts in the table's `rle` column).
     #[arg(long, value_enum, default_value_t = Masks::None)]
     pub masks: Masks,
-    /// Write the image with the detections drawn (PNG or JPEG by extension). With several
-    /// images, the image's index is appended to the file stem.
-    #[arg(long)]
-    pub draw: Option<PathBuf>,
     /// ONNX Runtime intra-op threads (0 = one per core).
     #[arg(long, env = "FISHEYEDET_INTRA_THREADS", default_value_t = 0)]
     pub intra_threads: usize,
-    /// Refuse images with more pixels than this (checked from the header, before decoding).
+    /// Refuse images with more pixels than this (checked from the header, before decoding;
+    /// `process` skips such a frame).
     #[arg(long, default_value_t = DEFAULT_MAX_PIXELS)]
     pub max_pixels: u64,
     /// Refuse images with a side longer than this (checked from the header).
@@ -318,7 +390,20 @@ pub enum Masks {
     Polygon,
 }
 
-impl DetectArgs {
+impl RunArgs {
+    pub fn detect_options(&self) -> options::DetectOptions {
+        options::DetectOptions {
+            score_threshold: self.score_threshold,
+            nms: options::NmsOptions {
+                iou_threshold: self.iou_threshold,
+                max_candidates: self.max_candidates,
+                max_detections: self.max_detections,
+            },
+            masks: self.masks.into(),
+            ..options::DetectOptions::default()
+        }
+    }
+
     pub fn limits(&self) -> ImageLimits {
         ImageLimits {
             max_pixels: self.max_pixels,

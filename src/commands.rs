@@ -7,7 +7,6 @@ use anyhow::{Context, Result, bail};
 use serde_json::json;
 
 use fisheyedet::engine::model::{Model, SessionOptions};
-use fisheyedet::engine::options::{DetectOptions, NmsOptions};
 use fisheyedet::engine::pipeline::Pipeline;
 use fisheyedet::engine::preprocess::decode_image;
 
@@ -222,16 +221,7 @@ type Batch = (
 /// The images of `args` through its model as one batch (drawn with --draw): the pipeline,
 /// the encoded images, the results and the timings.
 fn run_batch(args: &DetectArgs) -> Result<Batch> {
-    let opts = DetectOptions {
-        score_threshold: args.score_threshold,
-        nms: NmsOptions {
-            iou_threshold: args.iou_threshold,
-            max_candidates: args.max_candidates,
-            max_detections: args.max_detections,
-        },
-        masks: args.masks.into(),
-        ..DetectOptions::default()
-    };
+    let opts = args.run.detect_options();
     opts.validate()?;
     if let Some(d) = &args.draw {
         let ext = d
@@ -248,7 +238,7 @@ fn run_batch(args: &DetectArgs) -> Result<Batch> {
     let model = Model::load(
         &args.model,
         &SessionOptions {
-            intra_threads: args.intra_threads,
+            intra_threads: args.run.intra_threads,
             // One batch and exit: nothing else wants the cores.
             intra_op_spinning: true,
             ..Default::default()
@@ -262,7 +252,7 @@ fn run_batch(args: &DetectArgs) -> Result<Batch> {
         let bytes =
             std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
         let frame = detector
-            .prepare_encoded(&bytes, args.limits(), args.jpeg_dct_scaling)
+            .prepare_encoded(&bytes, args.run.limits(), args.run.jpeg_dct_scaling)
             .with_context(|| format!("{}", path.display()))?;
         frames.push(frame);
         files.push(bytes);
@@ -270,7 +260,7 @@ fn run_batch(args: &DetectArgs) -> Result<Batch> {
     let (results, timings) = detector.run_prepared(&frames, &opts, t0)?;
     if let Some(base) = &args.draw {
         for (i, (bytes, res)) in files.iter().zip(&results).enumerate() {
-            let mut img = decode_image(bytes, args.limits())?;
+            let mut img = decode_image(bytes, args.run.limits())?;
             fisheyedet::engine::draw::draw_detections(&mut img, &res.detections);
             let out = draw_path(base, i, args.images.len());
             img.save(&out)
@@ -356,7 +346,7 @@ pub fn detect_frames(args: &DetectFramesArgs) -> Result<()> {
                     detections: &r.detections,
                 })
                 .collect();
-            std::fs::write(out, picture(&rig, &frames, &world, d.limits())?)
+            std::fs::write(out, picture(&rig, &frames, &world, d.run.limits())?)
                 .with_context(|| format!("cannot write {}", out.display()))?;
         }
         if args.world {

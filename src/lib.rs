@@ -10,6 +10,7 @@
 //! - [`eval`]: the paper's evaluations (Table I, Table II) and their reports.
 
 pub mod data;
+pub mod drive;
 pub mod engine;
 pub mod eval;
 pub mod geometry;

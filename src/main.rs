@@ -4,6 +4,7 @@
 mod bench;
 mod cli;
 mod commands;
+mod drives;
 
 use std::process::ExitCode;
 
@@ -57,6 +58,7 @@ fn main() -> ExitCode {
             commands::detect_frames(&args)
         }
         Command::Serve(args) => commands::serve(*args),
+        Command::Process(args) => drives::process(&args),
         Command::Bench(args) => {
             init_quiet_logs();
             bench::run(&args)

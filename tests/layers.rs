@@ -1,6 +1,7 @@
 //! The crate's layering, checked on its source so that it stays true:
 //! - each floor imports only from the floors below it: geometry ← engine ← server, with data
-//!   (on geometry) and eval (on geometry, engine and data) beside the server;
+//!   (on geometry), eval (on geometry, engine and data) and drive (on geometry and engine)
+//!   beside the server;
 //! - only `src/server/` names the transport and OpenAPI crates (axum, tonic, prost, utoipa,
 //!   tower; prost also in engine/contract.rs, which reads the ONNX file's protobuf metadata);
 //!   clap only in the server's configuration and the command line;
@@ -14,7 +15,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
-const FLOORS: [&str; 5] = ["geometry", "engine", "server", "data", "eval"];
+const FLOORS: [&str; 6] = ["geometry", "engine", "server", "data", "eval", "drive"];
 
 /// What each floor may import from the crate (itself included).
 fn allowed(floor: &str) -> &'static [&'static str] {
@@ -24,6 +25,7 @@ fn allowed(floor: &str) -> &'static [&'static str] {
         "server" => &["geometry", "engine", "server"],
         "data" => &["geometry", "data"],
         "eval" => &["geometry", "engine", "data", "eval"],
+        "drive" => &["geometry", "engine", "drive"],
         _ => &FLOORS, // lib.rs and the binary sit on top
     }
 }
@@ -158,7 +160,8 @@ fn floors_import_only_downward_and_transports_stay_in_the_server() {
             let hit =
                 !paths(&f.code, krate).is_empty() || f.code.contains(&format!("use {krate};"));
             // The ONNX file is protobuf: the contract reads its metadata with prost.
-            let onnx_file = krate == "prost" && f.module == ["engine", "contract"];
+            let onnx_file = krate == "prost"
+                && (f.module == ["engine", "contract"] || f.module == ["drive", "mcap_in"]);
             if hit && floor != "server" && !onnx_file {
                 problems.push(format!(
                     "{}: names {krate}, which only src/server/ may",
