@@ -134,8 +134,13 @@ pub fn process(opts: &ProcessOptions) -> Result<Summary, DriveError> {
     };
     if let Ok(b) = std::fs::read(layout.summary()) {
         // This shard finished before: nothing is left to do.
-        return serde_json::from_slice(&b)
-            .map_err(|e| DriveError::Output(format!("{}: {e}", layout.summary().display())));
+        let mut s: Summary = serde_json::from_slice(&b)
+            .map_err(|e| DriveError::Output(format!("{}: {e}", layout.summary().display())))?;
+        s.resumed_chunks = s.recordings.iter().map(|r| r.chunks).sum();
+        s.frames_processed = 0;
+        s.seconds = 0.0;
+        s.frames_per_s = 0.0;
+        return Ok(s);
     }
     let recs = source::recordings(&opts.inputs)?;
     let cameras = &opts.sets.topics.cameras;
@@ -218,6 +223,8 @@ pub fn process(opts: &ProcessOptions) -> Result<Summary, DriveError> {
         serde_json::to_vec_pretty(&summary).map_err(|e| DriveError::Output(e.to_string()))?;
     parts::write_atomic(&layout.summary(), &json)?;
     let _ = std::fs::remove_dir_all(layout.work());
+    // Other shards may still be working beside it: only an empty _work/ goes.
+    let _ = std::fs::remove_dir(opts.out.join("_work"));
     Ok(summary)
 }
 

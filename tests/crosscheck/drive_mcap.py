@@ -114,7 +114,8 @@ def read(a):
     meta = {}
     for p in parts:
         t = pq.read_table(p)
-        meta[os.path.basename(p)] = {k.decode(): v.decode() for k, v in (t.schema.metadata or {}).items()}
+        kv = pq.read_metadata(p).metadata or {}
+        meta[os.path.basename(p)] = {k.decode(): v.decode() for k, v in kv.items() if k != b"ARROW:schema"}
         rows.extend(t.to_pylist())
     con = duckdb.connect()
     glob_pat = os.path.join(a.out, "detections", "*.parquet")
