@@ -277,13 +277,18 @@ pub struct ProcessArgs {
     /// The .onnx model.
     #[arg(long, env = "FISHEYEDET_MODEL")]
     pub model: PathBuf,
-    /// Recordings: .mcap files, folders of .mcap files, image folders (`NNNNN_FV.png`, …) or
-    /// WoodScape roots (their rgb_images/).
+    /// Recordings: .mcap files, folders of .mcap files, image folders (`NNNNN_FV.png`, …),
+    /// WoodScape roots (their rgb_images/), or object-storage URLs (s3://, gs://, az://: every
+    /// .mcap object under it).
     #[arg(required = true)]
-    pub inputs: Vec<PathBuf>,
-    /// Output folder (detections/, annotations/, summary/; _work/ while a run goes on).
+    pub inputs: Vec<String>,
+    /// Output folder or object-storage URL (detections/, annotations/, summary/; _work/ while a
+    /// run goes on).
     #[arg(long)]
-    pub out: PathBuf,
+    pub out: String,
+    /// Where recordings from object storage are downloaded, one at a time, to be read.
+    #[arg(long, env = "FISHEYEDET_CACHE")]
+    pub cache: Option<PathBuf>,
     /// The cameras of a frame set, in order.
     #[arg(long, value_delimiter = ',', default_value = "FV,MVL,MVR,RV")]
     pub cameras: Vec<String>,

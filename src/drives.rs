@@ -58,6 +58,10 @@ pub fn process(a: &ProcessArgs) -> Result<()> {
             },
             tolerance_ns: (a.tolerance_ms * 1e6).round() as i64,
             folder_fps: a.folder_fps,
+            cache: a
+                .cache
+                .clone()
+                .unwrap_or_else(|| std::env::temp_dir().join("fisheyedet-cache")),
         },
         batch: a.batch,
         chunk_sets: a.chunk_sets.max(1),

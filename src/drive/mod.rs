@@ -7,7 +7,8 @@
 //!   writing, each on its own thread, overlapping), sharding and resuming;
 //! - [`parts`]: the output layout: one finished part per chunk of sets while a run goes on
 //!   (what a resumed run skips), merged into one part per shard when it ends;
-//! - [`table`]: the detections table (Parquet, versioned schema); [`annotate`]: the MCAP.
+//! - [`table`]: the detections table (Parquet, versioned schema); [`annotate`]: the MCAP;
+//! - [`store`]: local folders and object storage (S3, GCS, Azure) for inputs and outputs.
 
 pub mod annotate;
 pub mod matcher;
@@ -15,6 +16,7 @@ pub mod mcap_in;
 pub mod parts;
 pub mod run;
 pub mod source;
+pub mod store;
 pub mod table;
 
 use std::path::{Path, PathBuf};

@@ -3,17 +3,18 @@
 //! A recording's sets are cut into chunks of `chunk_sets` consecutive sets; chunk `c` of
 //! recording `r` belongs to shard `(fnv(r) + c) mod N`, so shards split every recording the
 //! same way in every run. While a shard runs, each of its chunks is written whole under
-//! `_work/part-K-of-N/<recording>/` (annotations first, then the table, each to a temporary
-//! name and renamed): a chunk whose table file exists is done, and a resumed run skips it.
+//! `_work/part-K-of-N/<recording>/` (annotations first, then the table; each put is whole or
+//! absent, see [`crate::drive::store`]): a chunk whose table file exists is done, and a resumed run skips it.
 //! When every chunk is done the shard merges them into `detections/part-K-of-N.parquet`,
 //! `annotations/<recording>.part-K-of-N.mcap` and `summary/part-K-of-N.json`, then removes
 //! its `_work/` folder; a shard whose summary exists has nothing left to do.
 
-use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
 use crate::drive::DriveError;
+use crate::drive::store::Store;
 use crate::drive::table;
 
 /// This run's share of the work: shard `index` of `count`.
@@ -88,86 +89,75 @@ pub struct ChunkStats {
 
 pub const CHUNK_KEY: &str = "fisheyedet.chunk";
 
-/// The output folder's layout for one shard.
-#[derive(Debug, Clone)]
+/// The output location's layout for one shard (keys relative to the output location).
 pub struct Layout {
-    pub out: PathBuf,
+    pub store: Arc<Store>,
     pub shard: Shard,
 }
 
 impl Layout {
-    pub fn work(&self) -> PathBuf {
-        self.out.join("_work").join(self.shard.name())
+    pub fn work(&self) -> String {
+        format!("_work/{}", self.shard.name())
     }
 
-    fn chunk_base(&self, recording: &str, chunk: u64) -> PathBuf {
-        self.work()
-            .join(recording)
-            .join(format!("chunk-{chunk:08}"))
+    fn chunk_base(&self, recording: &str, chunk: u64) -> String {
+        format!("{}/{recording}/chunk-{chunk:08}", self.work())
     }
 
-    pub fn chunk_table(&self, recording: &str, chunk: u64) -> PathBuf {
-        self.chunk_base(recording, chunk).with_extension("parquet")
+    pub fn chunk_table(&self, recording: &str, chunk: u64) -> String {
+        format!("{}.parquet", self.chunk_base(recording, chunk))
     }
 
-    pub fn chunk_annotations(&self, recording: &str, chunk: u64) -> PathBuf {
-        self.chunk_base(recording, chunk).with_extension("mcap")
+    pub fn chunk_annotations(&self, recording: &str, chunk: u64) -> String {
+        format!("{}.mcap", self.chunk_base(recording, chunk))
     }
 
-    pub fn table(&self) -> PathBuf {
-        self.out
-            .join("detections")
-            .join(format!("{}.parquet", self.shard.name()))
+    pub fn table(&self) -> String {
+        format!("detections/{}.parquet", self.shard.name())
     }
 
-    pub fn annotations(&self, recording: &str) -> PathBuf {
-        self.out
-            .join("annotations")
-            .join(format!("{recording}.{}.mcap", self.shard.name()))
+    pub fn annotations(&self, recording: &str) -> String {
+        format!("annotations/{recording}.{}.mcap", self.shard.name())
     }
 
-    pub fn summary(&self) -> PathBuf {
-        self.out
-            .join("summary")
-            .join(format!("{}.json", self.shard.name()))
+    pub fn summary(&self) -> String {
+        format!("summary/{}.json", self.shard.name())
     }
 
     /// The chunks of `recording` already done, in order.
     pub fn done_chunks(&self, recording: &str) -> Result<Vec<u64>, DriveError> {
-        let dir = self.work().join(recording);
-        let Ok(entries) = std::fs::read_dir(&dir) else {
-            return Ok(Vec::new());
-        };
-        let mut done = Vec::new();
-        for e in entries {
-            let p = e.map_err(|e| DriveError::io(&dir, e))?.path();
-            let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default();
-            if let Some(n) = name
-                .strip_prefix("chunk-")
-                .and_then(|n| n.strip_suffix(".parquet"))
-                .and_then(|n| n.parse().ok())
-            {
-                done.push(n);
-            }
-        }
+        let dir = format!("{}/{recording}/", self.work());
+        let mut done: Vec<u64> = self
+            .store
+            .list(&dir)?
+            .into_iter()
+            .filter_map(|(k, _)| {
+                k.strip_prefix(&dir)?
+                    .strip_prefix("chunk-")?
+                    .strip_suffix(".parquet")?
+                    .parse()
+                    .ok()
+            })
+            .collect();
         done.sort_unstable();
         Ok(done)
     }
-}
 
-/// Writes `bytes` to `path` whole or not at all (a temporary file beside it, then a rename).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DriveError> {
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(|e| DriveError::io(dir, e))?;
+    /// Reads a done chunk's table back.
+    pub fn read_chunk(
+        &self,
+        recording: &str,
+        chunk: u64,
+    ) -> Result<(Vec<arrow_array::RecordBatch>, ChunkStats), DriveError> {
+        let key = self.chunk_table(recording, chunk);
+        let bytes = self
+            .store
+            .get(&key)?
+            .ok_or_else(|| DriveError::Output(format!("{key}: gone while the run went on")))?;
+        let (batches, kv) =
+            table::read(bytes).map_err(|e| DriveError::Output(format!("{key}: {e}")))?;
+        Ok((batches, chunk_stats(&kv)?))
     }
-    let tmp = path.with_extension(format!(
-        "{}.tmp",
-        path.extension()
-            .and_then(|e| e.to_str())
-            .unwrap_or_default()
-    ));
-    std::fs::write(&tmp, bytes).map_err(|e| DriveError::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| DriveError::io(path, e))
 }
 
 /// A chunk's stats from its table file.
@@ -178,14 +168,6 @@ pub fn chunk_stats(kv: &[(String, String)]) -> Result<ChunkStats, DriveError> {
         .map(|(_, v)| v.as_str())
         .ok_or_else(|| DriveError::Output("a chunk file without its stats".into()))?;
     serde_json::from_str(v).map_err(|e| DriveError::Output(format!("a chunk's stats: {e}")))
-}
-
-/// Reads a done chunk's table back.
-pub fn read_chunk(path: &Path) -> Result<(Vec<arrow_array::RecordBatch>, ChunkStats), DriveError> {
-    let bytes = std::fs::read(path).map_err(|e| DriveError::io(path, e))?;
-    let (batches, kv) =
-        table::read(bytes).map_err(|e| DriveError::Output(format!("{}: {e}", path.display())))?;
-    Ok((batches, chunk_stats(&kv)?))
 }
 
 #[cfg(test)]

@@ -24,6 +24,7 @@ use crate::drive::annotate::{self, AnnotationWriter};
 use crate::drive::matcher::{MatchedSet, Payload};
 use crate::drive::parts::{self, ChunkStats, Layout, Shard, SkippedFrame};
 use crate::drive::source::{self, Recording, SetOptions};
+use crate::drive::store::{self, Store};
 use crate::drive::table::{self, Row};
 use crate::engine::detection::{Detection, Segmentation};
 use crate::engine::model::{HeadOutput, Model, SessionOptions};
@@ -38,8 +39,10 @@ use crate::engine::world::{self, Placed};
 pub struct ProcessOptions {
     pub model: PathBuf,
     pub session: SessionOptions,
-    pub inputs: Vec<PathBuf>,
-    pub out: PathBuf,
+    /// Files, folders or object-storage URLs ([`source::recordings`]).
+    pub inputs: Vec<String>,
+    /// A local folder or an object-storage URL ([`crate::drive::store`]).
+    pub out: String,
     pub sets: SetOptions,
     /// Frames per ONNX Runtime batch (frame sets are batched together).
     pub batch: usize,
@@ -129,13 +132,13 @@ enum Done {
 /// Runs this shard over the recordings of `opts.inputs` (resuming an earlier run's chunks).
 pub fn process(opts: &ProcessOptions) -> Result<Summary, DriveError> {
     let layout = Layout {
-        out: opts.out.clone(),
+        store: Arc::new(Store::open(&opts.out)?),
         shard: opts.shard,
     };
-    if let Ok(b) = std::fs::read(layout.summary()) {
+    if let Some(b) = layout.store.get(&layout.summary())? {
         // This shard finished before: nothing is left to do.
         let mut s: Summary = serde_json::from_slice(&b)
-            .map_err(|e| DriveError::Output(format!("{}: {e}", layout.summary().display())))?;
+            .map_err(|e| DriveError::Output(format!("{}: {e}", layout.summary())))?;
         s.resumed_chunks = s.recordings.iter().map(|r| r.chunks).sum();
         s.frames_processed = 0;
         s.seconds = 0.0;
@@ -221,10 +224,15 @@ pub fn process(opts: &ProcessOptions) -> Result<Summary, DriveError> {
     summary.frames_per_s = frames_processed as f64 / seconds.max(1e-9);
     let json =
         serde_json::to_vec_pretty(&summary).map_err(|e| DriveError::Output(e.to_string()))?;
-    parts::write_atomic(&layout.summary(), &json)?;
-    let _ = std::fs::remove_dir_all(layout.work());
-    // Other shards may still be working beside it: only an empty _work/ goes.
-    let _ = std::fs::remove_dir(opts.out.join("_work"));
+    layout.store.put(&layout.summary(), json)?;
+    layout.store.delete_all(&layout.work())?;
+    if !store::is_url(&opts.out) {
+        // The local store leaves the folders; other shards may still be working beside this
+        // one, so only an empty _work/ goes.
+        let work = PathBuf::from(&opts.out).join("_work");
+        let _ = std::fs::remove_dir_all(work.join(opts.shard.name()));
+        let _ = std::fs::remove_dir(work);
+    }
     Ok(summary)
 }
 
@@ -606,17 +614,16 @@ impl Writer<'_> {
             skipped: info.skipped,
         };
         if let Some(a) = ann {
-            parts::write_atomic(
-                &self.layout.chunk_annotations(rec, info.chunk),
-                &a.finish()?,
-            )?;
+            let key = self.layout.chunk_annotations(rec, info.chunk);
+            self.layout.store.put(&key, a.finish()?)?;
         }
         let kv = vec![(
             parts::CHUNK_KEY.to_string(),
             serde_json::to_string(&stats).map_err(|e| DriveError::Output(e.to_string()))?,
         )];
         let bytes = table::write([table::batch(&rows)?], kv)?;
-        parts::write_atomic(&self.layout.chunk_table(rec, info.chunk), &bytes)
+        let key = self.layout.chunk_table(rec, info.chunk);
+        self.layout.store.put(&key, bytes)
     }
 }
 
@@ -696,7 +703,7 @@ fn finish(
         }
         let mut mcaps = Vec::new();
         for &c in &chunks {
-            let (b, st) = parts::read_chunk(&layout.chunk_table(&rec.name, c))?;
+            let (b, st) = layout.read_chunk(&rec.name, c)?;
             batches.extend(b);
             s.sets += st.sets;
             s.frames += st.frames;
@@ -708,17 +715,20 @@ fn finish(
             }
             s.skipped.extend(st.skipped);
             if opts.annotations {
-                let p = layout.chunk_annotations(&rec.name, c);
-                mcaps.push(std::fs::read(&p).map_err(|e| DriveError::io(&p, e))?);
+                let key = layout.chunk_annotations(&rec.name, c);
+                let m = layout.store.get(&key)?;
+                mcaps.push(m.ok_or_else(|| DriveError::Output(format!("{key}: missing")))?);
             }
         }
         if !mcaps.is_empty() {
-            parts::write_atomic(&layout.annotations(&rec.name), &annotate::merge(&mcaps)?)?;
+            layout
+                .store
+                .put(&layout.annotations(&rec.name), annotate::merge(&mcaps)?)?;
         }
         summaries.push(s);
     }
     let kv = vec![("fisheyedet.shard".to_string(), layout.shard.name())];
-    parts::write_atomic(&layout.table(), &table::write(batches, kv)?)?;
+    layout.store.put(&layout.table(), table::write(batches, kv)?)?;
     Ok(Summary {
         schema: table::SCHEMA_VERSION.to_string(),
         shard: layout.shard.name(),

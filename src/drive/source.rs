@@ -3,38 +3,62 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use crate::drive::DriveError;
 use crate::drive::matcher::{Frame, MatchedSet, Matcher, Payload};
 use crate::drive::mcap_in::{self, ReadReport, TopicMap};
+use crate::drive::store::{self, Store};
 
 /// One recording to process.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct Recording {
     /// Its name in the outputs: the file's stem or the folder's name (unique in a run).
     pub name: String,
     pub kind: Kind,
 }
 
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub enum Kind {
     Mcap(PathBuf),
+    /// An `.mcap` object in object storage (downloaded into the cache before it is read).
+    Remote {
+        store: Arc<Store>,
+        key: String,
+        size: u64,
+    },
     /// A folder of `<stem>_<CAMERA>.<png|jpg|jpeg>`; sets in the order of their stems.
     Folder(PathBuf),
 }
 
 /// The recordings of `inputs`: an `.mcap` file; a folder holding `.mcap` files (each one); a
-/// WoodScape root (its `rgb_images/`) or a folder of images (one recording). Sorted by name.
-pub fn recordings(inputs: &[PathBuf]) -> Result<Vec<Recording>, DriveError> {
+/// WoodScape root (its `rgb_images/`) or a folder of images (one recording); an object-storage
+/// URL (every `.mcap` object under it). Sorted by name.
+pub fn recordings(inputs: &[String]) -> Result<Vec<Recording>, DriveError> {
     let mut out = Vec::new();
     for input in inputs {
-        let stem = |p: &Path| {
-            p.file_stem()
-                .or(p.file_name())
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_else(|| "recording".into())
-        };
+        if store::is_url(input) {
+            let st = Arc::new(Store::open(input)?);
+            let before = out.len();
+            for (key, size) in st.list("")? {
+                if key.ends_with(".mcap") {
+                    out.push(Recording {
+                        name: stem(Path::new(&key)),
+                        kind: Kind::Remote {
+                            store: st.clone(),
+                            key,
+                            size,
+                        },
+                    });
+                }
+            }
+            if out.len() == before {
+                return Err(DriveError::Input(format!("{input}: no .mcap objects there")));
+            }
+            continue;
+        }
+        let input = &PathBuf::from(input);
         if input.is_file() {
             out.push(Recording {
                 name: stem(input),
@@ -87,6 +111,13 @@ pub fn recordings(inputs: &[PathBuf]) -> Result<Vec<Recording>, DriveError> {
     Ok(out)
 }
 
+fn stem(p: &Path) -> String {
+    p.file_stem()
+        .or(p.file_name())
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "recording".into())
+}
+
 fn list(dir: &Path) -> Result<Vec<PathBuf>, DriveError> {
     std::fs::read_dir(dir)
         .map_err(|e| DriveError::io(dir, e))?
@@ -102,6 +133,8 @@ pub struct SetOptions {
     pub tolerance_ns: i64,
     /// The frame rate that numbers a folder's sets in time (`timestamp = index / fps`).
     pub folder_fps: f64,
+    /// Where a recording in object storage is downloaded to be read (and removed after).
+    pub cache: PathBuf,
 }
 
 /// What reading a recording found, besides its sets.
@@ -116,6 +149,7 @@ pub struct SourceReport {
 pub fn size(rec: &Recording, cameras: &[String]) -> u64 {
     match &rec.kind {
         Kind::Mcap(p) => std::fs::metadata(p).map(|m| m.len()).unwrap_or(0),
+        Kind::Remote { size, .. } => *size,
         Kind::Folder(d) => folder_stems(d, cameras)
             .map(|s| {
                 s.values()
@@ -138,6 +172,18 @@ pub fn frame_sets(
     let cams = opts.topics.cameras.len();
     let mut go = true;
     match &rec.kind {
+        Kind::Remote { store, key, .. } => {
+            std::fs::create_dir_all(&opts.cache).map_err(|e| DriveError::io(&opts.cache, e))?;
+            let local = opts.cache.join(format!("{}.mcap", rec.name));
+            store.download(key, &local)?;
+            let local_rec = Recording {
+                name: rec.name.clone(),
+                kind: Kind::Mcap(local.clone()),
+            };
+            let r = frame_sets(&local_rec, opts, bytes_read, on_set);
+            let _ = std::fs::remove_file(&local);
+            r
+        }
         Kind::Mcap(path) => {
             let mut m = Matcher::new(cams, opts.tolerance_ns);
             let read = mcap_in::read(path, &opts.topics, bytes_read, |f| {
