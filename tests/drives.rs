@@ -405,3 +405,134 @@ fn an_image_folder_is_a_recording_and_bad_arguments_are_refused() {
         assert!(err.contains(needle), "{args:?}: {err}");
     }
 }
+
+/// A local S3-compatible server (moto's, from PyPI) on a free loopback port.
+struct Moto {
+    child: std::process::Child,
+    endpoint: String,
+}
+
+impl Moto {
+    fn start() -> Moto {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let bin = common::python().with_file_name("moto_server");
+        let child = Command::new(bin)
+            .args(["-H", "127.0.0.1", "-p", &port.to_string()])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let endpoint = format!("http://127.0.0.1:{port}");
+        let t0 = Instant::now();
+        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+            assert!(
+                t0.elapsed() < Duration::from_secs(30),
+                "moto_server did not start"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        Moto { child, endpoint }
+    }
+
+    fn python(&self, args: &[&str]) -> String {
+        let script = common::root().join("tests/crosscheck/drive_mcap.py");
+        let o = Command::new(common::python())
+            .arg(script)
+            .args(args)
+            .args(["--endpoint", &self.endpoint, "--bucket", "fleet"])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    }
+}
+
+impl Drop for Moto {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+#[test]
+fn recordings_and_results_on_s3_equal_a_local_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("drive-s.mcap");
+    write_mcap("foxglove", 8, &rec, &dir.path().join("frames"), &[]);
+    let local = dir.path().join("local");
+    let args = ["--world", "--chunk-sets", "2"];
+    process(&[&rec], &local, &args);
+
+    let moto = Moto::start();
+    // The bucket and the recording, made by boto3 (the object store's independent side).
+    moto.python(&["s3-put", "--prefix", "recordings", rec.to_str().unwrap()]);
+    let env = [
+        ("AWS_ENDPOINT", moto.endpoint.as_str()),
+        ("AWS_ALLOW_HTTP", "true"),
+        ("AWS_ACCESS_KEY_ID", "test"),
+        ("AWS_SECRET_ACCESS_KEY", "test"),
+        ("AWS_REGION", "us-east-1"),
+    ];
+    for k in 0..2 {
+        let shard = format!("{k}/2");
+        let mut a = args.to_vec();
+        a.extend(["--shard", &shard]);
+        let cache = dir.path().join("cache");
+        let o = Command::new(env!("CARGO_BIN_EXE_fisheyedet"))
+            .arg("process")
+            .arg("--model")
+            .arg(model())
+            .arg("s3://fleet/recordings/")
+            .args(["--out", "s3://fleet/results/run-1", "--intra-threads", "1"])
+            .arg("--cache")
+            .arg(&cache)
+            .args(&a)
+            .envs(env)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        // The downloaded recording does not stay in the cache.
+        assert!(std::fs::read_dir(&cache).unwrap().next().is_none());
+    }
+    let fetched = dir.path().join("fetched");
+    let keys: Vec<String> = serde_json::from_str(&moto.python(&[
+        "s3-get",
+        "--prefix",
+        "results/run-1",
+        "--to",
+        fetched.to_str().unwrap(),
+    ]))
+    .unwrap();
+    // One part per shard of each output, nothing left under _work/.
+    assert_eq!(
+        keys,
+        [
+            "annotations/drive-s.part-00000-of-00002.mcap",
+            "annotations/drive-s.part-00001-of-00002.mcap",
+            "detections/part-00000-of-00002.parquet",
+            "detections/part-00001-of-00002.parquet",
+            "summary/part-00000-of-00002.json",
+            "summary/part-00001-of-00002.json",
+        ]
+    );
+    let got = read_outputs(&fetched);
+    let want = read_outputs(&local);
+    assert_eq!(by_key(&got["rows"]), by_key(&want["rows"]));
+    assert!(!by_key(&want["rows"]).is_empty());
+    assert_eq!(got["topics"]["/fisheyedet/map"]["messages"], 8);
+    // A bad object URL is a clear error, not a hang.
+    let o = process_cmd(
+        &[Path::new("s3://fleet/nothing-here/")],
+        &dir.path().join("x"),
+        &[],
+    )
+    .envs(env)
+    .output()
+    .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no .mcap objects"));
+}

@@ -728,7 +728,9 @@ fn finish(
         summaries.push(s);
     }
     let kv = vec![("fisheyedet.shard".to_string(), layout.shard.name())];
-    layout.store.put(&layout.table(), table::write(batches, kv)?)?;
+    layout
+        .store
+        .put(&layout.table(), table::write(batches, kv)?)?;
     Ok(Summary {
         schema: table::SCHEMA_VERSION.to_string(),
         shard: layout.shard.name(),

@@ -54,7 +54,9 @@ pub fn recordings(inputs: &[String]) -> Result<Vec<Recording>, DriveError> {
                 }
             }
             if out.len() == before {
-                return Err(DriveError::Input(format!("{input}: no .mcap objects there")));
+                return Err(DriveError::Input(format!(
+                    "{input}: no .mcap objects there"
+                )));
             }
             continue;
         }

@@ -33,9 +33,11 @@ impl std::fmt::Debug for Store {
 
 /// Whether `s` names object storage rather than a local path.
 pub fn is_url(s: &str) -> bool {
-    ["s3://", "s3a://", "gs://", "az://", "abfs://", "abfss://", "azure://"]
-        .iter()
-        .any(|p| s.starts_with(p))
+    [
+        "s3://", "s3a://", "gs://", "az://", "abfs://", "abfss://", "azure://",
+    ]
+    .iter()
+    .any(|p| s.starts_with(p))
 }
 
 impl Store {
@@ -140,7 +142,11 @@ impl Store {
             .into_iter()
             .map(|m| {
                 let parts: Vec<_> = m.location.parts().skip(base.len()).collect();
-                let rel = parts.iter().map(|p| p.as_ref()).collect::<Vec<_>>().join("/");
+                let rel = parts
+                    .iter()
+                    .map(|p| p.as_ref())
+                    .collect::<Vec<_>>()
+                    .join("/");
                 (rel, m.size)
             })
             .collect();
@@ -169,10 +175,11 @@ impl Store {
             .block_on(async {
                 let mut s = self.inner.get(&p).await?.into_stream();
                 while let Some(chunk) = s.try_next().await? {
-                    f.write_all(&chunk).map_err(|e| object_store::Error::Generic {
-                        store: "local cache",
-                        source: Box::new(e),
-                    })?;
+                    f.write_all(&chunk)
+                        .map_err(|e| object_store::Error::Generic {
+                            store: "local cache",
+                            source: Box::new(e),
+                        })?;
                 }
                 Ok(())
             })

@@ -166,6 +166,34 @@ def read(a):
                "topics": topics, "summaries": summaries}, sys.stdout)
 
 
+def s3(endpoint):
+    import boto3
+
+    return boto3.client("s3", endpoint_url=endpoint, region_name="us-east-1",
+                        aws_access_key_id="test", aws_secret_access_key="test")
+
+
+def s3_put(a):
+    c = s3(a.endpoint)
+    c.create_bucket(Bucket=a.bucket)
+    for f in a.files:
+        c.upload_file(f, a.bucket, f"{a.prefix}/{os.path.basename(f)}")
+
+
+def s3_get(a):
+    # Every object under the prefix into a local folder (the keys' layout kept), and the keys.
+    c = s3(a.endpoint)
+    keys = []
+    for page in c.get_paginator("list_objects_v2").paginate(Bucket=a.bucket, Prefix=a.prefix + "/"):
+        for o in page.get("Contents", []):
+            rel = o["Key"][len(a.prefix) + 1:]
+            keys.append(rel)
+            dest = os.path.join(a.to, rel)
+            os.makedirs(os.path.dirname(dest), exist_ok=True)
+            c.download_file(a.bucket, o["Key"], dest)
+    json.dump(sorted(keys), sys.stdout)
+
+
 def main():
     ap = argparse.ArgumentParser()
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -179,8 +207,17 @@ def main():
     w.add_argument("--lone", action="store_true")
     r = sub.add_parser("read")
     r.add_argument("--out", required=True)
+    for name in ("s3-put", "s3-get"):
+        p = sub.add_parser(name)
+        p.add_argument("--endpoint", required=True)
+        p.add_argument("--bucket", required=True)
+        p.add_argument("--prefix", required=True)
+        if name == "s3-put":
+            p.add_argument("files", nargs="+")
+        else:
+            p.add_argument("--to", required=True)
     a = ap.parse_args()
-    write(a) if a.cmd == "write" else read(a)
+    {"write": write, "read": read, "s3-put": s3_put, "s3-get": s3_get}[a.cmd](a)
 
 
 if __name__ == "__main__":
