@@ -20,7 +20,7 @@ fi
 find . -name 'Dockerfile*' -not -path './target/*' -not -path './.venv*' -print0 |
   xargs -0 -n1 "$venv/bin/hadolint" --config docker/.hadolint.yaml
 echo "check-deploy: hadolint passed"
-"$venv/bin/kubernetes-validate" --strict --quiet docker/k8s/*.yaml docker/k8s/gpu/*.yaml docker/k8s/training/*.yaml
+"$venv/bin/kubernetes-validate" --strict --quiet docker/k8s/*.yaml docker/k8s/gpu/*.yaml docker/k8s/training/*.yaml docker/k8s/drives/*.yaml
 # The PyTorchJob's pods, as core PodTemplates (the Kubeflow CRD's own schema is not bundled).
 pods="$(mktemp -d)"
 "$venv/bin/python" - docker/k8s/training/pytorchjob.yaml "$pods" <<'PY'

@@ -211,19 +211,25 @@ fn prepared(pipeline: &mut Pipeline, jpegs: &[Vec<u8>]) -> Result<Vec<PreparedFr
 
 /// Raw ONNX Runtime at batch `b`: frames/s and the median batch time.
 fn raw(args: &BenchArgs, providers: &Providers, jpegs: &[Vec<u8>], b: usize) -> Result<(f64, f64)> {
-    raw_rate(&args.model, providers, jpegs, b, args.seconds)
+    raw_rate(&args.model, providers, jpegs, b, 0, args.seconds)
 }
 
 /// Raw ONNX Runtime on `model` at batch `b` for `seconds` (at least 3 batches): frames/s and
-/// the median batch time. `Model::run` back to back on one prepared batch of `jpegs`.
+/// the median batch time. `Model::run` back to back on one prepared batch of `jpegs`, with
+/// `intra_threads` ONNX Runtime threads (0: one per core).
 pub fn raw_rate(
     model: &Path,
     providers: &Providers,
     jpegs: &[Vec<u8>],
     b: usize,
+    intra_threads: usize,
     seconds: f64,
 ) -> Result<(f64, f64)> {
-    let model = Model::load(model, &session_options(providers, b))?;
+    let opts = SessionOptions {
+        intra_threads,
+        ..session_options(providers, b)
+    };
+    let model = Model::load(model, &opts)?;
     let mut pipeline = Pipeline::new(model);
     let frames = prepared(&mut pipeline, jpegs)?;
     let batch: Vec<f32> = frames

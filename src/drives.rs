@@ -3,8 +3,9 @@
 use std::io::IsTerminal;
 use std::sync::Arc;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 
+use fisheyedet::drive::DriveError;
 use fisheyedet::drive::mcap_in::TopicMap;
 use fisheyedet::drive::parts::Shard;
 use fisheyedet::drive::run::{ProcessOptions, process as run};
@@ -15,9 +16,18 @@ use fisheyedet::engine::rig::Rig;
 
 use crate::cli::ProcessArgs;
 
+/// An argument no retry will fix (exit code 2).
+fn usage(msg: String) -> anyhow::Error {
+    DriveError::Input(msg).into()
+}
+
+macro_rules! bail {
+    ($($t:tt)*) => { return Err(usage(format!($($t)*))) };
+}
+
 pub fn process(a: &ProcessArgs) -> Result<()> {
     fisheyedet::engine::runtime::environment()?;
-    let shard = Shard::parse(&a.shard).map_err(anyhow::Error::msg)?;
+    let shard = Shard::parse(&a.shard).map_err(usage)?;
     if !(a.tolerance_ms.is_finite() && a.tolerance_ms >= 0.0 && a.tolerance_ms <= 10_000.0) {
         bail!(
             "--tolerance-ms must be in [0, 10000], got {}",
@@ -31,10 +41,10 @@ pub fn process(a: &ProcessArgs) -> Result<()> {
         bail!("--batch must be in 1..=256, got {}", a.batch);
     }
     let detect = a.run.detect_options();
-    detect.validate()?;
+    detect.validate().map_err(|e| usage(e.to_string()))?;
     let rig = if a.world || a.rig.is_some() {
         Some(Arc::new(match &a.rig {
-            Some(dir) => Rig::load(dir).map_err(anyhow::Error::msg)?,
+            Some(dir) => Rig::load(dir).map_err(usage)?,
             None => Rig::builtin(),
         }))
     } else {
@@ -99,12 +109,22 @@ pub fn process(a: &ProcessArgs) -> Result<()> {
             .iter()
             .map(|p| std::fs::read(p).with_context(|| format!("cannot read {}", p.display())))
             .collect::<Result<Vec<_>>>()?;
-        let (raw, _) =
-            crate::bench::raw_rate(&a.model, &Providers::default(), &jpegs, a.batch, secs)?;
+        let (raw, _) = crate::bench::raw_rate(
+            &a.model,
+            &Providers::default(),
+            &jpegs,
+            a.batch,
+            a.run.intra_threads,
+            secs,
+        )?;
         println!(
-            "process: {:.1} frames/s; raw ONNX Runtime at batch {}: {raw:.1} frames/s; ratio {:.3}",
+            "process: {:.1} frames/s; raw ONNX Runtime at batch {}, {} intra-op threads: {raw:.1} frames/s; ratio {:.3}",
             s.frames_per_s,
             a.batch,
+            match a.run.intra_threads {
+                0 => "all".to_string(),
+                n => n.to_string(),
+            },
             s.frames_per_s / raw
         );
     }

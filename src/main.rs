@@ -110,7 +110,17 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::FAILURE
+            // 2, as for a wrong option: inputs that no retry will fix (a Job's pod failure
+            // policy fails at once on it, docker/k8s/drives/process-job.yaml).
+            let usage = matches!(
+                e.downcast_ref::<fisheyedet::drive::DriveError>(),
+                Some(fisheyedet::drive::DriveError::Input(_))
+            );
+            if usage {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }

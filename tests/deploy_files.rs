@@ -203,3 +203,48 @@ fn the_training_job_and_image_match_the_trainer() {
         assert!(image.contains(needle), "Dockerfile.train lacks {needle}");
     }
 }
+
+/// The Indexed Job runs `process` with options it has, one shard per completion index, N the
+/// same in the Job and in --shard, and the variables it sets are ones `process` reads.
+#[test]
+fn the_drives_job_is_an_indexed_job_of_process_shards() {
+    let job = file("docker/k8s/drives/process-job.yaml");
+    let help = std::process::Command::new(env!("CARGO_BIN_EXE_fisheyedet"))
+        .args(["process", "--help"])
+        .output()
+        .unwrap();
+    let help = String::from_utf8_lossy(&help.stdout).into_owned();
+    let value = |key: &str| -> String {
+        job.lines()
+            .map(str::trim)
+            .find_map(|l| l.strip_prefix(key))
+            .unwrap_or_else(|| panic!("no {key} in the job"))
+            .trim()
+            .to_string()
+    };
+    assert_eq!(value("completionMode:"), "Indexed");
+    let n = value("completions:");
+    assert_eq!(value("parallelism:"), n);
+    assert_eq!(
+        value("- --shard="),
+        format!("$(JOB_COMPLETION_INDEX)/{n}"),
+        "--shard's N must be the Job's completions"
+    );
+    assert!(job.contains("batch.kubernetes.io/job-completion-index"));
+    let mut seen = 0;
+    let args = job.split("- process").nth(1).unwrap();
+    for line in args
+        .lines()
+        .map(str::trim)
+        .take_while(|l| l.starts_with("- "))
+    {
+        if let Some(opt) = line.strip_prefix("- --") {
+            let name = format!("--{}", opt.split('=').next().unwrap());
+            assert!(help.contains(&name), "{name} is not a `process` option");
+            seen += 1;
+        }
+    }
+    assert!(seen >= 4, "{seen} options");
+    assert!(help.contains("FISHEYEDET_CACHE") && job.contains("FISHEYEDET_CACHE"));
+    assert!(file("scripts/check-deploy.sh").contains("docker/k8s/drives/*.yaml"));
+}

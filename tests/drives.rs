@@ -35,6 +35,7 @@ fn write_mcap(kind: &str, sets: u32, out: &Path, frames: &Path, extra: &[&str]) 
         .arg("--frames-dir")
         .arg(frames)
         .args(extra)
+        .stdout(Stdio::null())
         .status()
         .unwrap();
     assert!(st.success());
@@ -400,7 +401,7 @@ fn an_image_folder_is_a_recording_and_bad_arguments_are_refused() {
         let o = process_cmd(&[&frames], &dir.path().join("bad"), &args)
             .output()
             .unwrap();
-        assert!(!o.status.success(), "{args:?}");
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(err.contains(needle), "{args:?}: {err}");
     }
@@ -535,4 +536,59 @@ fn recordings_and_results_on_s3_equal_a_local_run() {
     .unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("no .mcap objects"));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn raw_nv12_recordings_skip_jpeg_and_equal_v1_raw_answers() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("drive-raw.mcap");
+    let frames = dir.path().join("frames");
+    write_mcap("foxglove-nv12", 2, &rec, &frames, &[]);
+    let out = dir.path().join("out");
+    process(&[&rec], &out, &["--no-annotations"]);
+    let got = read_outputs(&out);
+    let r = &got["summaries"]["part-00000-of-00001.json"]["recordings"][0];
+    assert_eq!(r["sets"], 2);
+    assert_eq!(r["frames"], 8);
+    assert!(r["skipped"].as_array().unwrap().is_empty(), "{r}");
+    let rows = by_key(&got["rows"]);
+
+    let models = tempfile::tempdir().unwrap();
+    std::fs::copy(model(), models.path().join("polygon24.onnx")).unwrap();
+    let path = models.path().to_path_buf();
+    let (srv, _d) = common::serve_fixtures(&[], move |c| {
+        c.models = path;
+        c.max_body_bytes = 8 << 20;
+    })
+    .await;
+    let client = reqwest::Client::new();
+    let url = format!(
+        "http://{}/v1/models/polygon24/detect?format=NV12&width=1280&height=966",
+        srv.http
+    );
+    let mut compared = 0;
+    for set in 0..2u64 {
+        for cam in CAMERAS {
+            let buf = common::read(&frames.join(format!("{set:05}_{cam}.nv12")));
+            let body = common::send_json(
+                client
+                    .post(&url)
+                    .header("content-type", "application/octet-stream")
+                    .body(buf),
+            )
+            .await;
+            let dets = body["detections"].as_array().unwrap();
+            let n = rows.keys().filter(|k| k.1 == set && k.2 == cam).count();
+            assert_eq!(n, dets.len(), "set {set} {cam}");
+            for (i, d) in dets.iter().enumerate() {
+                let row = &rows[&("drive-raw".to_string(), set, cam.to_string(), i as u64)];
+                assert_eq!(row["class"], d["class"]);
+                assert!(close(&row["score"], &d["score"], 1e-4), "{row} vs {d}");
+                assert!(close(&row["x1"], &d["bbox"][0], 1e-2));
+                compared += 1;
+            }
+        }
+    }
+    assert!(compared > 10, "{compared}");
+    srv.shutdown().await;
 }

@@ -19,10 +19,17 @@ pub struct Frame {
     pub payload: Payload,
 }
 
-/// A frame's encoded image (JPEG or PNG), or why there is none.
+/// A frame's image (encoded, raw, or a file to read), or why there is none.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Payload {
+    /// JPEG or PNG.
     Bytes(Vec<u8>),
+    /// A raw camera frame (NV12, YUYV, UYVY, RGB8, BGR8), laid out as `layout` says (checked
+    /// against the bytes when it is prepared).
+    Raw {
+        layout: crate::engine::preprocess::RawLayout,
+        data: Vec<u8>,
+    },
     /// An image file, read when its set is processed (sets of other shards are never read).
     File(PathBuf),
     /// The message did not hold an image: counted with the corrupt frames.

@@ -1,5 +1,7 @@
-//! Camera frames out of an MCAP recording: `foxglove.CompressedImage` (protobuf) and ROS 2
-//! `sensor_msgs/msg/CompressedImage` (CDR) messages, one topic per camera.
+//! Camera frames out of an MCAP recording, one topic per camera: `foxglove.CompressedImage`
+//! and `foxglove.RawImage` (protobuf), ROS 2 `sensor_msgs/msg/CompressedImage` and
+//! `sensor_msgs/msg/Image` (CDR). Raw images in NV12, YUYV, UYVY, RGB8 or BGR8 skip JPEG
+//! decoding altogether (the engine's raw-frame path).
 //!
 //! The file is streamed (`mcap::io::MessageReader`, record length capped), so a recording of
 //! any length is read in bounded memory. A message that does not parse is still a frame of its
@@ -15,6 +17,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use crate::drive::DriveError;
 use crate::drive::matcher::{Frame, Payload};
+use crate::engine::preprocess::{PixelFormat, RawLayout};
 
 /// No single record of a recording may be longer (a compressed camera image is a few MB).
 pub const MAX_RECORD_BYTES: usize = 256 << 20;
@@ -122,11 +125,11 @@ pub fn read(
         report.messages += 1;
         let log_time = i64::try_from(msg.log_time).unwrap_or(i64::MAX);
         let frame = match enc.decode(&msg.data) {
-            Ok((stamp, data)) => Frame {
+            Ok((stamp, payload)) => Frame {
                 camera,
                 // The camera's own stamp; the log time where the message has none.
                 timestamp_ns: stamp.filter(|&t| t > 0).unwrap_or(log_time),
-                payload: Payload::Bytes(data),
+                payload,
             },
             Err(why) => Frame {
                 camera,
@@ -158,35 +161,93 @@ impl<R: Read> Read for Counting<'_, R> {
 /// The image message types read.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Encoding {
-    FoxgloveProtobuf,
-    Ros2Cdr,
+    FoxgloveCompressed,
+    FoxgloveRaw,
+    Ros2Compressed,
+    Ros2Raw,
 }
 
 impl Encoding {
     fn of(schema: Option<&str>, message_encoding: &str) -> Option<Encoding> {
         match (schema?, message_encoding) {
-            ("foxglove.CompressedImage", "protobuf") => Some(Encoding::FoxgloveProtobuf),
-            ("sensor_msgs/msg/CompressedImage", "cdr") => Some(Encoding::Ros2Cdr),
+            ("foxglove.CompressedImage", "protobuf") => Some(Encoding::FoxgloveCompressed),
+            ("foxglove.RawImage", "protobuf") => Some(Encoding::FoxgloveRaw),
+            ("sensor_msgs/msg/CompressedImage", "cdr") => Some(Encoding::Ros2Compressed),
+            ("sensor_msgs/msg/Image", "cdr") => Some(Encoding::Ros2Raw),
             _ => None,
         }
     }
 
-    /// The stamp (ns) and the encoded image of one message.
-    fn decode(self, data: &[u8]) -> Result<(Option<i64>, Vec<u8>), String> {
+    /// The stamp (ns) and the image of one message.
+    fn decode(self, data: &[u8]) -> Result<(Option<i64>, Payload), String> {
+        let stamp = |t: Option<PbTimestamp>| {
+            t.map(|t| {
+                t.seconds
+                    .saturating_mul(1_000_000_000)
+                    .saturating_add(i64::from(t.nanos))
+            })
+        };
         match self {
-            Encoding::FoxgloveProtobuf => {
+            Encoding::FoxgloveCompressed => {
                 let m = <PbCompressedImage as prost::Message>::decode(data)
                     .map_err(|e| format!("not a foxglove.CompressedImage: {e}"))?;
-                let stamp = m.timestamp.map(|t| {
-                    t.seconds
-                        .saturating_mul(1_000_000_000)
-                        .saturating_add(i64::from(t.nanos))
-                });
-                Ok((stamp, m.data))
+                Ok((stamp(m.timestamp), Payload::Bytes(m.data)))
             }
-            Encoding::Ros2Cdr => ros2_compressed_image(data),
+            Encoding::FoxgloveRaw => {
+                let m = <PbRawImage as prost::Message>::decode(data)
+                    .map_err(|e| format!("not a foxglove.RawImage: {e}"))?;
+                let layout = raw_layout(&m.encoding, m.width, m.height, m.step)?;
+                Ok((
+                    stamp(m.timestamp),
+                    Payload::Raw {
+                        layout,
+                        data: m.data,
+                    },
+                ))
+            }
+            Encoding::Ros2Compressed => ros2_compressed_image(data),
+            Encoding::Ros2Raw => ros2_image(data),
         }
     }
+}
+
+/// A raw image's layout from its encoding name (Foxglove's and ROS's names).
+fn raw_layout(encoding: &str, width: u32, height: u32, step: u32) -> Result<RawLayout, String> {
+    let format = match encoding.to_ascii_lowercase().as_str() {
+        "nv12" => PixelFormat::Nv12,
+        "yuyv" | "yuv422_yuy2" => PixelFormat::Yuyv,
+        "uyvy" | "yuv422" => PixelFormat::Uyvy,
+        "rgb8" => PixelFormat::Rgb8,
+        "bgr8" => PixelFormat::Bgr8,
+        other => {
+            return Err(format!(
+                "raw image encoding {other:?} is not read (nv12, yuyv, uyvy, rgb8, bgr8 are)"
+            ));
+        }
+    };
+    Ok(RawLayout {
+        format,
+        width,
+        height,
+        stride: step,
+    })
+}
+
+/// `foxglove.RawImage` (the fields read; `frame_id` = 7 is skipped).
+#[derive(Clone, PartialEq, prost::Message)]
+struct PbRawImage {
+    #[prost(message, optional, tag = "1")]
+    timestamp: Option<PbTimestamp>,
+    #[prost(fixed32, tag = "2")]
+    width: u32,
+    #[prost(fixed32, tag = "3")]
+    height: u32,
+    #[prost(string, tag = "4")]
+    encoding: String,
+    #[prost(fixed32, tag = "5")]
+    step: u32,
+    #[prost(bytes = "vec", tag = "6")]
+    data: Vec<u8>,
 }
 
 /// `foxglove.CompressedImage` (the fields read; `frame_id` = 4 is skipped).
@@ -212,17 +273,28 @@ struct PbTimestamp {
 /// `sensor_msgs/msg/CompressedImage` in CDR: header (stamp sec/nanosec, frame_id), format,
 /// data. Written here because it is four fields: a CDR crate would need the message's type
 /// generated from its `.msg` file. Every length is checked against what is left.
-fn ros2_compressed_image(b: &[u8]) -> Result<(Option<i64>, Vec<u8>), String> {
+fn ros2_compressed_image(b: &[u8]) -> Result<(Option<i64>, Payload), String> {
     let mut c = Cdr::new(b)?;
-    let sec = c.u32()? as i32;
-    let nanosec = c.u32()?;
-    let _frame_id = c.bytes()?;
+    let stamp = c.header()?;
     let _format = c.bytes()?;
     let data = c.bytes()?.to_vec();
-    let stamp = i64::from(sec)
-        .saturating_mul(1_000_000_000)
-        .saturating_add(i64::from(nanosec));
-    Ok((Some(stamp), data))
+    Ok((Some(stamp), Payload::Bytes(data)))
+}
+
+/// `sensor_msgs/msg/Image` in CDR: header, height, width, encoding, is_bigendian, step, data.
+fn ros2_image(b: &[u8]) -> Result<(Option<i64>, Payload), String> {
+    let mut c = Cdr::new(b)?;
+    let stamp = c.header()?;
+    let height = c.u32()?;
+    let width = c.u32()?;
+    let encoding = String::from_utf8_lossy(c.bytes()?)
+        .trim_end_matches('\0')
+        .to_string();
+    let _is_bigendian = c.u8()?;
+    let step = c.u32()?;
+    let layout = raw_layout(&encoding, width, height, step)?;
+    let data = c.bytes()?.to_vec();
+    Ok((Some(stamp), Payload::Raw { layout, data }))
 }
 
 /// A CDR reader: 4-byte encapsulation header, then fields aligned to their size from there.
@@ -244,6 +316,25 @@ impl<'a> Cdr<'a> {
             at: 0,
             little,
         })
+    }
+
+    /// `std_msgs/Header`: the stamp (ns); the frame id is skipped.
+    fn header(&mut self) -> Result<i64, String> {
+        let sec = self.u32()? as i32;
+        let nanosec = self.u32()?;
+        let _frame_id = self.bytes()?;
+        Ok(i64::from(sec)
+            .saturating_mul(1_000_000_000)
+            .saturating_add(i64::from(nanosec)))
+    }
+
+    fn u8(&mut self) -> Result<u8, String> {
+        let v = *self
+            .body
+            .get(self.at)
+            .ok_or("CDR message ends inside a field")?;
+        self.at += 1;
+        Ok(v)
     }
 
     fn u32(&mut self) -> Result<u32, String> {
@@ -316,7 +407,7 @@ mod tests {
         m.extend([1, 2, 3]);
         let (stamp, data) = ros2_compressed_image(&m).unwrap();
         assert_eq!(stamp, Some(7_000_000_500));
-        assert_eq!(data, [1, 2, 3]);
+        assert_eq!(data, Payload::Bytes(vec![1, 2, 3]));
         let n = m.len();
         m[n - 7..n - 3].copy_from_slice(&u32::MAX.to_le_bytes());
         assert!(ros2_compressed_image(&m).unwrap_err().contains("bytes"));

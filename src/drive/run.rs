@@ -29,7 +29,7 @@ use crate::drive::table::{self, Row};
 use crate::engine::detection::{Detection, Segmentation};
 use crate::engine::model::{HeadOutput, Model, SessionOptions};
 use crate::engine::options::DetectOptions;
-use crate::engine::pipeline::{Pipeline, PreparedFrame, postprocess, prepare_encoded};
+use crate::engine::pipeline::{Pipeline, PreparedFrame, postprocess, prepare_encoded, prepare_raw};
 use crate::engine::preprocess::{ImageLimits, Preprocessor};
 use crate::engine::rig::Rig;
 use crate::engine::world::{self, Placed};
@@ -92,12 +92,15 @@ pub struct Summary {
     pub frames_per_s: f64,
 }
 
-/// A chunk's sets on their way through the stages.
-struct ChunkJob {
-    rec: usize,
-    chunk: u64,
-    sets: Vec<MatchedSet>,
-    unmatched: Vec<u64>,
+/// What the reader hands on: this shard's sets as they are matched, and the end of each of
+/// its chunks (sets stream through, so memory holds a few sets, not a chunk).
+enum Work {
+    Set(MatchedSet),
+    ChunkEnd {
+        rec: usize,
+        chunk: u64,
+        unmatched: Vec<u64>,
+    },
 }
 
 /// What the main stage needs of a chunk once all its batches are back.
@@ -174,7 +177,9 @@ pub fn process(opts: &ProcessOptions) -> Result<Summary, DriveError> {
     let mut frames_processed = 0u64;
     let mut reports = Vec::new();
     let result: Result<(), DriveError> = std::thread::scope(|s| {
-        let (job_tx, job_rx) = sync_channel::<ChunkJob>(1);
+        // About two batches of frames in flight from the reader.
+        let cams = opts.sets.topics.cameras.len().max(1);
+        let (job_tx, job_rx) = sync_channel::<Work>((2 * opts.batch / cams).max(2));
         let (stage_tx, stage_rx) = sync_channel::<Stage>(2);
         let (done_tx, done_rx) = sync_channel::<Done>(2);
         let reader = s.spawn(|| read_all(&recs, &done, opts, &bytes_read, &stop, job_tx));
@@ -249,78 +254,70 @@ fn progress_bar(on: bool, total: u64) -> Option<indicatif::ProgressBar> {
     Some(b)
 }
 
-/// The reader stage: every recording's sets, cut into chunks; this shard's undone chunks go
-/// on. Returns what each recording's read found.
+/// The reader stage: every recording's sets, cut into chunks; the sets of this shard's undone
+/// chunks go on. Returns what each recording's read found.
 fn read_all(
     recs: &[Recording],
     done: &[Vec<u64>],
     opts: &ProcessOptions,
     bytes_read: &AtomicU64,
     stop: &AtomicBool,
-    tx: SyncSender<ChunkJob>,
+    tx: SyncSender<Work>,
 ) -> Result<Vec<source::SourceReport>, DriveError> {
     let per = opts.chunk_sets.max(1);
     let mut reports = Vec::new();
-    for (ri, rec) in recs.iter().enumerate() {
-        let wanted = |c: u64| opts.shard.owns(&rec.name, c) && done[ri].binary_search(&c).is_err();
-        let cams = opts.sets.topics.cameras.len();
-        let mut cur: Option<ChunkJob> = None;
-        let mut cur_chunk = 0u64;
-        let mut seen_sets = false;
-        let mut last_unmatched = vec![0u64; cams];
-        let send = |job: Option<ChunkJob>| job.is_none_or(|j| tx.send(j).is_ok());
-        let report = source::frame_sets(rec, &opts.sets, bytes_read, |set, m| {
+    for (rec, r) in recs.iter().enumerate() {
+        let wanted = |c: u64| opts.shard.owns(&r.name, c) && done[rec].binary_search(&c).is_err();
+        let mut cur: Option<u64> = None; // the chunk being read, if it is wanted
+        let mut cur_chunk = None;
+        let mut last_unmatched = vec![0u64; opts.sets.topics.cameras.len()];
+        let mut delta = |now: &[u64]| -> Vec<u64> {
+            let d = now
+                .iter()
+                .zip(&last_unmatched)
+                .map(|(a, b)| a - b)
+                .collect();
+            last_unmatched = now.to_vec();
+            d
+        };
+        let report = source::frame_sets(r, &opts.sets, bytes_read, |set, m| {
             if stop.load(Ordering::Relaxed) {
                 return false;
             }
             let c = set.index / per;
-            if !seen_sets || c != cur_chunk {
+            if cur_chunk != Some(c) {
                 // The frames dropped since the last chunk began are the last chunk's.
-                let delta: Vec<u64> = m
-                    .unmatched
-                    .iter()
-                    .zip(&last_unmatched)
-                    .map(|(a, b)| a - b)
-                    .collect();
-                last_unmatched.clone_from(&m.unmatched);
-                if let Some(mut j) = cur.take() {
-                    j.unmatched = delta;
-                    if !send(Some(j)) {
-                        return false;
-                    }
+                let unmatched = delta(&m.unmatched);
+                if let Some(chunk) = cur.take()
+                    && tx
+                        .send(Work::ChunkEnd {
+                            rec,
+                            chunk,
+                            unmatched,
+                        })
+                        .is_err()
+                {
+                    return false;
                 }
-                cur_chunk = c;
-                seen_sets = true;
-                cur = wanted(c).then(|| ChunkJob {
-                    rec: ri,
-                    chunk: c,
-                    sets: Vec::new(),
-                    unmatched: Vec::new(),
-                });
+                cur_chunk = Some(c);
+                cur = wanted(c).then_some(c);
             }
-            if let Some(j) = &mut cur {
-                j.sets.push(set);
+            match cur {
+                Some(_) => tx.send(Work::Set(set)).is_ok(),
+                None => true,
             }
-            true
         })?;
-        let delta: Vec<u64> = report
-            .unmatched
-            .iter()
-            .zip(&last_unmatched)
-            .map(|(a, b)| a - b)
-            .collect();
-        if !seen_sets && wanted(0) {
+        let unmatched = delta(&report.unmatched);
+        if cur_chunk.is_none() && wanted(0) {
             // No set at all: chunk 0 records the recording's unmatched frames.
-            cur = Some(ChunkJob {
-                rec: ri,
-                chunk: 0,
-                sets: Vec::new(),
-                unmatched: Vec::new(),
-            });
+            cur = Some(0);
         }
-        if let Some(mut j) = cur.take() {
-            j.unmatched = delta;
-            send(Some(j));
+        if let Some(chunk) = cur {
+            let _ = tx.send(Work::ChunkEnd {
+                rec,
+                chunk,
+                unmatched,
+            });
         }
         reports.push(report);
         if stop.load(Ordering::Relaxed) {
@@ -330,94 +327,130 @@ fn read_all(
     Ok(reports)
 }
 
-/// The preprocessing stage: each chunk's frames in batches, decoded and resized in parallel.
+/// The preprocessing stage: frames in batches of `opts.batch` across sets (a chunk's last
+/// batch may be short), decoded and resized in parallel.
 fn preprocess_stage(
     opts: &ProcessOptions,
     input: &crate::engine::contract::InputSpec,
-    rx: Receiver<ChunkJob>,
+    rx: Receiver<Work>,
     tx: SyncSender<Stage>,
 ) {
-    let cameras = &opts.sets.topics.cameras;
-    for job in rx {
-        let mut skipped = Vec::new();
-        let flat: Vec<(usize, usize, &MatchedSet)> = job
-            .sets
-            .iter()
-            .enumerate()
-            .flat_map(|(si, s)| (0..s.frames.len()).map(move |fi| (si, fi, s)))
-            .collect();
-        for batch in flat.chunks(opts.batch.max(1)) {
-            let prepared: Vec<_> = batch
-                .par_iter()
-                .map_init(
-                    || Preprocessor::new(input),
-                    |pre, &(si, fi, set)| {
-                        let f = &set.frames[fi];
-                        let r = match &f.payload {
-                            Payload::Bytes(b) => {
-                                prepare_encoded(pre, b, opts.limits, opts.dct_scaling)
-                                    .map_err(|e| e.to_string())
-                            }
-                            Payload::File(p) => std::fs::read(p)
-                                .map_err(|e| format!("{}: {e}", p.display()))
-                                .and_then(|b| {
-                                    prepare_encoded(pre, &b, opts.limits, opts.dct_scaling)
-                                        .map_err(|e| e.to_string())
-                                }),
-                            Payload::Bad(why) => Err(why.clone()),
-                        };
-                        ((si, fi), r)
-                    },
-                )
-                .collect();
-            let mut keys = Vec::new();
-            let mut frames = Vec::new();
-            for ((si, fi), r) in prepared {
-                match r {
-                    Ok(p) => {
-                        keys.push((si, fi));
-                        frames.push(p);
-                    }
-                    Err(reason) => {
-                        let s = &job.sets[si];
-                        let f = &s.frames[fi];
-                        let camera = cameras.get(f.camera).cloned().unwrap_or_default();
-                        tracing::warn!(camera, frame_set = s.index, timestamp_ns = f.timestamp_ns, %reason, "frame skipped");
-                        skipped.push(SkippedFrame {
-                            camera,
-                            frame_set: s.index,
-                            timestamp_ns: f.timestamp_ns,
-                            reason,
-                        });
-                    }
-                }
+    let b = opts.batch.max(1);
+    // The chunk's sets so far, its frames waiting for a batch, and its skipped frames.
+    let mut sets: Vec<SetInfo> = Vec::new();
+    let mut waiting: Vec<((usize, usize), Payload)> = Vec::new();
+    let mut skipped: Vec<SkippedFrame> = Vec::new();
+    for w in rx {
+        let end = match w {
+            Work::Set(set) => {
+                let si = sets.len();
+                sets.push((
+                    set.index,
+                    set.timestamp_ns,
+                    set.frames
+                        .iter()
+                        .map(|f| (f.camera, f.timestamp_ns))
+                        .collect(),
+                ));
+                waiting.extend(
+                    set.frames
+                        .into_iter()
+                        .enumerate()
+                        .map(|(fi, f)| ((si, fi), f.payload)),
+                );
+                None
             }
-            if !frames.is_empty() && tx.send(Stage::Batch { keys, frames }).is_err() {
+            Work::ChunkEnd {
+                rec,
+                chunk,
+                unmatched,
+            } => Some((rec, chunk, unmatched)),
+        };
+        while waiting.len() >= b || (end.is_some() && !waiting.is_empty()) {
+            let n = waiting.len().min(b);
+            let batch: Vec<_> = waiting.drain(..n).collect();
+            let st = prepare_batch(opts, input, batch, &sets, &mut skipped);
+            if let Some(st) = st
+                && tx.send(st).is_err()
+            {
                 return;
             }
         }
-        let info = ChunkInfo {
-            rec: job.rec,
-            chunk: job.chunk,
-            sets: job
-                .sets
-                .iter()
-                .map(|s| {
-                    let frames = s
-                        .frames
-                        .iter()
-                        .map(|f| (f.camera, f.timestamp_ns))
-                        .collect();
-                    (s.index, s.timestamp_ns, frames)
-                })
-                .collect(),
-            unmatched: job.unmatched,
-            skipped,
-        };
-        if tx.send(Stage::ChunkEnd(info)).is_err() {
-            return;
+        if let Some((rec, chunk, unmatched)) = end {
+            let info = ChunkInfo {
+                rec,
+                chunk,
+                sets: std::mem::take(&mut sets),
+                unmatched,
+                skipped: std::mem::take(&mut skipped),
+            };
+            if tx.send(Stage::ChunkEnd(info)).is_err() {
+                return;
+            }
         }
     }
+}
+
+/// One batch prepared in parallel; frames that do not decode go to `skipped`.
+fn prepare_batch(
+    opts: &ProcessOptions,
+    input: &crate::engine::contract::InputSpec,
+    batch: Vec<((usize, usize), Payload)>,
+    sets: &[SetInfo],
+    skipped: &mut Vec<SkippedFrame>,
+) -> Option<Stage> {
+    let prepared: Vec<_> = batch
+        .into_par_iter()
+        .map_init(
+            || Preprocessor::new(input),
+            |pre, (key, payload)| {
+                let enc = |pre: &mut Preprocessor, b: &[u8]| {
+                    prepare_encoded(pre, b, opts.limits, opts.dct_scaling)
+                        .map_err(|e| e.to_string())
+                };
+                let r = match payload {
+                    Payload::Bytes(b) => enc(pre, &b),
+                    Payload::File(p) => std::fs::read(&p)
+                        .map_err(|e| format!("{}: {e}", p.display()))
+                        .and_then(|b| enc(pre, &b)),
+                    Payload::Raw { layout, data } => {
+                        prepare_raw(pre, &layout, &data, opts.limits).map_err(|e| e.to_string())
+                    }
+                    Payload::Bad(why) => Err(why),
+                };
+                (key, r)
+            },
+        )
+        .collect();
+    let mut keys = Vec::new();
+    let mut frames = Vec::new();
+    for ((si, fi), r) in prepared {
+        match r {
+            Ok(p) => {
+                keys.push((si, fi));
+                frames.push(p);
+            }
+            Err(reason) => {
+                let (index, _, fs) = &sets[si];
+                let (cam, ts) = fs[fi];
+                let camera = opts
+                    .sets
+                    .topics
+                    .cameras
+                    .get(cam)
+                    .cloned()
+                    .unwrap_or_default();
+                tracing::warn!(camera, frame_set = index, timestamp_ns = ts, %reason, "frame skipped");
+                skipped.push(SkippedFrame {
+                    camera,
+                    frame_set: *index,
+                    timestamp_ns: ts,
+                    reason,
+                });
+            }
+        }
+    }
+    (!frames.is_empty()).then_some(Stage::Batch { keys, frames })
 }
 
 /// The inference stage: one session, batch after batch.

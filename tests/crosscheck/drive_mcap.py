@@ -26,6 +26,21 @@ TOPICS = {
 }
 
 
+def nv12(jpeg):
+    """A JPEG as an NV12 frame (OpenCV's BT.601 I420, its U and V planes interleaved)."""
+    import cv2
+    import numpy as np
+
+    bgr = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    h, w = bgr.shape[:2]
+    flat = cv2.cvtColor(bgr, cv2.COLOR_BGR2YUV_I420).reshape(-1)
+    q = (w // 2) * (h // 2)
+    y, u, v = flat[: w * h], flat[w * h: w * h + q], flat[w * h + q: w * h + 2 * q]
+    uv = np.empty(u.size * 2, np.uint8)
+    uv[0::2], uv[1::2] = u, v
+    return w, h, y.tobytes() + uv.tobytes()
+
+
 def frames(fixtures, sets, out_dir):
     from PIL import Image, ImageChops
 
@@ -59,7 +74,22 @@ def write(a):
         msgs.append((t0 + period // 2, "FV", msgs[0][2]))
     msgs.sort(key=lambda m: m[0])
     with open(a.out, "wb") as f:
-        if a.kind == "foxglove":
+        if a.kind == "foxglove-nv12":
+            from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+            from google.protobuf.timestamp_pb2 import Timestamp
+            from mcap_protobuf.writer import Writer as PbWriter
+
+            w = PbWriter(f)
+            for t, c, data in msgs:
+                width, height, buf = nv12(data)
+                with open(os.path.join(a.frames_dir, f"{(t - t0) // period:05d}_{c}.nv12"), "wb") as g:
+                    g.write(buf)
+                m = RawImage(timestamp=Timestamp(seconds=t // 10**9, nanos=t % 10**9), frame_id=c,
+                             width=width, height=height, encoding="nv12", step=width, data=buf)
+                w.write_message(topic=TOPICS[c].replace("compressed", "image_raw"), message=m,
+                                log_time=t, publish_time=t)
+            w.finish()
+        elif a.kind == "foxglove":
             from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
             from google.protobuf.timestamp_pb2 import Timestamp
             from mcap_protobuf.writer import Writer as PbWriter
@@ -198,7 +228,7 @@ def main():
     ap = argparse.ArgumentParser()
     sub = ap.add_subparsers(dest="cmd", required=True)
     w = sub.add_parser("write")
-    w.add_argument("--kind", choices=["foxglove", "ros2"], required=True)
+    w.add_argument("--kind", choices=["foxglove", "foxglove-nv12", "ros2"], required=True)
     w.add_argument("--fixtures", required=True)
     w.add_argument("--sets", type=int, required=True)
     w.add_argument("--out", required=True)
