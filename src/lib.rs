@@ -1,13 +1,14 @@
 //! fisheyedet: serves FisheyeDetNet ONNX graphs (box, oriented box, ellipse, polar polygon)
 //! for surround-view fisheye cameras.
 //!
-//! Five floors, each importing only from the ones below it (checked by `tests/layers.rs`):
+//! Six floors, each importing only from the ones below it (checked by `tests/layers.rs`):
 //! - [`geometry`]: shapes, clipping, exact IoU, rasterising to COCO RLE;
 //! - [`engine`]: the model contract, ONNX Runtime, preprocessing, head decoding, NMS, detections
 //!   and the one [`engine::pipeline`] that the CLI, the evaluation and the server all run;
 //! - [`server`]: configuration, model registry, admission, batcher, workers, HTTP, gRPC, metrics;
 //! - [`data`]: the fisheye camera model, COCO datasets, WoodScape import, synthetic scenes;
-//! - [`eval`]: the paper's evaluations (Table I, Table II) and their reports.
+//! - [`eval`]: the paper's evaluations (Table I, Table II) and their reports;
+//! - [`drive`]: recorded drives (MCAP, image folders) through the pipeline into Parquet and MCAP.
 
 pub mod data;
 pub mod drive;
