@@ -213,6 +213,10 @@ async fn foxglove_mcap_rows_are_v1_answers_and_the_annotations_read_back_in_foxg
                 } else {
                     assert!(close(&row["contact_x"], &d["ground"]["contact"][0], 1e-2));
                     assert!(close(&row["distance_m"], &d["ground"]["distance_m"], 1e-2));
+                    let outline = d["ground"]["outline"].as_array().unwrap();
+                    let fp = row["footprint"].as_array().unwrap();
+                    assert_eq!(fp.len(), 2 * outline.len());
+                    assert!(close(&fp[1], &outline[0][1], 1e-2));
                 }
                 assert_eq!(
                     row["frame_timestamp_ns"].as_i64().unwrap() / PERIOD,
@@ -591,4 +595,32 @@ async fn raw_nv12_recordings_skip_jpeg_and_equal_v1_raw_answers() {
     }
     assert!(compared > 10, "{compared}");
     srv.shutdown().await;
+}
+
+#[test]
+fn a_recording_cut_short_is_processed_up_to_its_end_and_the_error_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("drive-cut.mcap");
+    write_mcap("foxglove", 6, &rec, &dir.path().join("frames"), &[]);
+    let bytes = common::read(&rec);
+    std::fs::write(&rec, &bytes[..bytes.len() * 3 / 5]).unwrap();
+    let out = dir.path().join("out");
+    let log = process(&[&rec], &out, &["--masks", "rle"]);
+    assert!(log.contains("the recording ends early"), "{log}");
+    let got = read_outputs(&out);
+    let r = &got["summaries"]["part-00000-of-00001.json"]["recordings"][0];
+    let sets = r["sets"].as_u64().unwrap();
+    assert!((1..6).contains(&sets), "{r}");
+    assert!(!r["read_error"].is_null(), "{r}");
+    // --masks rle: every row has its mask's counts.
+    let rows = got["rows"].as_array().unwrap();
+    assert!(!rows.is_empty());
+    assert!(
+        rows.iter()
+            .all(|r| r["rle"].as_str().is_some_and(|c| !c.is_empty()))
+    );
+    // pycocotools' area of each mask within 5 % of shapely's area of its polygon (clipped to
+    // the image; shapes over 400 px²).
+    let worst = got["rle_vs_polygon"].as_f64().unwrap();
+    assert!(worst < 0.05, "mask area off its polygon's by {worst}");
 }

@@ -12,7 +12,11 @@ mod targets;
 fn every_fuzz_target_survives_a_short_run() {
     let out = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("fuzz-crashes");
     for t in targets::targets() {
-        let iterations = if t.name == "image" { 1500 } else { 4000 };
+        let iterations = if matches!(t.name, "image" | "drive-file") {
+            1500
+        } else {
+            4000
+        };
         let r = targets::run(&t, iterations, 0x5eed, &out);
         assert!(
             r.crashes.is_empty(),

@@ -158,6 +158,16 @@ impl<R: Read> Read for Counting<'_, R> {
     }
 }
 
+/// Decodes one message of a channel with `schema` and `message_encoding`: `None` when it is
+/// not an image type this reads, else the camera's stamp (ns) and the image, or why not.
+pub fn decode_message(
+    schema: &str,
+    message_encoding: &str,
+    data: &[u8],
+) -> Option<Result<(Option<i64>, Payload), String>> {
+    Encoding::of(Some(schema), message_encoding).map(|e| e.decode(data))
+}
+
 /// The image message types read.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Encoding {

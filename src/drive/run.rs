@@ -706,6 +706,11 @@ fn row(
         contact: d.ground.as_ref().map(|g| g.contact),
         distance_m: d.ground.as_ref().map(|g| g.distance_m),
         bearing_deg: d.ground.as_ref().map(|g| g.bearing_deg),
+        footprint: d
+            .ground
+            .as_ref()
+            .map(|g| g.outline.iter().flatten().copied().collect())
+            .unwrap_or_default(),
         object,
         object_position,
         model: spec.name.clone(),

@@ -52,6 +52,9 @@ pub struct Row {
     pub contact: Option<[f64; 2]>,
     pub distance_m: Option<f64>,
     pub bearing_deg: Option<f64>,
+    /// The ground footprint `[x1, y1, x2, y2, …]` (vehicle frame, m): the outline's lower edge
+    /// lifted to the ground, in azimuth order (empty without a rig or off the ground).
+    pub footprint: Vec<f64>,
     /// The merged object of the set this detection belongs to, and its position (with a rig).
     pub object: Option<u32>,
     pub object_position: Option<[f64; 2]>,
@@ -85,6 +88,7 @@ pub fn schema() -> SchemaRef {
         f("contact_y", DataType::Float64, true),
         f("distance_m", DataType::Float64, true),
         f("bearing_deg", DataType::Float64, true),
+        f("footprint", list(), false),
         f("object", DataType::UInt32, true),
         f("object_x", DataType::Float64, true),
         f("object_y", DataType::Float64, true),
@@ -153,6 +157,7 @@ pub fn batch(rows: &[Row]) -> Result<RecordBatch, DriveError> {
         f64s(&|r| r.contact.map(|c| c[1])),
         f64s(&|r| r.distance_m),
         f64s(&|r| r.bearing_deg),
+        lists(&|r| &r.footprint),
         u32s(&|r| r.object),
         f64s(&|r| r.object_position.map(|c| c[0])),
         f64s(&|r| r.object_position.map(|c| c[1])),

@@ -188,12 +188,29 @@ def read(a):
                 e["messages"] += 1
                 e["shapes"] += len(pb.points) if typ is ImageAnnotations else len(pb.entities)
                 e["log_times"].append(message.log_time)
+    # Masks against shapes: pycocotools' area of each RLE against shapely's of its polygon.
+    rle_vs_polygon = None
+    with_rle = [r for r in rows if r.get("rle")]
+    if with_rle:
+        from pycocotools import mask as cocomask
+        from shapely.geometry import Polygon
+
+        worst = 0.0
+        for r in with_rle:
+            m = {"size": [r["image_height"], r["image_width"]], "counts": r["rle"].encode()}
+            p = r["polygon"]
+            poly = Polygon(list(zip(p[0::2], p[1::2]))).buffer(0)
+            clipped = poly.intersection(Polygon([(0, 0), (r["image_width"], 0),
+                                                 (r["image_width"], r["image_height"]), (0, r["image_height"])]))
+            if clipped.area > 400:
+                worst = max(worst, abs(float(cocomask.area(m)) - clipped.area) / clipped.area)
+        rle_vs_polygon = worst
     summaries = {}
     for p in sorted(glob.glob(os.path.join(a.out, "summary", "*.json"))):
         with open(p) as f:
             summaries[os.path.basename(p)] = json.load(f)
     json.dump({"rows": rows, "meta": meta, "people_within_5m": near, "duplicates": dup,
-               "topics": topics, "summaries": summaries}, sys.stdout)
+               "topics": topics, "summaries": summaries, "rle_vs_polygon": rle_vs_polygon}, sys.stdout)
 
 
 def s3(endpoint):

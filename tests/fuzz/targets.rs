@@ -102,6 +102,88 @@ fn check_raw(b: &[u8]) {
 }
 
 /// The multipart body parser of the HTTP API, on a body with a fixed boundary.
+/// A recorded image message: the first byte picks the schema, the rest is the message. It
+/// decodes or is refused, and a raw image's layout is checked before its bytes are read.
+fn check_drive_message(b: &[u8]) {
+    use fisheyedet::drive::matcher::Payload;
+    const SCHEMAS: [(&str, &str); 4] = [
+        ("foxglove.CompressedImage", "protobuf"),
+        ("foxglove.RawImage", "protobuf"),
+        ("sensor_msgs/msg/CompressedImage", "cdr"),
+        ("sensor_msgs/msg/Image", "cdr"),
+    ];
+    let Some((&k, data)) = b.split_first() else {
+        return;
+    };
+    let (schema, enc) = SCHEMAS[k as usize % 4];
+    let r = fisheyedet::drive::mcap_in::decode_message(schema, enc, data).unwrap();
+    if let Ok((_, Payload::Raw { layout, data })) = r {
+        let mut pre = fisheyedet::engine::preprocess::Preprocessor::new(&input_spec());
+        let mut out = vec![0.0; pre.slot_len()];
+        let _ = pre.run_raw(&layout, &data, LIMITS, &mut out);
+    }
+}
+
+/// A whole MCAP file: read to its end or to the first error, never a panic, each frame into
+/// the set matcher.
+fn check_drive_file(b: &[u8]) {
+    use fisheyedet::drive::{matcher::Matcher, mcap_in};
+    let dir = std::env::temp_dir().join(format!("fisheyedet-fuzz-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("in.mcap");
+    std::fs::write(&path, b).unwrap();
+    let map = mcap_in::TopicMap {
+        cameras: vec!["FV".into(), "RV".into()],
+        explicit: vec![],
+    };
+    let mut m = Matcher::new(2, 20_000_000);
+    let n = std::sync::atomic::AtomicU64::new(0);
+    let _ = mcap_in::read(&path, &map, &n, |f| {
+        m.push(f);
+        true
+    });
+    m.finish();
+}
+
+/// A small MCAP of two image topics (foxglove protobuf and ROS 2 CDR) and one other.
+fn small_mcap() -> Vec<u8> {
+    let mut w = mcap::Writer::new(std::io::Cursor::new(Vec::new())).unwrap();
+    let pb = w
+        .add_schema("foxglove.CompressedImage", "protobuf", b"")
+        .unwrap();
+    let ros = w
+        .add_schema("sensor_msgs/msg/CompressedImage", "ros2msg", b"")
+        .unwrap();
+    let front = w
+        .add_channel(pb, "/cam/front", "protobuf", &Default::default())
+        .unwrap();
+    let rear = w
+        .add_channel(ros, "/cam/rear", "cdr", &Default::default())
+        .unwrap();
+    let imu = w
+        .add_channel(0, "/imu", "json", &Default::default())
+        .unwrap();
+    // timestamp {seconds: 5}, data "abc", format "jpeg".
+    let fox = [
+        0x0a, 2, 0x08, 5, 0x12, 3, b'a', b'b', b'c', 0x1a, 4, b'j', b'p', b'e', b'g',
+    ];
+    let mut cdr = vec![0, 1, 0, 0, 5, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0];
+    cdr.extend([
+        5, 0, 0, 0, b'j', b'p', b'e', b'g', 0, 0, 0, 0, 2, 0, 0, 0, 7, 8,
+    ]);
+    for (ch, data) in [(front, &fox[..]), (rear, &cdr[..]), (imu, b"{}")] {
+        let h = mcap::records::MessageHeader {
+            channel_id: ch,
+            sequence: 1,
+            log_time: 5_000_000_000,
+            publish_time: 5_000_000_000,
+        };
+        w.write_to_known_channel(&h, data).unwrap();
+    }
+    w.finish().unwrap();
+    w.into_inner().into_inner()
+}
+
 fn check_multipart(b: &[u8]) {
     const LIMIT: usize = 1 << 16;
     let req = axum::http::Request::builder()
@@ -333,6 +415,37 @@ pub fn targets() -> Vec<Target> {
                 .concat(),
             ],
             check: check_raw,
+        },
+        Target {
+            name: "drive-message",
+            seeds: vec![
+                // foxglove.CompressedImage: timestamp {seconds: 5}, data "abc".
+                vec![0, 0x0a, 2, 0x08, 5, 0x12, 3, b'a', b'b', b'c'],
+                // foxglove.RawImage: width 2, height 2, "rgb8", step 6, 12 bytes.
+                [
+                    &[1u8, 0x15, 2, 0, 0, 0, 0x1d, 2, 0, 0, 0, 0x22, 4][..],
+                    b"rgb8",
+                    &[0x2d, 6, 0, 0, 0, 0x32, 12],
+                    &[9; 12],
+                ]
+                .concat(),
+                // ROS 2 Image: stamp, frame_id "", 2x1 "bgr8", step 6, 6 bytes.
+                [
+                    &[
+                        3u8, 0, 1, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0,
+                    ][..],
+                    &[1, 0, 0, 0, 2, 0, 0, 0, 5, 0, 0, 0],
+                    b"bgr8\0",
+                    &[0, 0, 0, 0, 6, 0, 0, 0, 6, 0, 0, 0, 1, 2, 3, 4, 5, 6],
+                ]
+                .concat(),
+            ],
+            check: check_drive_message,
+        },
+        Target {
+            name: "drive-file",
+            seeds: vec![small_mcap()],
+            check: check_drive_file,
         },
         Target {
             name: "multipart",
