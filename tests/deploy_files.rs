@@ -235,6 +235,7 @@ fn the_drives_job_is_an_indexed_job_of_process_shards() {
     let args = job.split("- process").nth(1).unwrap();
     for line in args
         .lines()
+        .skip(1) // the rest of the `- process` line
         .map(str::trim)
         .take_while(|l| l.starts_with("- "))
     {

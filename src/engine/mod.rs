@@ -18,4 +18,5 @@ pub mod preprocess;
 pub mod providers;
 pub mod rig;
 pub mod runtime;
+pub mod track;
 pub mod world;
