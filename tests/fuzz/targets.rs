@@ -366,6 +366,18 @@ pub fn targets() -> Vec<Target> {
         sequence: 9,
         world: true,
         rig: "default".into(),
+        tracking: Some(pb::Tracking {
+            enabled: true,
+            max_tracks: 9,
+            ..Default::default()
+        }),
+        timestamp_ns: 1_000,
+        ego: Some(pb::EgoMotion {
+            motion: Some(pb::ego_motion::Motion::Twist(pb::Twist {
+                speed_mps: 1.0,
+                yaw_rate_rps: 0.1,
+            })),
+        }),
     };
     let png = fixture("white.png");
     let multipart = |parts: &[(&str, &[u8])]| {

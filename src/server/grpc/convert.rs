@@ -195,6 +195,7 @@ pub fn frames_response(r: FrameSetResult, sequence: u64) -> pb::DetectFramesResp
         error: None,
         model_version: r.model_version,
         world: r.world.map(world),
+        tracks: Vec::new(),
     }
 }
 

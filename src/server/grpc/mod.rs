@@ -6,6 +6,7 @@ pub mod codec;
 pub mod convert;
 pub mod keys;
 pub mod pb;
+pub mod tracks;
 pub mod v2;
 
 use std::pin::Pin;
@@ -199,23 +200,41 @@ impl Detector for GrpcDetector {
                     let set_deadline = tokio::time::Instant::now() + per_set;
                     let deadline = call_deadline.map_or(set_deadline, |d| d.min(set_deadline));
                     let (model, seq) = (set.model.clone(), set.sequence);
+                    let track_in = tracks::TrackInput::of(&set);
                     let r = run_frames(&svc, set, Some(deadline)).await;
                     record(&svc, &model, "grpc_stream_frames", t0, &r);
-                    Ok(match r {
-                        Ok(r) => frames_response(r, seq),
-                        Err(e) => pb::DetectFramesResponse {
-                            model,
-                            sequence: seq,
-                            error: Some(pb::Error {
-                                code: e.code().to_string(),
-                                message: e.message,
-                            }),
-                            ..Default::default()
-                        },
-                    })
+                    Ok((r, model, seq, track_in))
                 }
             })
             .buffered(STREAM_PIPELINE)
+            // Tracks in the order the sets came, whatever order their answers were ready in.
+            .scan(tracks::StreamTracks::default(), |st, item| {
+                let out = item.map(|(r, model, seq, track_in)| {
+                    let failed = |model, e: ApiError| pb::DetectFramesResponse {
+                        model,
+                        sequence: seq,
+                        error: Some(pb::Error {
+                            code: e.code().to_string(),
+                            message: e.message,
+                        }),
+                        ..Default::default()
+                    };
+                    match r {
+                        Ok(r) => match st.apply(&track_in, &r) {
+                            Ok(tracks) => pb::DetectFramesResponse {
+                                tracks,
+                                ..frames_response(r, seq)
+                            },
+                            Err(e) => failed(model, e),
+                        },
+                        Err(e) => {
+                            st.start_if_first(&track_in);
+                            failed(model, e)
+                        }
+                    }
+                });
+                std::future::ready(Some(out))
+            })
             .chain(tail)
             // Nothing after an error status: it ends the stream.
             .scan(false, |ended, item| {

@@ -1,0 +1,143 @@
+//! Tracking on `StreamFrames` (a real server, the bundled polygon graph, the fixture frame
+//! set sent again and again as a car standing still would see a still scene): tracks are born
+//! tentative, confirmed after three sets with the same ids, still, made from the set's own
+//! detections; a set going back in time or without world is refused alone and the stream and
+//! its tracks go on; a stream without tracking has no tracks.
+
+#![allow(clippy::unwrap_used)] // test code: a panic is a failed test
+
+mod common;
+
+use futures::StreamExt;
+
+use fisheyedet::server::grpc::pb;
+
+const CAMERAS: [&str; 4] = ["FV", "MVL", "MVR", "RV"];
+
+fn set(seq: u64, t_ns: i64, world: bool, tracking: bool) -> pb::DetectFramesRequest {
+    pb::DetectFramesRequest {
+        model: "polygon24".into(),
+        frames: CAMERAS
+            .iter()
+            .map(|cam| pb::Frame {
+                camera: cam.to_string(),
+                image: common::synth_frame(cam).into(),
+                raw: None,
+            })
+            .collect(),
+        sequence: seq,
+        world,
+        tracking: tracking.then_some(pb::Tracking {
+            enabled: true,
+            ..Default::default()
+        }),
+        timestamp_ns: t_ns,
+        ego: Some(pb::EgoMotion {
+            motion: Some(pb::ego_motion::Motion::Twist(pb::Twist {
+                speed_mps: 0.0,
+                yaw_rate_rps: 0.0,
+            })),
+        }),
+        ..Default::default()
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stream_with_tracking_follows_the_objects_of_its_sets() {
+    let models = tempfile::tempdir().unwrap();
+    std::fs::copy(
+        common::root().join("models/polygon24.onnx"),
+        models.path().join("polygon24.onnx"),
+    )
+    .unwrap();
+    let path = models.path().to_path_buf();
+    let (srv, _dir) = common::serve_fixtures(&[], move |c| {
+        c.models = path;
+        c.max_body_bytes = 8 << 20;
+    })
+    .await;
+    let mut g = common::grpc_client(srv.grpc).await;
+
+    let t = |k: i64| 1_000_000_000 + k * 100_000_000;
+    let mut reqs = Vec::new();
+    for k in 0..5 {
+        reqs.push(set(k as u64, t(k), true, k == 0));
+    }
+    reqs.push(set(5, t(2), true, false)); // back in time
+    reqs.push(set(6, t(6), false, false)); // no world
+    reqs.push(set(7, t(7), true, false));
+    let answers: Vec<pb::DetectFramesResponse> = g
+        .stream_frames(futures::stream::iter(reqs))
+        .await
+        .unwrap()
+        .into_inner()
+        .map(|r| r.unwrap())
+        .collect()
+        .await;
+    assert_eq!(answers.len(), 8);
+    let objects = answers[0].world.as_ref().unwrap().objects.len();
+    assert!(objects > 2, "{objects} objects");
+    // Born tentative, confirmed at the third set, same ids from then on.
+    let state = |a: &pb::DetectFramesResponse, s: pb::TrackState| {
+        a.tracks.iter().filter(|t| t.state == s as i32).count()
+    };
+    assert_eq!(
+        state(&answers[0], pb::TrackState::Tentative),
+        answers[0].tracks.len()
+    );
+    assert!(answers[0].tracks.len() >= objects / 2);
+    let ids = |a: &pb::DetectFramesResponse| {
+        let mut v: Vec<u64> = a
+            .tracks
+            .iter()
+            .filter(|t| t.state == pb::TrackState::Confirmed as i32)
+            .map(|t| t.id)
+            .collect();
+        v.sort();
+        v
+    };
+    assert!(!ids(&answers[2]).is_empty());
+    assert_eq!(ids(&answers[2]), ids(&answers[4]));
+    for tr in &answers[4].tracks {
+        let v = tr.velocity.unwrap();
+        assert!(v.x.hypot(v.y) < 0.2, "a still scene moves: {tr:?}");
+        assert_eq!(tr.position_cov.len(), 4);
+        // Made from this set's detections: each source names one of its cameras' detections.
+        for s in &tr.sources {
+            let cam = answers[4]
+                .cameras
+                .iter()
+                .find(|c| c.camera == s.camera)
+                .unwrap();
+            assert!((s.detection as usize) < cam.detections.len());
+        }
+    }
+    // Back in time, and no world: that set alone is refused.
+    for (a, needle) in [(&answers[5], "before the previous"), (&answers[6], "world")] {
+        let e = a.error.as_ref().unwrap();
+        assert_eq!(e.code, "invalid_parameter");
+        assert!(e.message.contains(needle), "{}", e.message);
+    }
+    // The stream and its tracks went on.
+    assert!(answers[7].error.is_none());
+    assert_eq!(ids(&answers[7]), ids(&answers[4]));
+
+    // Without tracking in the first message: no tracks.
+    let plain: Vec<_> = g
+        .stream_frames(futures::stream::iter(vec![
+            set(0, t(0), true, false),
+            set(1, t(1), true, true),
+        ]))
+        .await
+        .unwrap()
+        .into_inner()
+        .map(|r| r.unwrap())
+        .collect()
+        .await;
+    assert!(
+        plain
+            .iter()
+            .all(|a| a.tracks.is_empty() && a.error.is_none())
+    );
+    srv.shutdown().await;
+}
