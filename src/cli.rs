@@ -119,6 +119,22 @@ pub enum EvalCommand {
     /// Ground footprints and the world map against a synth dataset's 3D poses: contact-point
     /// error by distance, recall within 10 m, occupancy errors, and parking slots reported free.
     Ground(GroundArgs),
+    /// Tracking metrics per class: CLEAR MOT (MOTA, MOTP, switches) and IDF1, as motmetrics
+    /// computes them, on ground positions; identity switches at camera hand-overs apart.
+    Tracks {
+        /// Truth: a JSON list of {frame, id, x, y, class?, camera?} (vehicle frame, m).
+        #[arg(long)]
+        truth: PathBuf,
+        /// Tracks, the same form.
+        #[arg(long)]
+        tracks: PathBuf,
+        /// A truth object and a track pair within this distance (m).
+        #[arg(long, default_value_t = 1.0)]
+        max_distance_m: f64,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Fit every representation to every instance mask and write them as JSON (the ground
     /// truth of "representation vs representation", and the training targets).
     Fits {

@@ -370,3 +370,56 @@ pub fn detect_frames(args: &DetectFramesArgs) -> Result<()> {
     println!("{}", serde_json::to_string_pretty(&doc)?);
     Ok(())
 }
+
+/// `eval tracks`: the metrics over all classes and per class.
+pub fn eval_tracks(truth: &Path, tracks: &Path, max_distance_m: f64, json: bool) -> Result<()> {
+    use fisheyedet::eval::tracks::{TrackPoint, mot};
+    if !(max_distance_m.is_finite() && max_distance_m > 0.0) {
+        bail!("--max-distance-m must be > 0, got {max_distance_m}");
+    }
+    let read = |p: &Path| -> Result<Vec<TrackPoint>> {
+        let b = std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?;
+        serde_json::from_slice(&b)
+            .with_context(|| format!("{}: not a list of track points", p.display()))
+    };
+    let (truth, tracks) = (read(truth)?, read(tracks)?);
+    let classes: std::collections::BTreeSet<String> =
+        truth.iter().filter_map(|t| t.class.clone()).collect();
+    let mut rows = vec![("all".to_string(), mot(&truth, &tracks, max_distance_m))];
+    for c in classes {
+        let of = |v: &[TrackPoint]| -> Vec<TrackPoint> {
+            v.iter()
+                .filter(|t| t.class.as_deref() == Some(&c))
+                .cloned()
+                .collect()
+        };
+        rows.push((c.clone(), mot(&of(&truth), &of(&tracks), max_distance_m)));
+    }
+    if json {
+        let doc: serde_json::Map<String, serde_json::Value> = rows
+            .into_iter()
+            .map(|(c, m)| (c, serde_json::to_value(m).unwrap_or_default()))
+            .collect();
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+        return Ok(());
+    }
+    println!(
+        "| class | objects | MOTA | MOTP m | IDF1 | switches | at hand-over / hand-overs | misses | false positives |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for (c, m) in rows {
+        println!(
+            "| {c} | {} | {:.3} | {:.3} | {:.3} | {} | {} / {} | {} | {} |",
+            m.num_objects,
+            m.mota,
+            m.motp,
+            m.idf1,
+            m.num_switches,
+            m.handover_switches,
+            m.handovers,
+            m.num_misses,
+            m.num_false_positives
+        );
+    }
+    Ok(())
+}

@@ -82,6 +82,15 @@ fn main() -> ExitCode {
             commands::import_woodscape(&root, &out)
         }
         Command::Eval {
+            which:
+                EvalCommand::Tracks {
+                    truth,
+                    tracks,
+                    max_distance_m,
+                    json,
+                },
+        } => commands::eval_tracks(&truth, &tracks, max_distance_m, json),
+        Command::Eval {
             which: EvalCommand::Ground(args),
         } => {
             init_quiet_logs();
