@@ -26,7 +26,7 @@ fn sets() -> Vec<Vec<WorldObject>> {
                     let p = [r * th.cos(), r * th.sin()];
                     WorldObject {
                         class: if i % 3 == 0 { "vehicle" } else { "pedestrian" }.into(),
-                        score: 0.5 + (i % 5) as f32 * 0.1,
+                        score: 0.6 + (i % 5) as f32 * 0.08,
                         sources: vec![("FV".into(), i)],
                         position: p,
                         contact: p,
@@ -50,10 +50,21 @@ fn bench(c: &mut Criterion) {
     });
     let mut tracker = Tracker::new(TrackerConfig::default());
     let mut k = 0i64;
+    let mut last = Vec::new();
     for s in sets.iter().take(50) {
-        tracker.update(k * DT_NS, ego, s).unwrap();
+        last = tracker.update(k * DT_NS, ego, s).unwrap();
         k += 1;
     }
+    // The bench is of a tracker that follows its objects: one confirmed track each.
+    let confirmed = last
+        .iter()
+        .filter(|t| t.state == fisheyedet::engine::track::TrackState::Confirmed)
+        .count();
+    assert_eq!(
+        (confirmed, last.len()),
+        (40, 40),
+        "the warm-up did not confirm every object"
+    );
     c.bench_function("track_update_40_objects", |b| {
         b.iter(|| {
             let s = &sets[k as usize % STEPS];
