@@ -10,8 +10,11 @@
 //! `--refused-body-drain-s` (default 5 s) per request. A body declared larger than that budget
 //! is not read at all, and a body still arriving when the budget runs out is cut. Either way
 //! the answer is sent at once, as before. Nothing read is kept: the memory cost is one frame.
-//! HTTP/1.1 is left as it was. Its clients get the early answer already, and curl, waiting
-//! for `100 Continue`, has not sent the body at all.
+//! HTTP/1.1 clients get the early answer already (and curl, waiting for `100 Continue`, has not
+//! sent the body at all), but hyper closes such a connection after the answer, without saying
+//! so: a client that pooled it sent its next request into the closing socket and saw it cut
+//! (reqwest's `IncompleteMessage`, 1 run in 3 of tests/raw_frames.rs). So an HTTP/1 answer
+//! given while the request body is unread says `Connection: close`.
 //!
 //! The function is hand-written: tower-http has no layer that drains an unread body after the
 //! inner service answered.
@@ -78,22 +81,29 @@ pub struct Budget {
 }
 
 /// Runs the request, then reads what its handler left of an HTTP/2 body (within the budget)
-/// before the answer goes out.
+/// before the answer goes out; an HTTP/1 answer with the body unread closes the connection.
 pub async fn drain_unread(State(svc): State<Arc<Service>>, req: Request, next: Next) -> Response {
-    if req.version() != Version::HTTP_2 {
-        return next.run(req).await;
-    }
+    let http2 = req.version() == Version::HTTP_2;
     let budget = svc.config.conn.refused_body_drain;
     let declared = declared_length(req.headers());
     let (parts, body) = req.into_parts();
     let slot = Arc::new(Mutex::new(Some(body)));
-    let res = next
+    let mut res = next
         .run(Request::from_parts(parts, Body::new(Shared(slot.clone()))))
         .await;
     let left = lock(&slot).take();
     let Some(body) = left else {
         return res;
     };
+    if !http2 {
+        if !body.is_end_stream() {
+            res.headers_mut().insert(
+                axum::http::header::CONNECTION,
+                axum::http::HeaderValue::from_static("close"),
+            );
+        }
+        return res;
+    }
     // A client too slow to send its body in time would only be waited for again.
     if body.is_end_stream()
         || res.status() == StatusCode::REQUEST_TIMEOUT
