@@ -624,3 +624,31 @@ fn a_recording_cut_short_is_processed_up_to_its_end_and_the_error_reported() {
     let worst = got["rle_vs_polygon"].as_f64().unwrap();
     assert!(worst < 0.05, "mask area off its polygon's by {worst}");
 }
+
+/// On a terminal (a pseudo-terminal made by util-linux `script`), the run draws its progress
+/// bar: the share read, frames/s and the time left.
+#[test]
+fn a_run_on_a_terminal_shows_its_progress() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("drive-p.mcap");
+    write_mcap("foxglove", 12, &rec, &dir.path().join("frames"), &[]);
+    let cmd = format!(
+        "{} process --model {} {} --out {} --intra-threads 1 --batch 4",
+        env!("CARGO_BIN_EXE_fisheyedet"),
+        model().display(),
+        rec.display(),
+        dir.path().join("out").display()
+    );
+    let o = Command::new("script")
+        .args(["-qec", &cmd, "/dev/null"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let screen = String::from_utf8_lossy(&o.stdout);
+    for needle in ["%", "frames/s", "left"] {
+        assert!(
+            screen.contains(needle),
+            "no {needle:?} on the terminal: {screen}"
+        );
+    }
+}
