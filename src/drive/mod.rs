@@ -11,6 +11,7 @@
 //! - [`store`]: local folders and object storage (S3, GCS, Azure) for inputs and outputs.
 
 pub mod annotate;
+mod job;
 pub mod matcher;
 pub mod mcap_in;
 pub mod parts;
@@ -18,6 +19,7 @@ pub mod run;
 pub mod source;
 pub mod store;
 pub mod table;
+mod writer;
 
 use std::path::{Path, PathBuf};
 

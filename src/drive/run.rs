@@ -9,7 +9,7 @@
 //!
 //! Each stage is the engine's ([`crate::engine::pipeline`]): the answers are `/v1`'s.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -20,44 +20,18 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::drive::DriveError;
-use crate::drive::annotate::{self, AnnotationWriter};
+use crate::drive::annotate;
+pub use crate::drive::job::ProcessOptions;
+use crate::drive::job::{ChunkInfo, Done, SetInfo};
 use crate::drive::matcher::{MatchedSet, Payload};
-use crate::drive::parts::{self, ChunkStats, Layout, Shard, SkippedFrame};
-use crate::drive::source::{self, Recording, SetOptions};
+use crate::drive::parts::{Layout, SkippedFrame};
+use crate::drive::source::{self, Recording};
 use crate::drive::store::{self, Store};
-use crate::drive::table::{self, Row};
-use crate::engine::detection::{Detection, Segmentation};
-use crate::engine::model::{HeadOutput, Model, SessionOptions};
-use crate::engine::options::DetectOptions;
-use crate::engine::pipeline::{Pipeline, PreparedFrame, postprocess, prepare_encoded, prepare_raw};
-use crate::engine::preprocess::{ImageLimits, Preprocessor};
-use crate::engine::rig::Rig;
-use crate::engine::world::{self, Placed};
-
-/// What a run does.
-#[derive(Clone)]
-pub struct ProcessOptions {
-    pub model: PathBuf,
-    pub session: SessionOptions,
-    /// Files, folders or object-storage URLs ([`source::recordings`]).
-    pub inputs: Vec<String>,
-    /// A local folder or an object-storage URL ([`crate::drive::store`]).
-    pub out: String,
-    pub sets: SetOptions,
-    /// Frames per ONNX Runtime batch (frame sets are batched together).
-    pub batch: usize,
-    /// Sets per chunk: the unit of resuming and of sharding.
-    pub chunk_sets: u64,
-    pub shard: Shard,
-    pub detect: DetectOptions,
-    pub limits: ImageLimits,
-    pub dct_scaling: bool,
-    /// With a rig: each detection's ground contact and the merged objects (and the map topic).
-    pub rig: Option<Arc<Rig>>,
-    /// Write the annotations MCAP.
-    pub annotations: bool,
-    pub progress: bool,
-}
+use crate::drive::table;
+use crate::drive::writer::Writer;
+use crate::engine::model::Model;
+use crate::engine::pipeline::{Pipeline, PreparedFrame, prepare_encoded, prepare_raw};
+use crate::engine::preprocess::Preprocessor;
 
 /// One recording's share of a shard's output.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
@@ -103,31 +77,10 @@ enum Work {
     },
 }
 
-/// What the main stage needs of a chunk once all its batches are back.
-struct ChunkInfo {
-    rec: usize,
-    chunk: u64,
-    sets: Vec<SetInfo>,
-    unmatched: Vec<u64>,
-    skipped: Vec<SkippedFrame>,
-}
-
-/// Per set: index, time, and per frame (camera, time).
-type SetInfo = (u64, i64, Vec<(usize, i64)>);
-
 enum Stage {
     Batch {
         keys: Vec<(usize, usize)>,
         frames: Vec<PreparedFrame>,
-    },
-    ChunkEnd(ChunkInfo),
-}
-
-enum Done {
-    Batch {
-        keys: Vec<(usize, usize)>,
-        frames: Vec<PreparedFrame>,
-        heads: Vec<HeadOutput>,
     },
     ChunkEnd(ChunkInfo),
 }
@@ -476,245 +429,6 @@ fn infer_stage(
         }
     }
     Ok(())
-}
-
-/// The main stage's context.
-struct Writer<'a> {
-    opts: &'a ProcessOptions,
-    layout: &'a Layout,
-    recs: &'a [Recording],
-    spec: &'a crate::engine::contract::ModelSpec,
-    rig_index: Option<&'a [usize]>,
-}
-
-/// One frame's answer.
-struct FrameResult {
-    width: u32,
-    height: u32,
-    detections: Vec<Detection>,
-}
-
-impl Writer<'_> {
-    fn run(
-        &self,
-        rx: Receiver<Done>,
-        frames_processed: &mut u64,
-        tick: &dyn Fn(u64),
-    ) -> Result<(), DriveError> {
-        let mut results: HashMap<(usize, usize), FrameResult> = HashMap::new();
-        let mut failed: Vec<((usize, usize), String)> = Vec::new();
-        for d in rx {
-            match d {
-                Done::Batch {
-                    keys,
-                    frames,
-                    heads,
-                } => {
-                    let outs: Vec<_> = (0..frames.len())
-                        .into_par_iter()
-                        .map(|i| {
-                            let f = &frames[i];
-                            postprocess(
-                                self.spec,
-                                &heads,
-                                i,
-                                &f.placement,
-                                f.width,
-                                f.height,
-                                &self.opts.detect,
-                            )
-                        })
-                        .collect();
-                    for ((k, f), out) in keys.into_iter().zip(&frames).zip(outs) {
-                        match out {
-                            Ok(detections) => {
-                                results.insert(
-                                    k,
-                                    FrameResult {
-                                        width: f.width,
-                                        height: f.height,
-                                        detections,
-                                    },
-                                );
-                            }
-                            Err(e) => failed.push((k, e.to_string())),
-                        }
-                    }
-                    *frames_processed += frames.len() as u64;
-                    tick(*frames_processed);
-                }
-                Done::ChunkEnd(mut info) => {
-                    let cams = &self.opts.sets.topics.cameras;
-                    for ((si, fi), reason) in failed.drain(..) {
-                        let (index, _, frames) = &info.sets[si];
-                        let (cam, ts) = frames[fi];
-                        info.skipped.push(SkippedFrame {
-                            camera: cams[cam].clone(),
-                            frame_set: *index,
-                            timestamp_ns: ts,
-                            reason,
-                        });
-                    }
-                    self.write_chunk(info, &mut results)?;
-                    results.clear();
-                }
-            }
-        }
-        Ok(())
-    }
-
-    /// A chunk's rows and annotations, written as its two files (the table last).
-    fn write_chunk(
-        &self,
-        info: ChunkInfo,
-        results: &mut HashMap<(usize, usize), FrameResult>,
-    ) -> Result<(), DriveError> {
-        let rec = &self.recs[info.rec].name;
-        let cams = &self.opts.sets.topics.cameras;
-        let mut rows = Vec::new();
-        let mut ann = if self.opts.annotations {
-            Some(AnnotationWriter::new(cams)?)
-        } else {
-            None
-        };
-        let mut frames = 0u64;
-        for (si, (index, set_ts, set_frames)) in info.sets.iter().enumerate() {
-            // This set's frames that have an answer, in camera order.
-            let mut mine: Vec<(usize, i64, FrameResult)> = set_frames
-                .iter()
-                .enumerate()
-                .filter_map(|(fi, &(cam, ts))| results.remove(&(si, fi)).map(|r| (cam, ts, r)))
-                .collect();
-            frames += mine.len() as u64;
-            let mut objects: HashMap<(usize, usize), u32> = HashMap::new();
-            let mut world_map = None;
-            if let (Some(rig), Some(ix)) = (&self.opts.rig, self.rig_index) {
-                let mut placed: Vec<Placed<'_>> = mine
-                    .iter_mut()
-                    .map(|(cam, _, r)| Placed {
-                        camera: &cams[*cam],
-                        rig_index: ix[*cam],
-                        width: r.width,
-                        height: r.height,
-                        detections: &mut r.detections,
-                    })
-                    .collect();
-                let w = world::locate(rig, &mut placed);
-                drop(placed);
-                for (k, o) in w.objects.iter().enumerate() {
-                    for (c, d) in &o.sources {
-                        if let Some(pos) = mine.iter().position(|(cam, _, _)| cams[*cam] == *c) {
-                            objects.insert((pos, *d), k as u32);
-                        }
-                    }
-                }
-                world_map = Some(w);
-            }
-            for (pos, (cam, ts, r)) in mine.iter().enumerate() {
-                for (k, d) in r.detections.iter().enumerate() {
-                    let object = objects.get(&(pos, k)).copied();
-                    let object_position = object
-                        .and_then(|o| world_map.as_ref().map(|w| w.objects[o as usize].position));
-                    rows.push(row(
-                        self.spec,
-                        rec,
-                        *index,
-                        *set_ts,
-                        &cams[*cam],
-                        *ts,
-                        r,
-                        k,
-                        d,
-                        object,
-                        object_position,
-                    ));
-                }
-                if let Some(a) = &mut ann {
-                    a.image(*cam, *ts, &r.detections)?;
-                }
-            }
-            if let (Some(a), Some(w), Some(rig)) = (&mut ann, &world_map, &self.opts.rig) {
-                a.map(*set_ts, w, &rig.ego)?;
-            }
-        }
-        let stats = ChunkStats {
-            recording: rec.clone(),
-            chunk: info.chunk,
-            sets: info.sets.len() as u64,
-            frames,
-            detections: rows.len() as u64,
-            unmatched: info.unmatched,
-            skipped: info.skipped,
-        };
-        if let Some(a) = ann {
-            let key = self.layout.chunk_annotations(rec, info.chunk);
-            self.layout.store.put(&key, a.finish()?)?;
-        }
-        let kv = vec![(
-            parts::CHUNK_KEY.to_string(),
-            serde_json::to_string(&stats).map_err(|e| DriveError::Output(e.to_string()))?,
-        )];
-        let bytes = table::write([table::batch(&rows)?], kv)?;
-        let key = self.layout.chunk_table(rec, info.chunk);
-        self.layout.store.put(&key, bytes)
-    }
-}
-
-/// One table row.
-#[allow(clippy::too_many_arguments)]
-fn row(
-    spec: &crate::engine::contract::ModelSpec,
-    rec: &str,
-    frame_set: u64,
-    timestamp_ns: i64,
-    camera: &str,
-    frame_ts: i64,
-    r: &FrameResult,
-    k: usize,
-    d: &Detection,
-    object: Option<u32>,
-    object_position: Option<[f64; 2]>,
-) -> Row {
-    let params = if let Some(o) = &d.oriented_box {
-        vec![o.cx, o.cy, o.w, o.h, o.angle_deg]
-    } else if let Some(e) = &d.ellipse {
-        vec![e.cx, e.cy, e.a, e.b, e.angle_deg]
-    } else {
-        Vec::new()
-    };
-    let rle = match &d.segmentation {
-        Some(Segmentation::Rle(m)) => Some(m.counts.clone()),
-        _ => None,
-    };
-    Row {
-        recording: rec.to_string(),
-        frame_set,
-        timestamp_ns,
-        camera: camera.to_string(),
-        frame_timestamp_ns: frame_ts,
-        image_width: r.width,
-        image_height: r.height,
-        detection: k as u32,
-        class: d.class.clone(),
-        class_id: d.class_id as u32,
-        score: d.score,
-        bbox: d.bbox,
-        representation: spec.representation.as_str().to_string(),
-        params,
-        polygon: d.shape().outline().into_iter().flatten().collect(),
-        rle,
-        contact: d.ground.as_ref().map(|g| g.contact),
-        distance_m: d.ground.as_ref().map(|g| g.distance_m),
-        bearing_deg: d.ground.as_ref().map(|g| g.bearing_deg),
-        footprint: d
-            .ground
-            .as_ref()
-            .map(|g| g.outline.iter().flatten().copied().collect())
-            .unwrap_or_default(),
-        object,
-        object_position,
-        model: spec.name.clone(),
-    }
 }
 
 /// Merges this shard's chunks into its outputs and sums their stats.
