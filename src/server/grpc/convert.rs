@@ -65,8 +65,18 @@ pub fn deadline<T>(req: &Request<T>) -> Option<tokio::time::Instant> {
     tokio::time::Instant::now().checked_add(d)
 }
 
-fn point(p: [f64; 2]) -> pb::Point {
+pub fn point(p: [f64; 2]) -> pb::Point {
     pb::Point { x: p[0], y: p[1] }
+}
+
+/// `(camera, detection index)` pairs as the protocol's sources.
+pub fn sources(s: Vec<(String, usize)>) -> Vec<pb::Source> {
+    s.into_iter()
+        .map(|(camera, i)| pb::Source {
+            camera,
+            detection: i as u32,
+        })
+        .collect()
 }
 
 pub fn detection(d: Detection) -> pb::Detection {
@@ -141,14 +151,7 @@ pub fn world(w: crate::engine::world::World) -> pb::World {
             .map(|o| pb::WorldObject {
                 class_name: o.class,
                 score: o.score,
-                sources: o
-                    .sources
-                    .into_iter()
-                    .map(|(camera, i)| pb::Source {
-                        camera,
-                        detection: i as u32,
-                    })
-                    .collect(),
+                sources: sources(o.sources),
                 position: Some(point(o.position)),
                 contact: Some(point(o.contact)),
                 distance_m: o.distance_m,

@@ -4,6 +4,7 @@
 
 use crate::engine::track::{EgoMotion, Track, TrackState, Tracker, TrackerConfig};
 use crate::server::error::{ApiError, ErrorKind};
+use crate::server::grpc::convert::{point, sources};
 use crate::server::grpc::pb;
 use crate::server::service::FrameSetResult;
 
@@ -125,10 +126,6 @@ impl StreamTracks {
     }
 }
 
-fn point(p: [f64; 2]) -> pb::Point {
-    pb::Point { x: p[0], y: p[1] }
-}
-
 fn track(t: Track) -> pb::Track {
     let flat = |c: [[f64; 2]; 2]| vec![c[0][0], c[0][1], c[1][0], c[1][1]];
     pb::Track {
@@ -144,14 +141,7 @@ fn track(t: Track) -> pb::Track {
         position_cov: flat(t.position_cov),
         velocity_cov: flat(t.velocity_cov),
         footprint: t.footprint.into_iter().map(point).collect(),
-        sources: t
-            .sources
-            .into_iter()
-            .map(|(camera, i)| pb::Source {
-                camera,
-                detection: i as u32,
-            })
-            .collect(),
+        sources: sources(t.sources),
         score: t.score,
         age_s: t.age_s,
         hits: t.hits,
