@@ -121,20 +121,9 @@ pub enum EvalCommand {
     Ground(GroundArgs),
     /// Tracking metrics per class: CLEAR MOT (MOTA, MOTP, switches) and IDF1, as motmetrics
     /// computes them, on ground positions; identity switches at camera hand-overs apart.
-    Tracks {
-        /// Truth: a JSON list of {frame, id, x, y, class?, camera?} (vehicle frame, m).
-        #[arg(long)]
-        truth: PathBuf,
-        /// Tracks, the same form.
-        #[arg(long)]
-        tracks: PathBuf,
-        /// A truth object and a track pair within this distance (m).
-        #[arg(long, default_value_t = 1.0)]
-        max_distance_m: f64,
-        /// Print JSON instead of a table.
-        #[arg(long)]
-        json: bool,
-    },
+    /// Either scores two JSON files (--truth, --tracks) or runs the tracker over a
+    /// `synth --scenario sequence` dataset (--data, with --model or --ground-truth).
+    Tracks(TracksArgs),
     /// Fit every representation to every instance mask and write them as JSON (the ground
     /// truth of "representation vs representation", and the training targets).
     Fits {
@@ -151,6 +140,37 @@ pub enum EvalCommand {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+#[derive(clap::Args)]
+#[command(group(clap::ArgGroup::new("input").required(true).args(["truth", "data"])))]
+pub struct TracksArgs {
+    /// Truth: a JSON list of {frame, id, x, y, class?, camera?, vx?, vy?} (vehicle frame, m).
+    #[arg(long, requires = "tracks")]
+    pub truth: Option<PathBuf>,
+    /// Tracks, the same form.
+    #[arg(long, requires = "truth")]
+    pub tracks: Option<PathBuf>,
+    /// With --truth: a truth object and a track pair within this distance (m).
+    #[arg(long, default_value_t = 1.0, requires = "truth")]
+    pub max_distance_m: f64,
+    /// A `synth --scenario sequence` dataset: the tracker runs over its frame sets with their
+    /// times and ego motion; people pair within 1 m, vehicles within 2.5 m.
+    #[arg(long, conflicts_with = "truth")]
+    pub data: Option<PathBuf>,
+    /// With --data: detections by this graph.
+    #[arg(long, requires = "data", conflicts_with = "ground_truth")]
+    pub model: Option<PathBuf>,
+    /// With --data: detections from the instance masks (24-ray polygons): the tracker's own
+    /// limit.
+    #[arg(long, requires = "data")]
+    pub ground_truth: bool,
+    /// With --data: also write the tracks (and the truth beside, `.truth.json`) as track points.
+    #[arg(long, requires = "data")]
+    pub save_tracks: Option<PathBuf>,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(clap::Args)]
@@ -241,8 +261,17 @@ pub struct SynthArgs {
     /// street: objects anywhere around the car; parking: the paper's case, the car beside a
     /// free slot between two parked cars (slot widths 2.4/2.8/3.2 m at 1/2/3 m, both sides).
     /// distractors: the street styles' world with nothing to detect (false alarms).
+    /// sequence: moving scenes (people walking across the camera seams, cars pulling out, the
+    /// ego car still, at 2 or 4 m/s, straight or turning), --frames per sequence at --fps,
+    /// with track ids, velocities and times in annotations.json; --scenes counts frame sets.
     #[arg(long, value_enum, default_value_t = ScenarioArg::Street)]
     pub scenario: ScenarioArg,
+    /// With --scenario sequence: frame sets per sequence.
+    #[arg(long, default_value_t = 30)]
+    pub frames: u64,
+    /// With --scenario sequence: frames per second.
+    #[arg(long, default_value_t = 10.0)]
+    pub fps: f64,
     /// The looks, comma-separated, one drawn per scene: classic (the original world: flat
     /// ground, box vehicles, capsule people), or the street world in sunny, overcast, dusk or
     /// random (random colours on every surface, random shapes). A family left out of
@@ -257,6 +286,7 @@ pub enum ScenarioArg {
     Street,
     Parking,
     Distractors,
+    Sequence,
 }
 
 impl From<ScenarioArg> for fisheyedet::data::synth::Scenario {
@@ -265,6 +295,7 @@ impl From<ScenarioArg> for fisheyedet::data::synth::Scenario {
             ScenarioArg::Street => fisheyedet::data::synth::Scenario::Street,
             ScenarioArg::Parking => fisheyedet::data::synth::Scenario::Parking,
             ScenarioArg::Distractors => fisheyedet::data::synth::Scenario::Distractors,
+            ScenarioArg::Sequence => fisheyedet::data::synth::Scenario::Sequence,
         }
     }
 }

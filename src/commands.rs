@@ -27,6 +27,8 @@ pub fn synth(a: &SynthArgs) -> Result<()> {
         out: a.out.clone(),
         scenario: a.scenario.into(),
         scenes: a.scenes,
+        frames: a.frames,
+        fps: a.fps,
         seed: a.seed,
         width: a.width,
         height: a.height,
@@ -372,44 +374,75 @@ pub fn detect_frames(args: &DetectFramesArgs) -> Result<()> {
 }
 
 /// `eval tracks`: the metrics over all classes and per class.
-pub fn eval_tracks(truth: &Path, tracks: &Path, max_distance_m: f64, json: bool) -> Result<()> {
-    use fisheyedet::eval::tracks::{TrackPoint, mot};
-    if !(max_distance_m.is_finite() && max_distance_m > 0.0) {
-        bail!("--max-distance-m must be > 0, got {max_distance_m}");
-    }
-    let read = |p: &Path| -> Result<Vec<TrackPoint>> {
-        let b = std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?;
-        serde_json::from_slice(&b)
-            .with_context(|| format!("{}: not a list of track points", p.display()))
-    };
-    let (truth, tracks) = (read(truth)?, read(tracks)?);
-    let classes: std::collections::BTreeSet<String> =
-        truth.iter().filter_map(|t| t.class.clone()).collect();
-    let mut rows = vec![("all".to_string(), mot(&truth, &tracks, max_distance_m))];
-    for c in classes {
-        let of = |v: &[TrackPoint]| -> Vec<TrackPoint> {
-            v.iter()
-                .filter(|t| t.class.as_deref() == Some(&c))
-                .cloned()
-                .collect()
+pub fn eval_tracks(a: &crate::cli::TracksArgs) -> Result<()> {
+    use fisheyedet::eval::sequences::{ClassRow, Source, run, score};
+    use fisheyedet::eval::tracks::{TrackPoint, mot_with};
+    let rows: Vec<ClassRow> = if let Some(data) = &a.data {
+        let source = match (&a.model, a.ground_truth) {
+            (Some(m), false) => Source::Model(m),
+            (None, true) => Source::GroundTruth,
+            _ => bail!("--data needs --model GRAPH or --ground-truth"),
         };
-        rows.push((c.clone(), mot(&of(&truth), &of(&tracks), max_distance_m)));
-    }
-    if json {
+        let (report, points) = run(data, &source)?;
+        eprintln!(
+            "eval tracks: {} sequences, {} frame sets, detections from {}",
+            report.sequences, report.frame_sets, report.source
+        );
+        if let Some(out) = &a.save_tracks {
+            std::fs::write(out, serde_json::to_vec(&points.tracks)?)
+                .with_context(|| format!("cannot write {}", out.display()))?;
+            let truth = out.with_extension("truth.json");
+            std::fs::write(&truth, serde_json::to_vec(&points.truth)?)
+                .with_context(|| format!("cannot write {}", truth.display()))?;
+        }
+        report.rows
+    } else {
+        let (Some(truth), Some(tracks)) = (&a.truth, &a.tracks) else {
+            bail!("give --truth and --tracks, or --data");
+        };
+        let d = a.max_distance_m;
+        if !(d.is_finite() && d > 0.0) {
+            bail!("--max-distance-m must be > 0, got {d}");
+        }
+        let read = |p: &Path| -> Result<Vec<TrackPoint>> {
+            let b = std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?;
+            serde_json::from_slice(&b)
+                .with_context(|| format!("{}: not a list of track points", p.display()))
+        };
+        let (truth, tracks) = (read(truth)?, read(tracks)?);
+        let mut rows = score(&truth, &tracks, &fisheyedet::engine::rig::Rig::builtin());
+        // One gate for every class here, as motmetrics is given one.
+        for r in &mut rows {
+            let of = |v: &[TrackPoint]| -> Vec<TrackPoint> {
+                v.iter()
+                    .filter(|t| r.class == "all" || t.class.as_deref() == Some(r.class.as_str()))
+                    .cloned()
+                    .collect()
+            };
+            r.mot = mot_with(&of(&truth), &of(&tracks), |_| d, |_, _| {});
+        }
+        rows
+    };
+    if a.json {
         let doc: serde_json::Map<String, serde_json::Value> = rows
             .into_iter()
-            .map(|(c, m)| (c, serde_json::to_value(m).unwrap_or_default()))
+            .map(|r| (r.class.clone(), serde_json::to_value(r).unwrap_or_default()))
             .collect();
         println!("{}", serde_json::to_string_pretty(&doc)?);
         return Ok(());
     }
     println!(
-        "| class | objects | MOTA | MOTP m | IDF1 | switches | at hand-over / hand-overs | misses | false positives |"
+        "| class | objects | MOTA | MOTP m | IDF1 | switches | at hand-over / hand-overs | misses | false positives | median speed error m/s (pairs within 10 m) |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
-    for (c, m) in rows {
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for r in rows {
+        let m = &r.mot;
+        let speed = r
+            .median_speed_error_mps
+            .map_or("–".to_string(), |v| format!("{v:.3} ({})", r.speed_pairs));
         println!(
-            "| {c} | {} | {:.3} | {:.3} | {:.3} | {} | {} / {} | {} | {} |",
+            "| {} | {} | {:.3} | {:.3} | {:.3} | {} | {} / {} | {} | {} | {speed} |",
+            r.class,
             m.num_objects,
             m.mota,
             m.motp,

@@ -82,14 +82,11 @@ fn main() -> ExitCode {
             commands::import_woodscape(&root, &out)
         }
         Command::Eval {
-            which:
-                EvalCommand::Tracks {
-                    truth,
-                    tracks,
-                    max_distance_m,
-                    json,
-                },
-        } => commands::eval_tracks(&truth, &tracks, max_distance_m, json),
+            which: EvalCommand::Tracks(args),
+        } => {
+            init_quiet_logs();
+            commands::eval_tracks(&args)
+        }
         Command::Eval {
             which: EvalCommand::Ground(args),
         } => {

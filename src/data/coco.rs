@@ -36,6 +36,20 @@ pub struct CocoInfo {
     pub slots: Option<Vec<CocoSlot>>,
     /// `synth --style`: the looks the scenes were drawn from (absent: classic).
     pub styles: Option<Vec<String>>,
+    /// `synth --scenario sequence`: each sequence's frames and the ego car's motion.
+    pub sequences: Option<Vec<CocoSequence>>,
+}
+
+/// One sequence of `synth --scenario sequence`: scenes `first_scene ..` `first_scene + frames`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CocoSequence {
+    pub sequence: u64,
+    pub first_scene: u64,
+    pub frames: u64,
+    pub fps: f64,
+    /// The ego car's speed (m/s, forward) and yaw rate (rad/s, left positive), held.
+    pub ego_speed_mps: f64,
+    pub ego_yaw_rate_rps: f64,
 }
 
 /// A free parking slot on the ground (vehicle frame, m).
@@ -65,6 +79,12 @@ pub struct CocoImage {
     pub camera: Option<String>,
     /// The synthetic scene the frame shows.
     pub scene: Option<u64>,
+    /// `synth --scenario sequence`: the sequence the scene belongs to, its time (ns from the
+    /// sequence's start) and the ego car's pose then in the sequence's ground frame (the
+    /// vehicle frame of its first set): x, y (m), yaw (rad).
+    pub sequence: Option<u64>,
+    pub timestamp_ns: Option<i64>,
+    pub ego_pose: Option<[f64; 3]>,
     /// The 16-bit instance-id PNG (synth).
     pub mask_file: Option<String>,
     /// The camera's WoodScape calibration, relative to the dataset folder.
@@ -88,6 +108,10 @@ pub struct CocoAnnotation {
     pub object_id: Option<u16>,
     /// The object's 3D box in the vehicle frame (synth).
     pub pose: Option<Pose>,
+    /// `synth --scenario sequence`: the object's identity over its sequence (unique in the
+    /// dataset) and its velocity over the ground in the vehicle frame's axes (m/s).
+    pub track_id: Option<u64>,
+    pub velocity: Option<[f64; 2]>,
 }
 
 /// A 3D box on the ground: centre (m, ISO 8855 vehicle frame), length/width/height, yaw.

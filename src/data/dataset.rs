@@ -129,6 +129,9 @@ impl Dataset {
                     height: i.height,
                     camera: i.camera.clone(),
                     scene: None,
+                    sequence: None,
+                    timestamp_ns: None,
+                    ego_pose: None,
                     mask_file: None,
                     calibration_file: None,
                 })
@@ -146,6 +149,8 @@ impl Dataset {
                     bbox: Some(rle_bbox(&a.mask).map(Into::into)),
                     object_id: None,
                     pose: None,
+                    track_id: None,
+                    velocity: None,
                 })
                 .collect(),
         }

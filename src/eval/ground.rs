@@ -150,17 +150,9 @@ fn boundary_points(mask: &Rle) -> Vec<Point> {
     out
 }
 
-/// Scores `source` on the dataset in `dir`: `coco` is its annotations.json (which must carry
-/// synth's poses) and `ds` the same file as a [`Dataset`] (read by
-/// [`Dataset::load_with_coco`]).
-pub fn evaluate(
-    dir: &Path,
-    coco: &CocoFile,
-    ds: &Dataset,
-    source: Source<'_>,
-    score_threshold: f32,
-) -> Result<GroundReport, EvalError> {
-    // Cameras (calibration/{camera}.json) and the rig they make.
+/// The rig of a dataset's cameras: `calibration/{camera}.json` of every camera its images
+/// name, with the ego car's outline.
+pub fn dataset_rig(dir: &Path, coco: &CocoFile) -> Result<Rig, EvalError> {
     let mut cameras: Vec<Calibration> = Vec::new();
     for img in &coco.images {
         let cam = img
@@ -176,7 +168,20 @@ pub fn evaluate(
             cameras.push(Calibration::from_json(&t).map_err(DataError::from)?);
         }
     }
-    let rig = Rig::new("dataset".into(), cameras, EGO_OUTLINE.to_vec());
+    Ok(Rig::new("dataset".into(), cameras, EGO_OUTLINE.to_vec()))
+}
+
+/// Scores `source` on the dataset in `dir`: `coco` is its annotations.json (which must carry
+/// synth's poses) and `ds` the same file as a [`Dataset`] (read by
+/// [`Dataset::load_with_coco`]).
+pub fn evaluate(
+    dir: &Path,
+    coco: &CocoFile,
+    ds: &Dataset,
+    source: Source<'_>,
+    score_threshold: f32,
+) -> Result<GroundReport, EvalError> {
+    let rig = dataset_rig(dir, coco)?;
     // True objects by (scene, object id).
     let mut truth: BTreeMap<(u64, u16), Truth> = BTreeMap::new();
     let scene_of: HashMap<u64, (u64, usize)> = coco

@@ -10,6 +10,7 @@ pub mod fit;
 pub mod ground;
 pub mod predictions;
 pub mod report;
+pub mod sequences;
 pub mod tracks;
 
 use std::collections::BTreeMap;

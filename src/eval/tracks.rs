@@ -28,6 +28,11 @@ pub struct TrackPoint {
     /// The camera that sees it (truth): for hand-over switches.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera: Option<String>,
+    /// Velocity (m/s), when known: the speed errors of matched pairs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vx: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vy: Option<f64>,
 }
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -56,6 +61,17 @@ const SCALE: f64 = 1e6;
 
 /// The metrics of `tracks` against `truth`.
 pub fn mot(truth: &[TrackPoint], tracks: &[TrackPoint], max_distance_m: f64) -> MotMetrics {
+    mot_with(truth, tracks, |_| max_distance_m, |_, _| {})
+}
+
+/// [`mot`] with each truth object's reach given by `gate`, calling `matched` with every
+/// pair of a frame (switches included).
+pub fn mot_with(
+    truth: &[TrackPoint],
+    tracks: &[TrackPoint],
+    gate: impl Fn(&TrackPoint) -> f64,
+    mut matched: impl FnMut(&TrackPoint, &TrackPoint),
+) -> MotMetrics {
     let mut by_frame: BTreeMap<u64, (Vec<&TrackPoint>, Vec<&TrackPoint>)> = BTreeMap::new();
     for t in truth {
         by_frame.entry(t.frame).or_default().0.push(t);
@@ -80,7 +96,7 @@ pub fn mot(truth: &[TrackPoint], tracks: &[TrackPoint], max_distance_m: f64) -> 
                 hyps.iter()
                     .map(|h| {
                         let d = (o.x - h.x).hypot(o.y - h.y);
-                        (d <= max_distance_m).then_some(d)
+                        (d <= gate(o)).then_some(d)
                     })
                     .collect()
             })
@@ -106,6 +122,7 @@ pub fn mot(truth: &[TrackPoint], tracks: &[TrackPoint], max_distance_m: f64) -> 
                 h_used[j] = true;
                 m.num_matches += 1;
                 dist_sum += dij;
+                matched(o, hyps[j]);
             }
         }
         // 2. The rest: as many pairs as possible, then the least distance.
@@ -123,6 +140,7 @@ pub fn mot(truth: &[TrackPoint], tracks: &[TrackPoint], max_distance_m: f64) -> 
                 m.num_matches += 1;
             }
             dist_sum += d[i][j].unwrap_or(0.0);
+            matched(o, h);
             o_used[i] = true;
             h_used[j] = true;
             paired.insert(o.id, h.id);
@@ -244,6 +262,8 @@ mod tests {
             y: 0.0,
             class: None,
             camera: Some(camera.into()),
+            vx: None,
+            vy: None,
         }
     }
 

@@ -17,6 +17,7 @@ pub mod look;
 pub mod material;
 pub mod render;
 pub mod scene;
+pub mod sequence;
 pub mod street;
 pub mod write;
 

@@ -46,6 +46,20 @@ pub fn render(
     scene: u64,
     cam_index: u64,
 ) -> (Vec<u8>, Vec<u16>) {
+    render_moved(cam, rays, objects, scene, cam_index, [0.0; 3])
+}
+
+/// [`render`] from a car whose pose in the ground's frame is `pose` (x, y, yaw): the ground's
+/// markings are drawn where that pose puts them (the objects are already in the car's frame).
+pub fn render_moved(
+    cam: &Calibration,
+    rays: &[Vec3],
+    objects: &[Object],
+    scene: u64,
+    cam_index: u64,
+    pose: [f64; 3],
+) -> (Vec<u8>, Vec<u16>) {
+    let (ps, pc) = pose[2].sin_cos();
     let (w, h) = (cam.intrinsic.width as usize, cam.intrinsic.height as usize);
     let o = cam.extrinsic.translation;
     let mut rgb = vec![0u8; w * h * 3];
@@ -67,7 +81,8 @@ pub fn render(
                 if d[2] < 0.0 {
                     let t = -o[2] / d[2];
                     best_t = t;
-                    colour = ground(o[0] + t * d[0], o[1] + t * d[1]);
+                    let (gx, gy) = (o[0] + t * d[0], o[1] + t * d[1]);
+                    colour = ground(pose[0] + pc * gx - ps * gy, pose[1] + ps * gx + pc * gy);
                 }
                 for (lo, hi) in EGO_BOXES {
                     if let Some((t, n)) = ray_aabb(o, d, lo, hi)

@@ -296,7 +296,7 @@ fn disc(o: Vec3, d: Vec3, c: Vec3, u: Vec3, r: f64, half: f64) -> Option<(f64, V
     best
 }
 
-fn vehicle(id: u16, x: f64, y: f64, yaw: f64, rng: &mut Rng) -> Object {
+pub(super) fn vehicle(id: u16, x: f64, y: f64, yaw: f64, rng: &mut Rng) -> Object {
     let (l, w) = (rng.uniform(3.6, 5.2), rng.uniform(1.65, 2.0));
     let body_h = rng.uniform(0.75, 1.0);
     let cabin_h = rng.uniform(0.45, 0.65);
@@ -341,7 +341,7 @@ fn vehicle(id: u16, x: f64, y: f64, yaw: f64, rng: &mut Rng) -> Object {
     }
 }
 
-fn pedestrian(id: u16, x: f64, y: f64, yaw: f64, rng: &mut Rng) -> Object {
+pub(super) fn pedestrian(id: u16, x: f64, y: f64, yaw: f64, rng: &mut Rng) -> Object {
     let r = rng.uniform(0.18, 0.26);
     let body = rng.uniform(1.2, 1.55);
     let head = rng.uniform(0.1, 0.13);

@@ -3,10 +3,13 @@
 use std::path::{Path, PathBuf};
 
 use crate::data::DataError;
-use crate::data::coco::{CocoAnnotation, CocoCategory, CocoFile, CocoImage, CocoInfo, Pose};
+use crate::data::coco::{
+    CocoAnnotation, CocoCategory, CocoFile, CocoImage, CocoInfo, CocoSequence, Pose,
+};
 use crate::data::synth::look::{Sensor, Style};
-use crate::data::synth::render::{rays, render, render_street, rig, thetas};
+use crate::data::synth::render::{rays, render, render_moved, render_street, rig, thetas};
 use crate::data::synth::scene::{Object, Rng, hash, scene_objects};
+use crate::data::synth::sequence::Sequence;
 use crate::data::synth::street::street_scene;
 use crate::geometry::camera::{Calibration, Vec3};
 use crate::geometry::mask::Rle;
@@ -21,6 +24,9 @@ pub struct SynthOptions {
     pub out: PathBuf,
     pub scenario: Scenario,
     pub scenes: u64,
+    /// `Scenario::Sequence`: frame sets per sequence and their rate.
+    pub frames: u64,
+    pub fps: f64,
     pub seed: u64,
     pub width: u32,
     pub height: u32,
@@ -41,6 +47,9 @@ pub enum Scenario {
     /// The street styles' world with nothing to detect: buildings, poles, trees, bicycles and
     /// the rest only (a detector's false alarms, counted by `eval detections`).
     Distractors,
+    /// Moving scenes ([`crate::data::synth::sequence`]): `frames` scenes per sequence at
+    /// `fps`, with each object's track id and velocity, and the ego car's motion.
+    Sequence,
 }
 
 impl Scenario {
@@ -49,6 +58,7 @@ impl Scenario {
             Scenario::Street => "street",
             Scenario::Parking => "parking",
             Scenario::Distractors => "distractors",
+            Scenario::Sequence => "sequence",
         }
     }
 }
@@ -82,10 +92,23 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
                 .into(),
         );
     }
-    if opts.scenario == Scenario::Parking && opts.styles != [Style::Classic] {
-        return Err("--scenario parking is drawn in the classic style only"
-            .to_string()
-            .into());
+    if matches!(opts.scenario, Scenario::Parking | Scenario::Sequence)
+        && opts.styles != [Style::Classic]
+    {
+        return Err(format!(
+            "--scenario {} is drawn in the classic style only",
+            opts.scenario.as_str()
+        )
+        .into());
+    }
+    if opts.scenario == Scenario::Sequence
+        && !(opts.frames >= 1 && opts.fps.is_finite() && opts.fps > 0.0 && opts.fps <= 1000.0)
+    {
+        return Err(format!(
+            "--frames {} --fps {}: want at least 1 frame and a rate in (0, 1000]",
+            opts.frames, opts.fps
+        )
+        .into());
     }
     let rays: Vec<Vec<Vec3>> = rig.iter().map(rays).collect();
     let thetas: Vec<Vec<f64>> = if opts.styles == [Style::Classic] {
@@ -105,7 +128,17 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
     let t0 = std::time::Instant::now();
     let mut coco = Coco::default();
     let mut slots = Vec::new();
-    for scene in 0..opts.scenes {
+    let mut sequences = Vec::new();
+    if opts.scenario == Scenario::Sequence {
+        sequences = render_sequences(opts, &rig, &rays, &mut coco, &bar)?;
+    }
+    // The other scenarios: one independent scene each.
+    let single = if opts.scenario == Scenario::Sequence {
+        0
+    } else {
+        opts.scenes
+    };
+    for scene in 0..single {
         if opts.styles != [Style::Classic] {
             let pick = (hash(opts.seed, scene, 0x5717) * opts.styles.len() as f64) as usize;
             let style = opts.styles[pick.min(opts.styles.len() - 1)];
@@ -147,7 +180,9 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
             continue;
         }
         let objects = match opts.scenario {
-            Scenario::Street | Scenario::Distractors => scene_objects(opts.seed, scene),
+            Scenario::Street | Scenario::Distractors | Scenario::Sequence => {
+                scene_objects(opts.seed, scene)
+            }
             Scenario::Parking => {
                 let (objects, slot) = crate::data::synth::scene::parking_scene(opts.seed, scene);
                 slots.push(crate::data::coco::CocoSlot {
@@ -176,6 +211,7 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
             slots: (opts.scenario == Scenario::Parking).then_some(slots),
             styles: (opts.styles != [Style::Classic])
                 .then(|| opts.styles.iter().map(|s| s.name().to_string()).collect()),
+            sequences: (opts.scenario == Scenario::Sequence).then_some(sequences),
         }),
         images: coco.images,
         annotations: coco.annotations,
@@ -253,6 +289,9 @@ impl Coco {
             height: h,
             camera: Some(cam.name.clone()),
             scene: Some(scene),
+            sequence: None,
+            timestamp_ns: None,
+            ego_pose: None,
             mask_file: Some(format!("masks/{stem}.png")),
             calibration_file: None,
         });
@@ -283,6 +322,8 @@ impl Coco {
                     size: obj.size,
                     yaw_deg: obj.yaw.to_degrees(),
                 }),
+                track_id: None,
+                velocity: None,
             });
         }
         let mask = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w, h, ids)
@@ -291,6 +332,57 @@ impl Coco {
             .map_err(|e| format!("mask {stem}: {e}"))?;
         Ok(())
     }
+}
+
+/// Renders `opts.scenes` frame sets as sequences of `opts.frames`; returns the sequences.
+fn render_sequences(
+    opts: &SynthOptions,
+    rig: &[Calibration],
+    rays: &[Vec<Vec3>],
+    coco: &mut Coco,
+    bar: &indicatif::ProgressBar,
+) -> Result<Vec<CocoSequence>, DataError> {
+    let times: Vec<f64> = (0..opts.frames).map(|k| k as f64 / opts.fps).collect();
+    let mut out = Vec::new();
+    let mut scene = 0;
+    while scene < opts.scenes {
+        let index = out.len() as u64;
+        let seq = Sequence::new(opts.seed, index, &times);
+        let frames = opts.frames.min(opts.scenes - scene);
+        out.push(CocoSequence {
+            sequence: index,
+            first_scene: scene,
+            frames,
+            fps: opts.fps,
+            ego_speed_mps: seq.ego.speed_mps,
+            ego_yaw_rate_rps: seq.ego.yaw_rate_rps,
+        });
+        for &t in &times[..frames as usize] {
+            let placed = seq.at(t);
+            let objects: Vec<Object> = placed.iter().map(|p| p.object.clone()).collect();
+            let pose = seq.ego.pose(t);
+            for (ci, cam) in rig.iter().enumerate() {
+                let first = coco.annotations.len();
+                let (rgb, ids) = render_moved(cam, &rays[ci], &objects, scene, ci as u64, pose);
+                coco.add_image(opts, cam, rgb, ids, &objects, scene, 0)?;
+                if let Some(img) = coco.images.last_mut() {
+                    img.sequence = Some(index);
+                    img.timestamp_ns = Some((t * 1e9).round() as i64);
+                    img.ego_pose = Some(pose);
+                }
+                for a in &mut coco.annotations[first..] {
+                    let Some(p) = placed.iter().find(|p| Some(p.object.id) == a.object_id) else {
+                        continue;
+                    };
+                    a.track_id = Some(index * 1000 + p.object.id as u64);
+                    a.velocity = Some(p.velocity);
+                }
+            }
+            scene += 1;
+            bar.inc(1);
+        }
+    }
+    Ok(out)
 }
 
 fn write(path: &Path, bytes: &[u8]) -> Result<(), DataError> {
