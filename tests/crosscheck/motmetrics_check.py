@@ -1,8 +1,12 @@
 """Random tracking sequences scored by motmetrics, the reference CLEAR MOT / IDF1 code.
 
-Each case: truth objects walking on the ground, and "tracks" made from them with position
-noise, misses, false positives and identity changes (some at a camera hand-over). Prints JSON:
-a list of {truth, tracks, max_distance_m, expected} for tests/tracks_eval.rs to score again.
+`motmetrics_check.py [N]`: N cases, each truth objects walking on the ground, and "tracks" made
+from them with position noise, misses, false positives and identity changes (some at a camera
+hand-over). Prints JSON: a list of {truth, tracks, max_distance_m, expected} for
+tests/tracks_eval.rs to score again.
+
+`motmetrics_check.py score TRUTH.json TRACKS.json MAX_DISTANCE_M`: scores two files of track
+points (e.g. `eval tracks --data --save-tracks`) and prints the metrics as JSON.
 """
 
 import json
@@ -47,20 +51,42 @@ def case(seed, frames=40, objects=6):
                 seen.add(h["id"])
                 uniq.append(h)
         hyps = uniq
-        d = np.full((len(objs), len(hyps)), np.nan)
-        for i, o in enumerate(objs):
-            for j, h in enumerate(hyps):
-                dist = float(np.hypot(o["x"] - h["x"], o["y"] - h["y"]))
-                if dist <= max_d:
-                    d[i, j] = dist
-        acc.update([o["id"] for o in objs], [h["id"] for h in hyps], d, frameid=f)
+        acc.update(*distances(objs, hyps, max_d), frameid=f)
         truth += objs
         tracks += hyps
+    return {"truth": truth, "tracks": tracks, "max_distance_m": max_d, "expected": summary(acc)}
+
+
+def distances(objs, hyps, max_d):
+    """motmetrics' update arguments for one frame: ids and the distances within reach."""
+    d = np.full((len(objs), len(hyps)), np.nan)
+    for i, o in enumerate(objs):
+        for j, h in enumerate(hyps):
+            dist = float(np.hypot(o["x"] - h["x"], o["y"] - h["y"]))
+            if dist <= max_d:
+                d[i, j] = dist
+    return [o["id"] for o in objs], [h["id"] for h in hyps], d
+
+
+def summary(acc):
     names = ["num_frames", "num_objects", "num_predictions", "num_matches", "num_switches",
              "num_false_positives", "num_misses", "mota", "motp", "idtp", "idfp", "idfn", "idf1"]
     s = mm.metrics.create().compute(acc, metrics=names, name="c")
-    expected = {k: float(s[k].iloc[0]) for k in names}
-    return {"truth": truth, "tracks": tracks, "max_distance_m": max_d, "expected": expected}
+    return {k: float(s[k].iloc[0]) for k in names}
 
 
-json.dump([case(seed) for seed in range(int(sys.argv[1]) if len(sys.argv) > 1 else 20)], sys.stdout)
+def score(truth_file, tracks_file, max_d):
+    truth = json.load(open(truth_file))
+    tracks = json.load(open(tracks_file))
+    frames = sorted({p["frame"] for p in truth} | {p["frame"] for p in tracks})
+    by = lambda pts, f: [p for p in pts if p["frame"] == f]
+    acc = mm.MOTAccumulator(auto_id=False)
+    for f in frames:
+        acc.update(*distances(by(truth, f), by(tracks, f), max_d), frameid=f)
+    return summary(acc)
+
+
+if len(sys.argv) > 1 and sys.argv[1] == "score":
+    json.dump(score(sys.argv[2], sys.argv[3], float(sys.argv[4])), sys.stdout)
+else:
+    json.dump([case(seed) for seed in range(int(sys.argv[1]) if len(sys.argv) > 1 else 20)], sys.stdout)
