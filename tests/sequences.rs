@@ -79,8 +79,8 @@ fn sequences_move_as_their_truth_says_and_are_tracked() {
     // Each track's centre, taken into the ground frame by the ego pose, moves between frames
     // by its velocity (the mean of both ends': cars pulling out accelerate).
     // track → scene → (centre, velocity) in the ground frame.
-    type Path = BTreeMap<u64, ([f64; 2], [f64; 2])>;
-    let mut by_track: BTreeMap<u64, Path> = BTreeMap::new();
+    type Moves = BTreeMap<u64, ([f64; 2], [f64; 2])>;
+    let mut by_track: BTreeMap<u64, Moves> = BTreeMap::new();
     for a in coco["annotations"].as_array().unwrap() {
         let img = images[&a["image_id"].as_u64().unwrap()];
         let p: Vec<f64> = img["ego_pose"]
