@@ -362,6 +362,11 @@ pub struct ProcessArgs {
     /// Ground contacts, merged objects and the map topic from the rig's calibrations.
     #[arg(long)]
     pub world: bool,
+    /// With --world: follow the merged objects over the sets (track, track_state, track_x/y,
+    /// track_vx/vy columns); a tracker per chunk, so tracks run for at most --chunk-sets sets.
+    /// Without ego motion the car is taken to stand still: velocities are relative to it.
+    #[arg(long, requires = "world")]
+    pub track: bool,
     /// A rig folder (a WoodScape calibration JSON per camera, optional ego.json); the built-in
     /// default rig otherwise.
     #[arg(long)]

@@ -80,6 +80,7 @@ pub fn process(a: &ProcessArgs) -> Result<()> {
         limits: a.run.limits(),
         dct_scaling: a.run.jpeg_dct_scaling,
         rig,
+        track: a.track,
         annotations: !a.no_annotations,
         progress: std::io::stderr().is_terminal(),
     };

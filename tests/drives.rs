@@ -139,7 +139,7 @@ async fn foxglove_mcap_rows_are_v1_answers_and_the_annotations_read_back_in_foxg
     assert_eq!(got["duplicates"], 0);
     assert_eq!(
         got["meta"]["part-00000-of-00001.parquet"]["fisheyedet.schema"],
-        "fisheyedet.detections/1"
+        "fisheyedet.detections/2"
     );
 
     // The annotations: a channel per camera and the map, one message per answered frame / set,

@@ -235,3 +235,102 @@ fn bad_sequence_arguments_are_refused() {
     let o = fisheyedet(&["eval", "tracks", "--data", out]);
     assert!(!o.status.success());
 }
+
+/// `process --world --track` over a sequence's image folder: each track follows one object
+/// (by the instance masks under its detections), some across two cameras; a tracker per chunk
+/// makes two shards give the tracks of one run.
+#[test]
+fn process_tracks_follow_one_object_each_and_shards_agree() {
+    let dir = tempfile::tempdir().unwrap();
+    render(dir.path());
+    let images = dir.path().join("images");
+    let run = |out: &Path, extra: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_fisheyedet"))
+            .arg("process")
+            .arg("--model")
+            .arg(common::root().join("models/polygon24.onnx"))
+            .arg(&images)
+            .arg("--out")
+            .arg(out)
+            .args([
+                "--world",
+                "--track",
+                "--folder-fps",
+                "10",
+                "--chunk-sets",
+                "8",
+            ])
+            .args(["--intra-threads", "1", "--no-annotations"])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let script = common::root().join("tests/crosscheck/drive_mcap.py");
+        let got: Value = serde_json::from_str(&common::run_python_file(
+            &script,
+            &[Path::new("read"), Path::new("--out"), out],
+        ))
+        .unwrap();
+        let mut rows = got["rows"].as_array().unwrap().clone();
+        rows.sort_by_key(|r| {
+            (
+                r["frame_set"].as_u64().unwrap(),
+                r["camera"].as_str().unwrap().to_string(),
+                r["detection"].as_u64().unwrap(),
+            )
+        });
+        rows
+    };
+    let whole = run(&dir.path().join("whole"), &[]);
+    let mut halves = run(&dir.path().join("a"), &["--shard", "0/2"]);
+    halves.extend(run(&dir.path().join("b"), &["--shard", "1/2"]));
+    halves.sort_by_key(|r| {
+        (
+            r["frame_set"].as_u64().unwrap(),
+            r["camera"].as_str().unwrap().to_string(),
+            r["detection"].as_u64().unwrap(),
+        )
+    });
+    let ids = |rows: &[Value]| rows.iter().map(|r| r["track"].clone()).collect::<Vec<_>>();
+    assert_eq!(ids(&whole), ids(&halves));
+
+    // Each confirmed track's rows: the instance under its box centre, per row.
+    let mut tracks: BTreeMap<u64, Vec<(u16, String)>> = BTreeMap::new();
+    for r in whole.iter().filter(|r| r["track_state"] == "confirmed") {
+        let (set, cam) = (
+            r["frame_set"].as_u64().unwrap(),
+            r["camera"].as_str().unwrap(),
+        );
+        let mask = image::open(dir.path().join(format!("masks/{set:05}_{cam}.png")))
+            .unwrap()
+            .into_luma16();
+        let (x, y) = (
+            (r["x1"].as_f64().unwrap() + r["x2"].as_f64().unwrap()) / 2.0,
+            (r["y1"].as_f64().unwrap() + r["y2"].as_f64().unwrap()) / 2.0,
+        );
+        let id = mask.get_pixel(x as u32, y as u32).0[0];
+        tracks
+            .entry(r["track"].as_u64().unwrap())
+            .or_default()
+            .push((id, cam.to_string()));
+        assert!(r["track_vx"].as_f64().is_some());
+    }
+    assert!(tracks.len() >= 5, "{} confirmed tracks", tracks.len());
+    let (mut rows, mut pure, mut two_cameras) = (0, 0, 0);
+    for v in tracks.values() {
+        let mut count: BTreeMap<u16, usize> = BTreeMap::new();
+        for (id, _) in v.iter().filter(|(id, _)| *id != 0) {
+            *count.entry(*id).or_default() += 1;
+        }
+        rows += v.len();
+        pure += count.values().max().copied().unwrap_or(0);
+        let mut cams: Vec<&String> = v.iter().map(|(_, c)| c).collect();
+        cams.dedup();
+        two_cameras += usize::from(cams.len() > 1);
+    }
+    assert!(
+        pure * 10 >= rows * 8,
+        "{pure} of {rows} rows on their track's object"
+    );
+    assert!(two_cameras >= 1, "no track seen by two cameras");
+}

@@ -32,6 +32,9 @@ pub struct ProcessOptions {
     pub dct_scaling: bool,
     /// With a rig: each detection's ground contact and the merged objects (and the map topic).
     pub rig: Option<Arc<Rig>>,
+    /// With a rig: follow the merged objects over each chunk's sets ([`crate::engine::track`]),
+    /// a tracker per chunk, so that every run, resumed or sharded, gives the same tracks.
+    pub track: bool,
     /// Write the annotations MCAP.
     pub annotations: bool,
     pub progress: bool,

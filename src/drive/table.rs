@@ -20,7 +20,7 @@ use parquet::file::properties::WriterProperties;
 use crate::drive::DriveError;
 
 /// The table's schema version: in every file's key-value metadata under [`SCHEMA_KEY`].
-pub const SCHEMA_VERSION: &str = "fisheyedet.detections/1";
+pub const SCHEMA_VERSION: &str = "fisheyedet.detections/2";
 pub const SCHEMA_KEY: &str = "fisheyedet.schema";
 
 /// One detection of one camera frame.
@@ -58,6 +58,12 @@ pub struct Row {
     /// The merged object of the set this detection belongs to, and its position (with a rig).
     pub object: Option<u32>,
     pub object_position: Option<[f64; 2]>,
+    /// With `--track`: the track its object was matched to (unique in the recording), the
+    /// track's state, and its filtered position and velocity (vehicle frame, m and m/s).
+    pub track: Option<u64>,
+    pub track_state: Option<&'static str>,
+    pub track_position: Option<[f64; 2]>,
+    pub track_velocity: Option<[f64; 2]>,
     pub model: String,
 }
 
@@ -92,6 +98,12 @@ pub fn schema() -> SchemaRef {
         f("object", DataType::UInt32, true),
         f("object_x", DataType::Float64, true),
         f("object_y", DataType::Float64, true),
+        f("track", DataType::UInt64, true),
+        f("track_state", DataType::Utf8, true),
+        f("track_x", DataType::Float64, true),
+        f("track_y", DataType::Float64, true),
+        f("track_vx", DataType::Float64, true),
+        f("track_vy", DataType::Float64, true),
         f("model", DataType::Utf8, false),
     ]))
 }
@@ -128,9 +140,11 @@ pub fn batch(rows: &[Row]) -> Result<RecordBatch, DriveError> {
         Arc::new(b.finish())
     };
     let mut frame_set = UInt64Builder::with_capacity(n);
+    let mut track = UInt64Builder::with_capacity(n);
     let mut score = Float32Builder::with_capacity(n);
     for r in rows {
         frame_set.append_value(r.frame_set);
+        track.append_option(r.track);
         score.append_value(r.score);
     }
     let columns: Vec<ArrayRef> = vec![
@@ -161,6 +175,12 @@ pub fn batch(rows: &[Row]) -> Result<RecordBatch, DriveError> {
         u32s(&|r| r.object),
         f64s(&|r| r.object_position.map(|c| c[0])),
         f64s(&|r| r.object_position.map(|c| c[1])),
+        Arc::new(track.finish()),
+        utf8(&|r| r.track_state),
+        f64s(&|r| r.track_position.map(|c| c[0])),
+        f64s(&|r| r.track_position.map(|c| c[1])),
+        f64s(&|r| r.track_velocity.map(|c| c[0])),
+        f64s(&|r| r.track_velocity.map(|c| c[1])),
         utf8(&|r| Some(&r.model)),
     ];
     RecordBatch::try_new(schema(), columns).map_err(|e| DriveError::Output(e.to_string()))

@@ -14,6 +14,7 @@ use crate::drive::source::Recording;
 use crate::drive::table::{self, Row};
 use crate::engine::detection::{Detection, Segmentation};
 use crate::engine::pipeline::postprocess;
+use crate::engine::track::{Track, TrackState, Tracker, TrackerConfig};
 use crate::engine::world::{self, Placed};
 use std::sync::mpsc::Receiver;
 
@@ -117,6 +118,11 @@ impl Writer<'_> {
             None
         };
         let mut frames = 0u64;
+        // A tracker per chunk: the same tracks whichever run or shard writes the chunk.
+        let mut tracker = self
+            .opts
+            .track
+            .then(|| Tracker::new(TrackerConfig::default()));
         for (si, (index, set_ts, set_frames)) in info.sets.iter().enumerate() {
             // This set's frames that have an answer, in camera order.
             let mut mine: Vec<(usize, i64, FrameResult)> = set_frames
@@ -126,6 +132,7 @@ impl Writer<'_> {
                 .collect();
             frames += mine.len() as u64;
             let mut objects: HashMap<(usize, usize), u32> = HashMap::new();
+            let mut tracked: HashMap<(String, usize), Track> = HashMap::new();
             let mut world_map = None;
             if let (Some(rig), Some(ix)) = (&self.opts.rig, self.rig_index) {
                 let mut placed: Vec<Placed<'_>> = mine
@@ -147,6 +154,9 @@ impl Writer<'_> {
                         }
                     }
                 }
+                if let Some(t) = &mut tracker {
+                    tracked = track_of(t, *set_ts, &w, info.chunk)?;
+                }
                 world_map = Some(w);
             }
             for (pos, (cam, ts, r)) in mine.iter().enumerate() {
@@ -154,6 +164,7 @@ impl Writer<'_> {
                     let object = objects.get(&(pos, k)).copied();
                     let object_position = object
                         .and_then(|o| world_map.as_ref().map(|w| w.objects[o as usize].position));
+                    let track = tracked.get(&(cams[*cam].clone(), k));
                     rows.push(row(
                         self.spec,
                         rec,
@@ -166,6 +177,7 @@ impl Writer<'_> {
                         d,
                         object,
                         object_position,
+                        track,
                     ));
                 }
                 if let Some(a) = &mut ann {
@@ -213,6 +225,7 @@ fn row(
     d: &Detection,
     object: Option<u32>,
     object_position: Option<[f64; 2]>,
+    track: Option<&Track>,
 ) -> Row {
     let params = if let Some(o) = &d.oriented_box {
         vec![o.cx, o.cy, o.w, o.h, o.angle_deg]
@@ -252,6 +265,46 @@ fn row(
             .unwrap_or_default(),
         object,
         object_position,
+        track: track.map(|t| t.id),
+        track_state: track.map(|t| match t.state {
+            TrackState::Tentative => "tentative",
+            TrackState::Confirmed => "confirmed",
+            TrackState::Lost => "lost",
+        }),
+        track_position: track.map(|t| t.position),
+        track_velocity: track.map(|t| t.velocity),
         model: spec.name.clone(),
     }
+}
+
+/// Tracks per chunk are numbered from `chunk · TRACK_ID_STRIDE`: unique in the recording.
+pub const TRACK_ID_STRIDE: u64 = 1_000_000;
+
+/// One set taken into the chunk's tracker: each matched track by the `(camera, detection)`
+/// it was made from, its id made unique in the recording.
+fn track_of(
+    tracker: &mut Tracker,
+    set_ts: i64,
+    w: &world::World,
+    chunk: u64,
+) -> Result<HashMap<(String, usize), Track>, DriveError> {
+    // Sets come in time order; a clock that steps back starts the chunk's tracks over.
+    let tracks = match tracker.update(set_ts, None, &w.objects) {
+        Ok(t) => t,
+        Err(e) => {
+            tracing::warn!(error = %e, "tracks start over");
+            *tracker = Tracker::new(TrackerConfig::default());
+            tracker
+                .update(set_ts, None, &w.objects)
+                .map_err(|e| DriveError::Output(e.to_string()))?
+        }
+    };
+    let mut out = HashMap::new();
+    for mut t in tracks {
+        t.id += chunk * TRACK_ID_STRIDE;
+        for s in std::mem::take(&mut t.sources) {
+            out.insert(s, t.clone());
+        }
+    }
+    Ok(out)
 }

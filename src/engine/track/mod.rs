@@ -15,7 +15,9 @@
 //! - Lifecycle: an unmatched strong object starts a *tentative* track; `min_hits` matches make
 //!   it *confirmed*; a confirmed track that misses is *lost* and coasts on its prediction
 //!   (through occlusions and camera seams) until `max_coast_s` passes, then it is deleted; a
-//!   tentative one that misses is deleted at once. At most `max_tracks` live at a time.
+//!   tentative one that misses is deleted at once. At most `max_tracks` live at a time. An
+//!   object near a live track of its class (within its gate and 0.7 m for people, 1.5 m for
+//!   vehicles) starts none: a second view of an object the world map left unmerged.
 
 pub mod assign;
 pub mod kalman;
@@ -78,6 +80,13 @@ fn noise(class: &str) -> (f64, f64, f64, f64) {
     } else {
         (0.15, 0.03, 1.5, 1.5)
     }
+}
+
+/// How near (m, and within the gate) a live track of its class an object may come and still
+/// start a track: two people side by side are further apart than this, and so are two
+/// parked cars' footprints.
+fn birth_clearance(class: &str) -> f64 {
+    if is_vehicle(class) { 1.5 } else { 0.7 }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -241,6 +250,20 @@ impl Tracker {
             }
             let obj = &objects[o];
             let (r0, r1, _, v0) = noise(&obj.class);
+            // Within the gate of a track of its class (one matched in this set, or born from
+            // another object of it): a second view of that object, whose footprints the
+            // world map did not merge (two cameras' contact lines of one person, each a
+            // little off), not a new one.
+            let r = r0 + r1 * range(obj.position);
+            let near = birth_clearance(&obj.class);
+            if self.tracks.iter().any(|t| {
+                let p = t.kf.position();
+                t.class == obj.class
+                    && (p[0] - obj.position[0]).hypot(p[1] - obj.position[1]) <= near
+                    && t.kf.mahalanobis2(obj.position, r) <= cfg.gate_chi2
+            }) {
+                continue;
+            }
             self.tracks.push(Live {
                 id: self.next_id,
                 class: obj.class.clone(),

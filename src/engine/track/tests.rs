@@ -235,3 +235,25 @@ fn time_going_back_is_refused_and_a_long_gap_starts_over() {
     let out = tr.update(10 * DT_NS + 6_000_000_000, None, &[]).unwrap();
     assert!(out.is_empty());
 }
+
+#[test]
+fn a_second_view_of_one_person_starts_no_track_but_a_neighbour_does() {
+    let mut tr = Tracker::new(TrackerConfig::default());
+    for k in 0..6 {
+        let x = 5.0 + 0.1 * k as f64;
+        // Two cameras' footprints of one person, 0.4 m apart (not merged by the world map),
+        // and a second person 1.2 m away.
+        let out = tr
+            .update(
+                k * DT_NS,
+                None,
+                &[
+                    obj("pedestrian", 0.9, [x, 2.0]),
+                    obj("pedestrian", 0.8, [x + 0.4, 2.1]),
+                    obj("pedestrian", 0.8, [x, 3.2]),
+                ],
+            )
+            .unwrap();
+        assert_eq!(out.len(), 2, "set {k}: {out:?}");
+    }
+}
