@@ -165,6 +165,13 @@ pub fn run(dir: &Path, source: &Source<'_>) -> Result<(SequenceReport, Points), 
     ))
 }
 
+/// The truth of the sequence dataset in `dir` (as [`run`] scores against it).
+pub fn truth(dir: &Path) -> Result<Vec<TrackPoint>, EvalError> {
+    let (ds, coco) = Dataset::load_with_coco(dir)?;
+    let rig = dataset_rig(dir, &coco)?;
+    truth_points(&coco, &ds, &rig)
+}
+
 /// The truth: per scene, each object shown with ≥ [`MIN_VISIBLE_PX`] pixels somewhere.
 fn truth_points(coco: &CocoFile, ds: &Dataset, rig: &Rig) -> Result<Vec<TrackPoint>, EvalError> {
     let img: HashMap<u64, &crate::data::coco::CocoImage> =
