@@ -277,8 +277,9 @@ fn row(
     }
 }
 
-/// Tracks per chunk are numbered from `chunk · TRACK_ID_STRIDE`: unique in the recording.
-pub const TRACK_ID_STRIDE: u64 = 1_000_000;
+/// Tracks per chunk are numbered from `chunk · TRACK_ID_STRIDE`: unique in the recording (a
+/// chunk births at most 256 tracks a set, so 10⁹ ids last 3.9 million sets).
+pub const TRACK_ID_STRIDE: u64 = 1_000_000_000;
 
 /// One set taken into the chunk's tracker: each matched track by the `(camera, detection)`
 /// it was made from, its id made unique in the recording.
