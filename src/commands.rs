@@ -376,7 +376,7 @@ pub fn detect_frames(args: &DetectFramesArgs) -> Result<()> {
 /// `eval tracks`: the metrics over all classes and per class.
 pub fn eval_tracks(a: &crate::cli::TracksArgs) -> Result<()> {
     use fisheyedet::eval::sequences::{ClassRow, Source, run, score};
-    use fisheyedet::eval::tracks::{TrackPoint, mot_with};
+    use fisheyedet::eval::tracks::TrackPoint;
     let rows: Vec<ClassRow> = if let Some(data) = &a.data {
         let source = match (&a.model, a.ground_truth) {
             (Some(m), false) => Source::Model(m),
@@ -410,18 +410,13 @@ pub fn eval_tracks(a: &crate::cli::TracksArgs) -> Result<()> {
                 .with_context(|| format!("{}: not a list of track points", p.display()))
         };
         let (truth, tracks) = (read(truth)?, read(tracks)?);
-        let mut rows = score(&truth, &tracks, &fisheyedet::engine::rig::Rig::builtin());
         // One gate for every class here, as motmetrics is given one.
-        for r in &mut rows {
-            let of = |v: &[TrackPoint]| -> Vec<TrackPoint> {
-                v.iter()
-                    .filter(|t| r.class == "all" || t.class.as_deref() == Some(r.class.as_str()))
-                    .cloned()
-                    .collect()
-            };
-            r.mot = mot_with(&of(&truth), &of(&tracks), |_| d, |_, _| {});
-        }
-        rows
+        score(
+            &truth,
+            &tracks,
+            &fisheyedet::engine::rig::Rig::builtin(),
+            &|_| d,
+        )
     };
     if a.json {
         let doc: serde_json::Map<String, serde_json::Value> = rows

@@ -146,7 +146,7 @@ pub fn run(dir: &Path, source: &Source<'_>) -> Result<(SequenceReport, Points), 
             }
         }
     }
-    let rows = score(&truth, &hyps, &rig);
+    let rows = score(&truth, &hyps, &rig, &gate);
     let report = SequenceReport {
         source: match source {
             Source::Model(p) => p.display().to_string(),
@@ -330,12 +330,17 @@ pub fn gate(p: &TrackPoint) -> f64 {
     }
 }
 
-/// The rows: all classes, then each class.
-pub fn score(truth: &[TrackPoint], hyps: &[TrackPoint], rig: &Rig) -> Vec<ClassRow> {
+/// The rows: all classes, then each class; a truth point pairs within `gate` of it.
+pub fn score(
+    truth: &[TrackPoint],
+    hyps: &[TrackPoint],
+    rig: &Rig,
+    gate: &dyn Fn(&TrackPoint) -> f64,
+) -> Vec<ClassRow> {
     let mut classes: Vec<String> = truth.iter().filter_map(|t| t.class.clone()).collect();
     classes.sort();
     classes.dedup();
-    let mut rows = vec![row("all", truth, hyps, rig)];
+    let mut rows = vec![row("all", truth, hyps, rig, gate)];
     for c in classes {
         let of = |v: &[TrackPoint]| -> Vec<TrackPoint> {
             v.iter()
@@ -343,12 +348,18 @@ pub fn score(truth: &[TrackPoint], hyps: &[TrackPoint], rig: &Rig) -> Vec<ClassR
                 .cloned()
                 .collect()
         };
-        rows.push(row(&c, &of(truth), &of(hyps), rig));
+        rows.push(row(&c, &of(truth), &of(hyps), rig, gate));
     }
     rows
 }
 
-fn row(class: &str, truth: &[TrackPoint], hyps: &[TrackPoint], rig: &Rig) -> ClassRow {
+fn row(
+    class: &str,
+    truth: &[TrackPoint],
+    hyps: &[TrackPoint],
+    rig: &Rig,
+    gate: &dyn Fn(&TrackPoint) -> f64,
+) -> ClassRow {
     let (mut speed, mut velocity) = (Vec::new(), Vec::new());
     let m = mot_with(truth, hyps, gate, |o, h| {
         if let (Some(ox), Some(oy), Some(hx), Some(hy)) = (o.vx, o.vy, h.vx, h.vy)
