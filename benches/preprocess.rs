@@ -116,13 +116,33 @@ fn bench(c: &mut Criterion) {
             ]
         })
         .collect();
-    for (name, format, data) in [
-        ("raw_nv12_1280x966_for_272x144", layout.format, &nv12),
-        ("raw_yuyv_1280x966_for_272x144", PixelFormat::Yuyv, &yuyv),
+    // The YUV formats both ways: box-reduced first (the default, as JPEGs are DCT-scaled) and
+    // from their full-size planes (`--jpeg-dct-scaling false`).
+    for (name, format, data, reduce) in [
+        ("raw_nv12_1280x966_for_272x144", layout.format, &nv12, true),
+        (
+            "raw_nv12_1280x966_for_272x144_full_planes",
+            layout.format,
+            &nv12,
+            false,
+        ),
+        (
+            "raw_yuyv_1280x966_for_272x144",
+            PixelFormat::Yuyv,
+            &yuyv,
+            true,
+        ),
+        (
+            "raw_yuyv_1280x966_for_272x144_full_planes",
+            PixelFormat::Yuyv,
+            &yuyv,
+            false,
+        ),
         (
             "raw_rgb8_1280x966_for_272x144",
             PixelFormat::Rgb8,
             rgb.as_raw(),
+            true,
         ),
     ] {
         let layout = RawLayout {
@@ -133,7 +153,7 @@ fn bench(c: &mut Criterion) {
         };
         g.bench_function(name, |b| {
             b.iter(|| {
-                pre.run_raw(&layout, black_box(data), DEFAULT_LIMITS, &mut slot)
+                pre.run_raw(&layout, black_box(data), DEFAULT_LIMITS, reduce, &mut slot)
                     .expect("fits")
             })
         });

@@ -433,8 +433,8 @@ pub struct RunArgs {
     /// Refuse images with a side longer than this (checked from the header).
     #[arg(long, default_value_t = DEFAULT_MAX_SIDE)]
     pub max_side: u32,
-    /// Decode JPEGs at a reduced DCT scale where the model input allows it, as `serve` does by
-    /// default (`false`: full-size decoding).
+    /// Decode JPEGs at a reduced DCT scale where the model input allows it, and box-average raw
+    /// YUV frames likewise, as `serve` does by default (`false`: full-size decoding).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub jpeg_dct_scaling: bool,
 }

@@ -44,27 +44,36 @@ fn the_one_pass_conversion_agrees_with_opencv_and_pillow() {
     for format in [PixelFormat::Nv12, PixelFormat::Yuyv, PixelFormat::Uyvy] {
         let name = format.as_str();
         let data = std::fs::read(dir.path().join(format!("{name}.raw"))).unwrap();
-        let want = std::fs::read(dir.path().join(format!("{name}.ref"))).unwrap();
         let layout = RawLayout {
             format,
             width: 1280,
             height: 966,
             stride: 0,
         };
-        let mut out = vec![0.0f32; pre.slot_len()];
-        pre.run_raw(&layout, &data, DEFAULT_LIMITS, &mut out)
-            .unwrap();
-        let plane = (w * h) as usize;
-        let diffs: Vec<f32> = (0..plane * 3)
-            .map(|i| {
-                let (c, p) = (i / plane, i % plane);
-                (out[i] * 255.0 - want[p * 3 + c] as f32).abs()
-            })
-            .collect();
-        let max = diffs.iter().cloned().fold(0.0, f32::max);
-        let mean = diffs.iter().sum::<f32>() / diffs.len() as f32;
-        eprintln!("{name} vs OpenCV + Pillow: max {max:.1}, mean {mean:.3} grey levels");
-        assert!(max <= 8.0 && mean <= 1.0, "{name}: max {max}, mean {mean}");
+        // From the full-size planes against Pillow's resize, and box-reduced first (the
+        // default) against Pillow's reduce, then resize.
+        for (reduce, reference) in [(false, "ref"), (true, "box.ref")] {
+            let want = std::fs::read(dir.path().join(format!("{name}.{reference}"))).unwrap();
+            let mut out = vec![0.0f32; pre.slot_len()];
+            pre.run_raw(&layout, &data, DEFAULT_LIMITS, reduce, &mut out)
+                .unwrap();
+            let plane = (w * h) as usize;
+            let diffs: Vec<f32> = (0..plane * 3)
+                .map(|i| {
+                    let (c, p) = (i / plane, i % plane);
+                    (out[i] * 255.0 - want[p * 3 + c] as f32).abs()
+                })
+                .collect();
+            let max = diffs.iter().cloned().fold(0.0, f32::max);
+            let mean = diffs.iter().sum::<f32>() / diffs.len() as f32;
+            eprintln!(
+                "{name} (box-reduced: {reduce}) vs OpenCV + Pillow: max {max:.1}, mean {mean:.3} grey levels"
+            );
+            assert!(
+                max <= 8.0 && mean <= 1.0,
+                "{name} (box-reduced: {reduce}): max {max}, mean {mean}"
+            );
+        }
     }
 }
 

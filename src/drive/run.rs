@@ -367,7 +367,8 @@ fn prepare_batch(
                         .map_err(|e| format!("{}: {e}", p.display()))
                         .and_then(|b| enc(pre, &b)),
                     Payload::Raw { layout, data } => {
-                        prepare_raw(pre, &layout, &data, opts.limits).map_err(|e| e.to_string())
+                        prepare_raw(pre, &layout, &data, opts.limits, opts.dct_scaling)
+                            .map_err(|e| e.to_string())
                     }
                     Payload::Bad(why) => Err(why),
                 };

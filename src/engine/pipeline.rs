@@ -61,15 +61,18 @@ pub fn prepare_encoded(
 }
 
 /// Prepares a raw camera frame (NV12, YUYV, UYVY, RGB8, BGR8) laid out as `layout` says; the
-/// layout is checked against `bytes` and `limits` before anything is read.
+/// layout is checked against `bytes` and `limits` before anything is read. `reduce` (the
+/// server's `--jpeg-dct-scaling`): YUV frames are box-reduced before the resize, as JPEGs are
+/// decoded at a reduced DCT scale.
 pub fn prepare_raw(
     pre: &mut Preprocessor,
     layout: &RawLayout,
     bytes: &[u8],
     limits: ImageLimits,
+    reduce: bool,
 ) -> Result<PreparedFrame> {
     let mut tensor = vec![0.0f32; pre.slot_len()];
-    let placement = pre.run_raw(layout, bytes, limits, &mut tensor)?;
+    let placement = pre.run_raw(layout, bytes, limits, reduce, &mut tensor)?;
     Ok(PreparedFrame {
         tensor,
         placement,

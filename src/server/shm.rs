@@ -12,7 +12,11 @@
 //!   bounds-checked on every request. Not a memory map: a client that truncates its object
 //!   after registering it would make a read of a mapped page past the end raise SIGBUS and kill
 //!   the server; a `pread` of a truncated object comes back short, and that request alone is
-//!   refused. The cost is one copy of the frames.
+//!   refused. The cost is one copy of the frames, kept small: raw frames are read one at a
+//!   time ([`ShmPart`]) on the thread that preprocesses them, right before, into a reused
+//!   buffer ([`Pooled`]), so the copy is still in cache when it is read and no fresh pages are
+//!   zeroed and faulted in for it (reading a four-camera set up front cost more than the
+//!   preprocessing itself).
 //! - Unregistering (or shutting down) closes the object; a request that has read its bytes
 //!   goes on with them.
 
@@ -68,6 +72,102 @@ fn err(kind: ErrorKind, message: String) -> ApiError {
 
 fn short(s: &str) -> String {
     s.chars().take(64).collect()
+}
+
+/// A checked part of a registered region, read when its bytes are needed ([`ShmPart::read`]).
+/// It holds the object open: unregistering the region does not cut a request short.
+#[derive(Clone)]
+pub struct ShmPart {
+    region: String,
+    file: Arc<std::fs::File>,
+    start: u64,
+    len: usize,
+}
+
+impl std::fmt::Debug for ShmPart {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "ShmPart({:?}, {}+{})", self.region, self.start, self.len)
+    }
+}
+
+impl ShmPart {
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The `i`-th of `n` equal parts (`len` divisible by `n`, checked by the caller).
+    pub fn split(&self, i: usize, n: usize) -> ShmPart {
+        let len = self.len / n.max(1);
+        ShmPart {
+            start: self.start + (i * len) as u64,
+            len,
+            ..self.clone()
+        }
+    }
+
+    /// Reads the part (one `pread`) into a reused buffer.
+    pub fn read(&self) -> Result<Pooled, ApiError> {
+        let mut buf = Pooled(take_buffer(self.len));
+        self.read_into(&mut buf.0)?;
+        Ok(buf)
+    }
+
+    fn read_into(&self, buf: &mut [u8]) -> Result<(), ApiError> {
+        self.file.read_exact_at(buf, self.start).map_err(|e| {
+            err(
+                ErrorKind::InvalidRequest,
+                format!(
+                    "region {:?}: its object no longer holds bytes {}..{}: {e}",
+                    short(&self.region),
+                    self.start,
+                    self.start + self.len as u64
+                ),
+            )
+        })
+    }
+}
+
+/// Buffers kept for [`ShmPart::read`]: at most this many, each at most [`POOL_MAX_BYTES`].
+const POOL_BUFFERS: usize = 16;
+const POOL_MAX_BYTES: usize = 32 << 20;
+static POOL: Mutex<Vec<Vec<u8>>> = Mutex::new(Vec::new());
+
+fn take_buffer(len: usize) -> Vec<u8> {
+    let mut pool = POOL.lock().unwrap_or_else(|p| p.into_inner());
+    // The smallest kept buffer that fits, else a new one.
+    let best = (0..pool.len())
+        .filter(|&i| pool[i].capacity() >= len)
+        .min_by_key(|&i| pool[i].capacity());
+    let mut buf = best.map(|i| pool.swap_remove(i)).unwrap_or_default();
+    drop(pool);
+    buf.resize(len, 0);
+    buf
+}
+
+/// Bytes read from a region, in a buffer that goes back to the pool when dropped.
+pub struct Pooled(Vec<u8>);
+
+impl std::ops::Deref for Pooled {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        &self.0
+    }
+}
+
+impl Drop for Pooled {
+    fn drop(&mut self) {
+        let buf = std::mem::take(&mut self.0);
+        if buf.capacity() <= POOL_MAX_BYTES {
+            let mut pool = POOL.lock().unwrap_or_else(|p| p.into_inner());
+            if pool.len() < POOL_BUFFERS {
+                pool.push(buf);
+            }
+        }
+    }
 }
 
 impl SharedMemory {
@@ -210,8 +310,9 @@ impl SharedMemory {
             })
     }
 
-    /// `byte_size` bytes at `offset` within region `name` (offsets relative to the region).
-    pub fn read(&self, name: &str, offset: u64, byte_size: u64) -> Result<Bytes, ApiError> {
+    /// The part of region `name` at `offset` (relative to the region), `byte_size` long,
+    /// checked against the region; its bytes are read later ([`ShmPart::read`]).
+    pub fn part(&self, name: &str, offset: u64, byte_size: u64) -> Result<ShmPart, ApiError> {
         let regions = self.lock();
         let r = regions.get(name).ok_or_else(|| {
             err(
@@ -231,24 +332,26 @@ impl SharedMemory {
                     ),
                 )
             })?;
-        let (file, start) = (r.file.clone(), r.status.offset + offset);
-        drop(regions);
         let len = usize::try_from(end - offset).map_err(|_| {
             err(
                 ErrorKind::InvalidRequest,
                 "shared_memory_byte_size is too large".into(),
             )
         })?;
-        let mut buf = vec![0u8; len];
-        file.read_exact_at(&mut buf, start).map_err(|e| {
-            err(
-                ErrorKind::InvalidRequest,
-                format!(
-                    "region {name:?}: its object no longer holds bytes {start}..{}: {e}",
-                    start + len as u64
-                ),
-            )
-        })?;
+        Ok(ShmPart {
+            region: name.to_string(),
+            file: r.file.clone(),
+            start: r.status.offset + offset,
+            len,
+        })
+    }
+
+    /// `byte_size` bytes at `offset` within region `name` (offsets relative to the region),
+    /// read now.
+    pub fn read(&self, name: &str, offset: u64, byte_size: u64) -> Result<Bytes, ApiError> {
+        let part = self.part(name, offset, byte_size)?;
+        let mut buf = vec![0u8; part.len];
+        part.read_into(&mut buf)?;
         Ok(Bytes::from(buf))
     }
 }

@@ -2,8 +2,10 @@
 fixture, OpenCV's RGB → YUV 4:2:0 (BT.601 limited range) gives the NV12 buffer (U and V
 interleaved) and a YUYV and UYVY buffer (its chroma rows repeated); OpenCV decodes each back to
 RGB at full size (cv2.COLOR_YUV2RGB_NV12 / _YUYV / _UYVY) and Pillow resizes that with BILINEAR
-to the model input, as training does. Writes FORMAT.raw (the buffer) and FORMAT.ref (the
-reference RGB, W×H×3 bytes) into OUT.
+to the model input, as training does. Writes FORMAT.raw (the buffer), FORMAT.ref (the
+reference RGB, W×H×3 bytes) and FORMAT.box.ref (the same, with Pillow's box reduction by the
+largest k of 8, 4, 2 that leaves the frame at least W×H first, of the frame cut to whole k×k
+blocks: what fisheyedet does by default) into OUT.
 
     python raw_colour.py IMAGE.jpg OUT W H
 """
@@ -34,4 +36,8 @@ for name, (buf, full) in frames.items():
     open(f"{out}/{name}.raw", "wb").write(np.ascontiguousarray(buf).tobytes())
     small = np.asarray(Image.fromarray(full).resize((w, h), Image.BILINEAR))
     open(f"{out}/{name}.ref", "wb").write(small.tobytes())
+    k = next((k for k in (8, 4, 2) if W // k >= w and H // k >= h), 1)
+    cut = Image.fromarray(full[: H // k * k, : W // k * k]).reduce(k)
+    boxed = np.asarray(cut.resize((w, h), Image.BILINEAR))
+    open(f"{out}/{name}.box.ref", "wb").write(boxed.tobytes())
 print(f"{W}x{H}")

@@ -92,10 +92,10 @@ fn check_raw(b: &[u8]) {
     let mut out = vec![0.0f32; pre.slot_len()];
     if layout.check(data.len(), LIMITS).is_ok() {
         assert_eq!(layout.byte_len(), data.len() as u64);
-        pre.run_raw(&layout, data, LIMITS, &mut out).unwrap();
+        pre.run_raw(&layout, data, LIMITS, true, &mut out).unwrap();
         assert!(out.iter().all(|v| v.is_finite()));
     } else {
-        assert!(pre.run_raw(&layout, data, LIMITS, &mut out).is_err());
+        assert!(pre.run_raw(&layout, data, LIMITS, true, &mut out).is_err());
     }
     let text = String::from_utf8_lossy(data);
     let _ = fisheyedet::server::http::raw::layout_of_media_type(&text, "FV");
@@ -120,7 +120,7 @@ fn check_drive_message(b: &[u8]) {
     if let Ok((_, Payload::Raw { layout, data })) = r {
         let mut pre = fisheyedet::engine::preprocess::Preprocessor::new(&input_spec());
         let mut out = vec![0.0; pre.slot_len()];
-        let _ = pre.run_raw(&layout, &data, LIMITS, &mut out);
+        let _ = pre.run_raw(&layout, &data, LIMITS, true, &mut out);
     }
 }
 

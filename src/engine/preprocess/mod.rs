@@ -16,6 +16,7 @@ use crate::geometry::shape::Transform;
 
 mod decode;
 mod raw;
+mod yuv;
 
 pub use decode::*;
 pub use raw::{PixelFormat, RawLayout, nv12_of};

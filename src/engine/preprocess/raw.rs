@@ -12,17 +12,20 @@
 //! size is checked before anything is read. YUV is BT.601 limited range (Y 16–235), as OpenCV's
 //! `COLOR_YUV2RGB_NV12` and most camera ISPs' video output.
 //!
-//! No full-size RGB image is made for the YUV formats (YUYV and UYVY are first split into a
-//! luma and a chroma plane, their one copy): the luma and chroma planes are each
-//! resized to the model's input size (`fast_image_resize`'s bilinear convolution, as for
-//! decoded images), and the colour conversion runs on the small planes. Conversion is affine,
-//! so converting after resizing equals converting before, up to rounding and the clamp of
-//! out-of-range colours (the cross-check against OpenCV + Pillow states the difference).
+//! No full-size RGB image is made for the YUV formats. Shrunk by 2 or more, they are
+//! box-averaged first into one small Y, U, V image (`yuv.rs`), which is resized as one
+//! four-channel image; otherwise (or with `reduce` off) YUYV and UYVY are split into a luma
+//! and a chroma plane (their one copy), the luma and chroma planes are each resized to the
+//! model's input size (`fast_image_resize`'s bilinear convolution, as for decoded images). The
+//! colour conversion runs on the small image. Conversion is affine, so converting after
+//! resizing equals converting before, up to rounding and the clamp of out-of-range colours
+//! (the cross-check against OpenCV + Pillow states the difference).
 
 use fast_image_resize::images::{Image, ImageRef};
 use fast_image_resize::{FilterType, PixelType, ResizeAlg, ResizeOptions, Resizer};
 
 use crate::engine::error::{Error, Result};
+use crate::engine::preprocess::yuv::{Yuv, box_factor, box_reduce, planes_to_rgb, yuvx_to_rgb};
 use crate::engine::preprocess::{ImageLimits, Placement, Preprocessor, placement};
 
 /// A raw frame's pixel format.
@@ -167,20 +170,6 @@ impl RawLayout {
     }
 }
 
-/// BT.601 limited range → RGB, in 16.16 fixed point: R = 1.164 (Y − 16) + 1.596 (V − 128),
-/// G = 1.164 (Y − 16) − 0.392 (U − 128) − 0.813 (V − 128), B = 1.164 (Y − 16) + 2.017 (U − 128).
-#[inline]
-fn yuv_to_rgb(y: u8, u: u8, v: u8) -> [u8; 3] {
-    let c = (y as i32 - 16) * 76284;
-    let (d, e) = (u as i32 - 128, v as i32 - 128);
-    let clamp = |x: i32| ((x + 32768) >> 16).clamp(0, 255) as u8;
-    [
-        clamp(c + 104595 * e),
-        clamp(c - 25624 * d - 53281 * e),
-        clamp(c + 132186 * d),
-    ]
-}
-
 /// An RGB image as the NV12 frame a camera would hand over (BT.601 limited range, chroma
 /// averaged over each 2×2 block; an odd last row or column is dropped): for benchmarks and
 /// tests that need camera frames.
@@ -211,24 +200,17 @@ pub fn nv12_of(rgb: &image::RgbImage) -> (RawLayout, Vec<u8>) {
     (layout, data)
 }
 
-/// Interleaved RGB from a luma plane and an interleaved chroma plane of the same size.
-fn planes_to_rgb(y: &[u8], uv: &[u8]) -> Vec<u8> {
-    let mut rgb = vec![0u8; 3 * y.len()];
-    for ((px, y), uv) in rgb.chunks_exact_mut(3).zip(y).zip(uv.chunks_exact(2)) {
-        px.copy_from_slice(&yuv_to_rgb(*y, uv[0], uv[1]));
-    }
-    rgb
-}
-
 impl Preprocessor {
     /// Resizes, converts and normalises a raw frame (checked with [`RawLayout::check`]) into
     /// `out` (one image's slot, CHW); returns the placement that maps detections back to the
-    /// frame's pixels.
+    /// frame's pixels. `reduce`: shrink YUV frames through a box reduction first (yuv.rs; the
+    /// raw frames' counterpart of JPEG DCT scaling), else resize their full-size planes.
     pub fn run_raw(
         &mut self,
         layout: &RawLayout,
         data: &[u8],
         limits: ImageLimits,
+        reduce: bool,
         out: &mut [f32],
     ) -> Result<Placement> {
         layout.check(data.len(), limits)?;
@@ -244,6 +226,31 @@ impl Preprocessor {
         let p = placement(&input, layout.width, layout.height);
         let (sw, sh) = (p.scaled_width, p.scaled_height);
         let (w, h, stride) = (layout.width, layout.height, layout.row_stride() as u32);
+        let yuv = match layout.format {
+            PixelFormat::Nv12 => Some(Yuv::Nv12),
+            PixelFormat::Yuyv => Some(Yuv::Packed422([0, 1, 2, 3])),
+            PixelFormat::Uyvy => Some(Yuv::Packed422([1, 0, 3, 2])),
+            _ => None,
+        };
+        let k = box_factor(w, h, sw, sh);
+        if let (Some(yuv), true) = (yuv, reduce && k > 1) {
+            // Box-averaged by k first (yuv.rs), then resized as one four-channel image.
+            let (fw, fh, st) = (w as usize, h as usize, stride as usize);
+            let small = box_reduce(data, yuv, fw, fh, st, k as usize);
+            let (rw, rh) = (w / k, h / k);
+            let px = resize(
+                &mut self.resizer,
+                PixelType::U8x4,
+                &small,
+                rw,
+                rh,
+                rw,
+                sw,
+                sh,
+            )?;
+            self.write_slot(&p, &yuvx_to_rgb(&px), out);
+            return Ok(p);
+        }
         // The resized pixels, RGB, sw·sh·3.
         let rgb: Vec<u8> = match layout.format {
             PixelFormat::Nv12 => {
@@ -365,6 +372,8 @@ fn resize(
     let mut dst = Image::new(sw, sh, pixel);
     let opts = ResizeOptions::new()
         .resize_alg(ResizeAlg::Convolution(FilterType::Bilinear))
+        // The fourth byte of a U8x4 pixel is padding (yuv.rs), not alpha.
+        .use_alpha(false)
         .crop(0.0, 0.0, width as f64, height as f64);
     resizer
         .resize(&src, &mut dst, &opts)
@@ -377,7 +386,8 @@ mod tests {
     #![allow(clippy::unwrap_used)]
 
     use crate::engine::contract::{InputSpec, ResizeMode};
-    use crate::engine::preprocess::raw::{PixelFormat, RawLayout, yuv_to_rgb};
+    use crate::engine::preprocess::raw::{PixelFormat, RawLayout};
+    use crate::engine::preprocess::yuv::yuv_to_rgb;
     use crate::engine::preprocess::{DEFAULT_LIMITS, Preprocessor};
 
     fn layout(format: PixelFormat, width: u32, height: u32, stride: u32) -> RawLayout {
@@ -481,12 +491,13 @@ mod tests {
             })
             .collect();
         let mut pre = Preprocessor::new(&input);
-        let mut run = |l: RawLayout, data: &[u8]| {
+        let mut run = |l: RawLayout, data: &[u8], reduce: bool| {
             let mut out = vec![0.0f32; pre.slot_len()];
-            pre.run_raw(&l, data, DEFAULT_LIMITS, &mut out).unwrap();
+            pre.run_raw(&l, data, DEFAULT_LIMITS, reduce, &mut out)
+                .unwrap();
             out
         };
-        let want = run(layout(PixelFormat::Rgb8, w, h, 0), &rgb);
+        let want = run(layout(PixelFormat::Rgb8, w, h, 0), &rgb, false);
         let pad = |row: &[u8], stride: usize| {
             let mut r = row.to_vec();
             r.resize(stride, 0xAB);
@@ -522,7 +533,7 @@ mod tests {
             .chunks(4)
             .flat_map(|q| [q[1], q[0], q[3], q[2]])
             .collect();
-        for (name, l, data) in [
+        let cases = [
             ("BGR8", layout(PixelFormat::Bgr8, w, h, 0), &bgr),
             (
                 "RGB8 padded",
@@ -532,8 +543,10 @@ mod tests {
             ("NV12 padded", layout(PixelFormat::Nv12, w, h, 70), &nv12),
             ("YUYV", layout(PixelFormat::Yuyv, w, h, 0), &yuyv),
             ("UYVY", layout(PixelFormat::Uyvy, w, h, 0), &uyvy),
-        ] {
-            let got = run(l, data);
+        ];
+        // Both ways to shrink the YUV formats: full-size planes, and box-reduced by 2 first.
+        for ((name, l, data), reduce) in cases.iter().flat_map(|c| [(c, false), (c, true)]) {
+            let got = run(*l, data, reduce);
             let max = got
                 .iter()
                 .zip(&want)
@@ -541,7 +554,7 @@ mod tests {
                 .fold(0.0, f32::max);
             assert!(
                 max <= 4.0 + 1e-4,
-                "{name}: max difference {max} grey levels"
+                "{name} (reduced: {reduce}): max difference {max} grey levels"
             );
         }
     }

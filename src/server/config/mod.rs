@@ -78,7 +78,8 @@ pub struct ServeArgs {
     #[arg(long, env = "FISHEYEDET_MAX_MASK_COLUMNS", default_value_t = DEFAULT_MAX_MASK_COLUMNS)]
     pub max_mask_columns: u64,
     /// Decode JPEGs at the smallest DCT scale (1/8, 1/4, 1/2) that still covers the model's
-    /// input, then resize (`false`: always decode at full size).
+    /// input, and box-average raw YUV frames by the same factor, then resize (`false`: always
+    /// resize from full size).
     #[arg(long, env = "FISHEYEDET_JPEG_DCT_SCALING", default_value_t = true, action = clap::ArgAction::Set)]
     pub jpeg_dct_scaling: bool,
     /// Seconds to let accepted work finish after SIGTERM/SIGINT.

@@ -84,6 +84,7 @@ fn frame_input(
             height: raw.height,
             stride: raw.stride,
         }),
+        region: None,
     })
 }
 

@@ -289,6 +289,7 @@ pub async fn detect(
             camera: "image".into(),
             bytes,
             raw,
+            region: None,
         }];
         let mut r = svc.detect_frames(&name, frames, opts, deadline).await?;
         let cam = r.cameras.remove(0);
@@ -352,7 +353,12 @@ pub async fn frames(
             .into_iter()
             .map(|(camera, media_type, bytes)| {
                 let raw = raw::layout_of_media_type(&media_type, &camera)?;
-                Ok(FrameInput { camera, bytes, raw })
+                Ok(FrameInput {
+                    camera,
+                    bytes,
+                    raw,
+                    region: None,
+                })
             })
             .collect::<Result<_, ApiError>>()?;
         if q.render.is_some() && frames.iter().any(|f| f.raw.is_some()) {

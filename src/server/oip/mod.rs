@@ -244,6 +244,10 @@ pub async fn infer(
             byte_size,
         } = &t.data
         {
+            if t.name == RAW_IMAGE && datatype == "UINT8" {
+                // Raw frames stay where they are until each is preprocessed (shm.rs).
+                continue;
+            }
             let bytes = svc.shm.read(region, *offset, *byte_size)?;
             t.data = raw_data(datatype, &bytes, elements(&t.shape)?)?;
         }
@@ -255,7 +259,11 @@ pub async fn infer(
                 t.name.chars().take(64).collect::<String>()
             )));
         }
-        if elements(&t.shape)? != t.data.len() {
+        let len = match &t.data {
+            Data::Region { byte_size, .. } => usize::try_from(*byte_size).unwrap_or(usize::MAX),
+            d => d.len(),
+        };
+        if elements(&t.shape)? != len {
             return Err(bad(format!(
                 "input {}: shape {:?} but {} elements",
                 t.name,
@@ -322,8 +330,18 @@ impl Call<'_> {
     /// `RAW_IMAGE`: N raw frames, [N, H, W, 3] RGB8/BGR8 or [N, L] buffers laid out as the
     /// parameters say; each frame's layout is checked against its bytes before it is read.
     async fn raw_frames(&self, input: &Tensor) -> Result<(String, Vec<Tensor>), ApiError> {
-        let Data::Uint8(data) = &input.data else {
-            return Err(bad("input RAW_IMAGE is UINT8"));
+        let (data, region) = match &input.data {
+            Data::Uint8(data) => (data.clone(), None),
+            Data::Region {
+                region,
+                offset,
+                byte_size,
+                ..
+            } => (
+                Bytes::new(),
+                Some(self.svc.shm.part(region, *offset, *byte_size)?),
+            ),
+            _ => return Err(bad("input RAW_IMAGE is UINT8")),
         };
         let dims: Vec<usize> = input
             .shape
@@ -433,6 +451,7 @@ impl Call<'_> {
                 camera,
                 bytes: data.slice(i * per_frame..(i + 1) * per_frame),
                 raw: Some(layout),
+                region: region.as_ref().map(|r| r.split(i, n)),
             })
             .collect();
         self.answer(frames, n, true).await

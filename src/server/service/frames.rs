@@ -261,17 +261,21 @@ impl Service {
                 tokio::task::spawn_blocking(move || {
                     let _held = (slot, admitted, GaugeGuard::hold(&metrics.preprocess_active));
                     let mut pre = Preprocessor::new(&input);
-                    match &f.raw {
-                        Some(layout) => prepare_raw(&mut pre, layout, &f.bytes, limits),
-                        None => prepare_encoded(&mut pre, &f.bytes, limits, dct_scaling),
+                    if let (Some(r), Some(layout)) = (&f.region, &f.raw) {
+                        // The size first: nothing is read for a frame that cannot be one.
+                        layout.check(r.len(), limits).map_err(ApiError::from)?;
                     }
+                    let read = f.region.as_ref().map(|r| r.read()).transpose()?;
+                    let bytes = read.as_deref().unwrap_or(&f.bytes);
+                    match &f.raw {
+                        Some(layout) => prepare_raw(&mut pre, layout, bytes, limits, dct_scaling),
+                        None => prepare_encoded(&mut pre, bytes, limits, dct_scaling),
+                    }
+                    .map_err(ApiError::from)
                 })
                 .await
                 .map_err(ApiError::internal)?
-                .map_err(|e| {
-                    let e = ApiError::from(e);
-                    ApiError::new(e.kind, format!("camera {camera:?}: {}", e.message))
-                })
+                .map_err(|e| ApiError::new(e.kind, format!("camera {camera:?}: {}", e.message)))
             }
         }))
         .await;

@@ -47,6 +47,9 @@ pub struct FrameInput {
     pub camera: String,
     pub bytes: Bytes,
     pub raw: Option<RawLayout>,
+    /// Where the frame's bytes are when they are in shared memory (then `bytes` is empty):
+    /// read on the thread that preprocesses the frame, right before.
+    pub region: Option<crate::server::shm::ShmPart>,
 }
 
 impl FrameInput {
@@ -56,6 +59,7 @@ impl FrameInput {
             camera: camera.into(),
             bytes,
             raw: None,
+            region: None,
         }
     }
 }
