@@ -181,9 +181,12 @@ def main():
         if len(reps) != 1:
             raise SystemExit("--init-onnx takes one representation (--reps)")
         meta = load_onnx(SingleRepresentation(net, reps[0]), args.init_onnx)
-        if meta["input"]["width"] != w or meta["input"]["height"] != h or meta["classes"] != CLASSES:
-            raise SystemExit(f"{args.init_onnx}: input or classes differ from --input and {CLASSES}")
-        anchors = {reps[0]: meta["anchors"]}
+        w0, h0 = meta["input"]["width"], meta["input"]["height"]
+        if meta["classes"] != CLASSES or w * h0 != h * w0:
+            raise SystemExit(f"{args.init_onnx}: classes differ from {CLASSES}, or its input's aspect from --input")
+        # A larger input of the same aspect (the network is fully convolutional): the anchors,
+        # in input pixels, grow with it, so each one still covers the objects it learned.
+        anchors = {reps[0]: [[[round(a * w / w0, 2), round(b * h / h0, 2)] for a, b in s] for s in meta["anchors"]]}
     elif os.path.exists(anchors_path):
         with open(anchors_path) as f:
             anchors = json.load(f)
