@@ -151,6 +151,12 @@ fn take_buffer(len: usize) -> Vec<u8> {
 /// Bytes read from a region, in a buffer that goes back to the pool when dropped.
 pub struct Pooled(Vec<u8>);
 
+impl std::fmt::Debug for Pooled {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Pooled({} bytes)", self.0.len())
+    }
+}
+
 impl std::ops::Deref for Pooled {
     type Target = [u8];
     fn deref(&self) -> &[u8] {
@@ -410,6 +416,13 @@ mod tests {
                 .contains("past region")
         );
         let held = shm.read("a", 10, 5).unwrap();
+        // A part is read where it lies, into a reused buffer, and outlives its region too.
+        let part = shm.part("a", 10, 10).unwrap();
+        assert_eq!(
+            &part.split(1, 2).read().unwrap()[..],
+            &[115, 116, 117, 118, 119]
+        );
+        assert!(shm.part("a", 3_999, 2).is_err());
         shm.unregister("a");
         assert!(
             shm.read("a", 0, 1)
@@ -418,6 +431,7 @@ mod tests {
                 .contains("no shared-memory region")
         );
         assert_eq!(&held[..], &[110, 111, 112, 113, 114]);
+        assert_eq!(&part.read().unwrap()[..5], &[110, 111, 112, 113, 114]);
         // The client truncates its object under a registered region: that read is refused,
         // the server lives on (a memory map would have raised SIGBUS here).
         std::fs::OpenOptions::new()
@@ -428,6 +442,11 @@ mod tests {
             .unwrap();
         let e = shm.read("b", 0, 5_000).unwrap_err().message;
         assert!(e.contains("no longer holds bytes 0..5000"), "{e}");
+        // A part taken before the truncation, read after it (as a queued raw frame is): refused.
+        let part = shm.part("b", 200, 50).unwrap();
+        assert_eq!(part.split(1, 2).len(), 25);
+        let e = part.split(1, 2).read().unwrap_err().message;
+        assert!(e.contains("no longer holds bytes 225..250"), "{e}");
         assert_eq!(shm.status("").unwrap().len(), 1);
         assert!(shm.status("a").is_err());
         shm.unregister("");
