@@ -77,14 +77,13 @@ fn frame_input(
     })?;
     Ok(FrameInput {
         camera,
-        bytes: raw.data,
+        bytes: raw.data.into(),
         raw: Some(RawLayout {
             format,
             width: raw.width,
             height: raw.height,
             stride: raw.stride,
         }),
-        region: None,
     })
 }
 

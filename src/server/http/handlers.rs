@@ -287,9 +287,8 @@ pub async fn detect(
         }
         let frames = vec![FrameInput {
             camera: "image".into(),
-            bytes,
+            bytes: bytes.into(),
             raw,
-            region: None,
         }];
         let mut r = svc.detect_frames(&name, frames, opts, deadline).await?;
         let cam = r.cameras.remove(0);
@@ -355,9 +354,8 @@ pub async fn frames(
                 let raw = raw::layout_of_media_type(&media_type, &camera)?;
                 Ok(FrameInput {
                     camera,
-                    bytes,
+                    bytes: bytes.into(),
                     raw,
-                    region: None,
                 })
             })
             .collect::<Result<_, ApiError>>()?;
@@ -367,7 +365,11 @@ pub async fn frames(
                 "render=bev draws the camera images: send them as JPEG or PNG parts",
             ));
         }
-        let images: Vec<Bytes> = frames.iter().map(|f| f.bytes.clone()).collect();
+        // HTTP frames are all in the request.
+        let images: Vec<Bytes> = frames
+            .iter()
+            .filter_map(|f| f.bytes.inline().cloned())
+            .collect();
         if q.world.unwrap_or(false) || q.render.is_some() {
             let rig = q.rig.as_deref().unwrap_or("default");
             let r = svc

@@ -29,7 +29,7 @@ use crate::server::error::{ApiError, ErrorKind};
 use std::sync::Arc;
 
 use crate::server::registry::ModelEntry;
-use crate::server::service::{FrameInput, MAX_CAMERAS, Service};
+use crate::server::service::{FrameBytes, FrameInput, MAX_CAMERAS, Service};
 
 mod tensor;
 
@@ -330,17 +330,14 @@ impl Call<'_> {
     /// `RAW_IMAGE`: N raw frames, [N, H, W, 3] RGB8/BGR8 or [N, L] buffers laid out as the
     /// parameters say; each frame's layout is checked against its bytes before it is read.
     async fn raw_frames(&self, input: &Tensor) -> Result<(String, Vec<Tensor>), ApiError> {
-        let (data, region) = match &input.data {
-            Data::Uint8(data) => (data.clone(), None),
+        let data: FrameBytes = match &input.data {
+            Data::Uint8(data) => data.clone().into(),
             Data::Region {
                 region,
                 offset,
                 byte_size,
                 ..
-            } => (
-                Bytes::new(),
-                Some(self.svc.shm.part(region, *offset, *byte_size)?),
-            ),
+            } => FrameBytes::Shared(self.svc.shm.part(region, *offset, *byte_size)?),
             _ => return Err(bad("input RAW_IMAGE is UINT8")),
         };
         let dims: Vec<usize> = input
@@ -442,16 +439,20 @@ impl Call<'_> {
                 )));
             }
         };
-        let per_frame = data.len() / n;
         let cameras = self.cameras(n)?;
         let frames = cameras
             .into_iter()
             .enumerate()
             .map(|(i, camera)| FrameInput {
                 camera,
-                bytes: data.slice(i * per_frame..(i + 1) * per_frame),
+                bytes: match &data {
+                    FrameBytes::Inline(b) => {
+                        let per_frame = b.len() / n;
+                        b.slice(i * per_frame..(i + 1) * per_frame).into()
+                    }
+                    FrameBytes::Shared(part) => FrameBytes::Shared(part.split(i, n)),
+                },
                 raw: Some(layout),
-                region: region.as_ref().map(|r| r.split(i, n)),
             })
             .collect();
         self.answer(frames, n, true).await

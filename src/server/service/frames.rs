@@ -261,12 +261,18 @@ impl Service {
                 tokio::task::spawn_blocking(move || {
                     let _held = (slot, admitted, GaugeGuard::hold(&metrics.preprocess_active));
                     let mut pre = Preprocessor::new(&input);
-                    if let (Some(r), Some(layout)) = (&f.region, &f.raw) {
-                        // The size first: nothing is read for a frame that cannot be one.
-                        layout.check(r.len(), limits).map_err(ApiError::from)?;
-                    }
-                    let read = f.region.as_ref().map(|r| r.read()).transpose()?;
-                    let bytes = read.as_deref().unwrap_or(&f.bytes);
+                    let read;
+                    let bytes: &[u8] = match &f.bytes {
+                        FrameBytes::Inline(b) => b,
+                        FrameBytes::Shared(part) => {
+                            if let Some(layout) = &f.raw {
+                                // The size first: nothing is read for a frame that cannot be one.
+                                layout.check(part.len(), limits).map_err(ApiError::from)?;
+                            }
+                            read = part.read()?;
+                            &read
+                        }
+                    };
                     match &f.raw {
                         Some(layout) => prepare_raw(&mut pre, layout, bytes, limits, dct_scaling),
                         None => prepare_encoded(&mut pre, bytes, limits, dct_scaling),

@@ -45,11 +45,31 @@ const MAX_SHOWN_NAME: usize = 64;
 /// gives.
 pub struct FrameInput {
     pub camera: String,
-    pub bytes: Bytes,
+    pub bytes: FrameBytes,
     pub raw: Option<RawLayout>,
-    /// Where the frame's bytes are when they are in shared memory (then `bytes` is empty):
-    /// read on the thread that preprocesses the frame, right before.
-    pub region: Option<crate::server::shm::ShmPart>,
+}
+
+/// A frame's bytes: in the request, or in a shared-memory region (read on the thread that
+/// preprocesses the frame, right before).
+pub enum FrameBytes {
+    Inline(Bytes),
+    Shared(crate::server::shm::ShmPart),
+}
+
+impl FrameBytes {
+    /// The bytes, when they came in the request.
+    pub fn inline(&self) -> Option<&Bytes> {
+        match self {
+            FrameBytes::Inline(b) => Some(b),
+            FrameBytes::Shared(_) => None,
+        }
+    }
+}
+
+impl From<Bytes> for FrameBytes {
+    fn from(b: Bytes) -> FrameBytes {
+        FrameBytes::Inline(b)
+    }
 }
 
 impl FrameInput {
@@ -57,9 +77,8 @@ impl FrameInput {
     pub fn encoded(camera: impl Into<String>, bytes: Bytes) -> FrameInput {
         FrameInput {
             camera: camera.into(),
-            bytes,
+            bytes: bytes.into(),
             raw: None,
-            region: None,
         }
     }
 }
