@@ -62,12 +62,20 @@ pub fn placement(input: &InputSpec, width: u32, height: u32) -> Placement {
     }
 }
 
-/// Reusable preprocessing state (the resizer keeps its buffers between calls).
+/// Reusable preprocessing state (the resizer and the raw frames' scratch images keep their
+/// buffers between calls).
 pub struct Preprocessor {
     input: InputSpec,
     resizer: Resizer,
+    /// The CPU's vector unit, detected once (yuv.rs).
+    arch: pulp::Arch,
+    /// A raw frame box-reduced (yuv.rs), and then resized to the input (raw.rs).
+    reduced: Vec<u8>,
+    resized: Vec<u8>,
     /// lut[c][v] = (v / 255 − mean[c]) / std[c]
     lut: [[f32; 256]; 3],
+    /// The same as scale, offset: lut[c][v] = v · norm[c][0] + norm[c][1].
+    norm: [[f32; 2]; 3],
     pad: [f32; 3],
 }
 
@@ -83,7 +91,14 @@ impl Preprocessor {
         Preprocessor {
             input: input.clone(),
             resizer: Resizer::new(),
+            arch: pulp::Arch::new(),
+            reduced: Vec::new(),
+            resized: Vec::new(),
             lut,
+            norm: std::array::from_fn(|c| {
+                let s = input.std[c];
+                [1.0 / (255.0 * s), -input.mean[c] / s]
+            }),
             pad,
         }
     }
@@ -136,6 +151,33 @@ impl Preprocessor {
     /// Writes `p.scaled_width`×`p.scaled_height` RGB pixels into `out` (CHW, normalised), at the
     /// placement's offset, with the padding value around them (letterbox).
     fn write_slot(&self, p: &Placement, rgb: &[u8], out: &mut [f32]) {
+        self.write_rows(p, rgb, 3, out, |px, [r, g, b]| {
+            for (i, px) in px.chunks_exact(3).enumerate() {
+                r[i] = self.lut[0][px[0] as usize];
+                g[i] = self.lut[1][px[1] as usize];
+                b[i] = self.lut[2][px[2] as usize];
+            }
+        });
+    }
+
+    /// [`Preprocessor::write_slot`] for packed Y, U, V, 0 pixels (raw frames): converted to RGB
+    /// in the same pass (yuv.rs).
+    fn write_slot_yuvx(&self, p: &Placement, px: &[u8], out: &mut [f32]) {
+        self.write_rows(p, px, 4, out, |px, planes| {
+            yuv::yuvx_to_planes(self.arch, px, self.norm, planes)
+        });
+    }
+
+    /// The placement's part of `out` (with the padding value around it), row by row: `write`
+    /// gets each row of `px` (pixels of `size` bytes) and that row of the R, G and B planes.
+    fn write_rows(
+        &self,
+        p: &Placement,
+        px: &[u8],
+        size: usize,
+        out: &mut [f32],
+        write: impl Fn(&[u8], [&mut [f32]; 3]),
+    ) {
         let (mw, mh) = (self.input.width as usize, self.input.height as usize);
         let plane = mw * mh;
         let (r, rest) = out.split_at_mut(plane);
@@ -146,18 +188,13 @@ impl Preprocessor {
             b.fill(self.pad[2]);
         }
         let sw = p.scaled_width as usize;
-        for (row, px_row) in rgb.chunks_exact(sw * 3).enumerate() {
+        for (row, px_row) in px.chunks_exact(sw * size).enumerate() {
             let start = (row + p.top as usize) * mw + p.left as usize;
-            let (rr, gg, bb) = (
-                &mut r[start..start + sw],
-                &mut g[start..start + sw],
-                &mut b[start..start + sw],
+            let span = start..start + sw;
+            write(
+                px_row,
+                [&mut r[span.clone()], &mut g[span.clone()], &mut b[span]],
             );
-            for (i, px) in px_row.chunks_exact(3).enumerate() {
-                rr[i] = self.lut[0][px[0] as usize];
-                gg[i] = self.lut[1][px[1] as usize];
-                bb[i] = self.lut[2][px[2] as usize];
-            }
         }
     }
 }

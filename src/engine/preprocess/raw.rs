@@ -25,7 +25,7 @@ use fast_image_resize::images::{Image, ImageRef};
 use fast_image_resize::{FilterType, PixelType, ResizeAlg, ResizeOptions, Resizer};
 
 use crate::engine::error::{Error, Result};
-use crate::engine::preprocess::yuv::{Yuv, box_factor, box_reduce, planes_to_rgb, yuvx_to_rgb};
+use crate::engine::preprocess::yuv::{Yuv, box_factor, box_reduce, planes_to_rgb};
 use crate::engine::preprocess::{ImageLimits, Placement, Preprocessor, placement};
 
 /// A raw frame's pixel format.
@@ -236,19 +236,22 @@ impl Preprocessor {
         if let (Some(yuv), true) = (yuv, reduce && k > 1) {
             // Box-averaged by k first (yuv.rs), then resized as one four-channel image.
             let (fw, fh, st) = (w as usize, h as usize, stride as usize);
-            let small = box_reduce(data, yuv, fw, fh, st, k as usize);
+            box_reduce(
+                self.arch,
+                data,
+                yuv,
+                fw,
+                fh,
+                st,
+                k as usize,
+                &mut self.reduced,
+            );
             let (rw, rh) = (w / k, h / k);
-            let px = resize(
-                &mut self.resizer,
-                PixelType::U8x4,
-                &small,
-                rw,
-                rh,
-                rw,
-                sw,
-                sh,
-            )?;
-            self.write_slot(&p, &yuvx_to_rgb(&px), out);
+            let src = (&self.reduced[..], rw, rh, rw);
+            let mut px = std::mem::take(&mut self.resized);
+            resize_into(&mut self.resizer, PixelType::U8x4, src, sw, sh, &mut px)?;
+            self.write_slot_yuvx(&p, &px, out);
+            self.resized = px;
             return Ok(p);
         }
         // The resized pixels, RGB, sw·sh·3.
@@ -338,8 +341,7 @@ impl Preprocessor {
 }
 
 /// Resizes the `width`×`height` top-left part of an image whose rows hold `row_pixels` pixels
-/// of `pixel` to `sw`×`sh`. A stride that is not a whole number of pixels (an RGB row padded to
-/// 64 bytes) is packed first.
+/// of `pixel` to `sw`×`sh`.
 #[allow(clippy::too_many_arguments)]
 fn resize(
     resizer: &mut Resizer,
@@ -351,6 +353,28 @@ fn resize(
     sw: u32,
     sh: u32,
 ) -> Result<Vec<u8>> {
+    let mut out = Vec::new();
+    resize_into(
+        resizer,
+        pixel,
+        (data, row_pixels, height, width),
+        sw,
+        sh,
+        &mut out,
+    )?;
+    Ok(out)
+}
+
+/// [`resize`] of `(data, row_pixels, height, width)` into `out`, whose memory is reused. A
+/// stride that is not a whole number of pixels (an RGB row padded to 64 bytes) is packed first.
+fn resize_into(
+    resizer: &mut Resizer,
+    pixel: PixelType,
+    (data, row_pixels, height, width): (&[u8], u32, u32, u32),
+    sw: u32,
+    sh: u32,
+    out: &mut Vec<u8>,
+) -> Result<()> {
     let size = pixel.size() as u32;
     let bytes_per_row = (data.len() as u32).checked_div(height).unwrap_or(0);
     let packed;
@@ -369,7 +393,11 @@ fn resize(
         };
     let src = ImageRef::new(src_row, height, src_bytes, pixel)
         .map_err(|e| Error::InvalidImage(format!("raw frame buffer: {e}")))?;
-    let mut dst = Image::new(sw, sh, pixel);
+    let mut buf = std::mem::take(out);
+    buf.clear();
+    buf.resize((sw * sh * size) as usize, 0);
+    let mut dst = Image::from_vec_u8(sw, sh, buf, pixel)
+        .map_err(|e| Error::InvalidImage(format!("resize target: {e}")))?;
     let opts = ResizeOptions::new()
         .resize_alg(ResizeAlg::Convolution(FilterType::Bilinear))
         // The fourth byte of a U8x4 pixel is padding (yuv.rs), not alpha.
@@ -378,7 +406,8 @@ fn resize(
     resizer
         .resize(&src, &mut dst, &opts)
         .map_err(|e| Error::InvalidImage(format!("resize failed: {e}")))?;
-    Ok(dst.into_vec())
+    *out = dst.into_vec();
+    Ok(())
 }
 
 #[cfg(test)]
