@@ -248,10 +248,15 @@ impl Preprocessor {
             );
             let (rw, rh) = (w / k, h / k);
             let src = (&self.reduced[..], rw, rh, rw);
-            let mut px = std::mem::take(&mut self.resized);
-            resize_into(&mut self.resizer, PixelType::U8x4, src, sw, sh, &mut px)?;
-            self.write_slot_yuvx(&p, &px, out);
-            self.resized = px;
+            resize_into(
+                &mut self.resizer,
+                PixelType::U8x4,
+                src,
+                sw,
+                sh,
+                &mut self.resized,
+            )?;
+            self.write_slot_yuvx(&p, &self.resized, out);
             return Ok(p);
         }
         // The resized pixels, RGB, sw·sh·3.

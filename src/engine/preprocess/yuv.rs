@@ -49,7 +49,8 @@ pub(super) enum Yuv {
 ///
 /// Compiled twice: for the CPU's best vector unit (AVX2 where it has one, picked at run time by
 /// `pulp`, so the binary still runs on any x86-64), and plain. The loops are written for the
-/// compiler to vectorise; built for baseline x86-64 (SSE2) they took twice as long here.
+/// compiler to vectorise; built for baseline x86-64 (SSE2) they took 1.6–2× as long in a
+/// scratch loop here.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn box_reduce(
     arch: pulp::Arch,
@@ -102,7 +103,7 @@ fn reduce<const K: usize>(
     out: &mut Vec<u8>,
 ) {
     let (ow, oh) = (width / K, height / K);
-    // Reused between frames: a fresh 300 KB buffer is fresh pages, zeroed by page faults.
+    // The caller's buffer, kept between frames, so the ~300 KB image is not allocated anew.
     out.clear();
     out.resize(ow * oh * 4, 0);
     let row_len = match yuv {
@@ -112,12 +113,12 @@ fn reduce<const K: usize>(
     // Column sums of a block's rows: luma (or the packed rows), and NV12's chroma rows.
     let (mut sums, mut chroma) = (vec![0u16; row_len], vec![0u16; width]);
     let ky = (K * K) as u32;
+    let uv = &data[stride * height..];
     for (r, o) in out.chunks_exact_mut(ow * 4).enumerate() {
         let rows: [&[u8]; K] = std::array::from_fn(|i| &data[(K * r + i) * stride..][..row_len]);
         column_sums(&mut sums, &rows);
         match yuv {
             Yuv::Nv12 => {
-                let uv = &data[stride * height..];
                 let rows: [&[u8]; K] =
                     std::array::from_fn(|i| &uv[(K / 2 * r + i % (K / 2)) * stride..][..width]);
                 column_sums(&mut chroma, &rows[..K / 2]);
@@ -159,7 +160,8 @@ fn reduce<const K: usize>(
 }
 
 /// `sums[j]` = the sum of `rows[i][j]` over the rows, two rows a pass and no separate zeroing
-/// (both showed in the profile: 0.27 → 0.23 ms a frame for NV12 at k = 4).
+/// (the zeroing was a memset call in the profile; the reduction of an NV12 frame at k = 4 went
+/// 0.30 → 0.23 ms in a scratch loop, AVX2 build, median of 7).
 #[inline(always)]
 fn column_sums(sums: &mut [u16], rows: &[&[u8]]) {
     for (i, pair) in rows.chunks(2).enumerate() {
