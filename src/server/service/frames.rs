@@ -260,7 +260,6 @@ impl Service {
                 let camera = f.camera;
                 tokio::task::spawn_blocking(move || {
                     let _held = (slot, admitted, GaugeGuard::hold(&metrics.preprocess_active));
-                    let mut pre = Preprocessor::new(&input);
                     let read;
                     let bytes: &[u8] = match &f.bytes {
                         FrameBytes::Inline(b) => b,
@@ -273,10 +272,10 @@ impl Service {
                             &read
                         }
                     };
-                    match &f.raw {
-                        Some(layout) => prepare_raw(&mut pre, layout, bytes, limits, dct_scaling),
-                        None => prepare_encoded(&mut pre, bytes, limits, dct_scaling),
-                    }
+                    with_preprocessor(&input, |pre| match &f.raw {
+                        Some(layout) => prepare_raw(pre, layout, bytes, limits, dct_scaling),
+                        None => prepare_encoded(pre, bytes, limits, dct_scaling),
+                    })
                     .map_err(ApiError::from)
                 })
                 .await
@@ -400,4 +399,21 @@ fn check_cameras(frames: &[FrameInput]) -> Result<(), ApiError> {
         }
     }
     Ok(())
+}
+
+thread_local! {
+    /// Each blocking-pool thread keeps its preprocessor (the resizer's buffers, the raw frames'
+    /// scratch images) from one frame to the next, for the last model input it served.
+    static PREPROCESSOR: std::cell::RefCell<Option<Preprocessor>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+/// Runs `f` with this thread's preprocessor for `input`, made anew when the input differs.
+fn with_preprocessor<R>(input: &InputSpec, f: impl FnOnce(&mut Preprocessor) -> R) -> R {
+    PREPROCESSOR.with_borrow_mut(|slot| {
+        if slot.as_ref().is_some_and(|p| p.input() != input) {
+            *slot = None;
+        }
+        f(slot.get_or_insert_with(|| Preprocessor::new(input)))
+    })
 }
