@@ -9,6 +9,13 @@ carries the bias: γ = 1, β = b', μ = 0, σ² = 1 − ε. Those BatchNorms mus
 that the folded weights were never made for. `freeze_batchnorm` does that after every
 `net.train()`.
 
+Frozen, they do not normalise at all, and the network trains as one without BatchNorm: the
+fine-tunes on the street world ended at validation losses far above a run from random weights
+(models/README.md). `recalibrate_batchnorm` gives them back: it measures each BatchNorm's input
+statistics μ, σ² on training frames and sets μ, σ² as its running statistics with γ = √(σ² + ε)
+and β = b' + μ, which is the same map (y = x + b') in eval mode, and in train mode normalises by
+the batch as a BatchNorm does.
+
 Convolutions are matched by name: the exporter names each Conv node after its module path
 (`/encoder/layer2/layer2.0/downsample/downsample.0/Conv` is `encoder.layer2.0.downsample.0`),
 and every shape is checked.
@@ -115,6 +122,50 @@ def _check_against_runtime(single: nn.Module, path: str, meta, tolerance=1e-4):
     if diff > tolerance:
         raise ValueError(f"{path}: the loaded network differs from ONNX Runtime by {diff:.2e} > {tolerance}")
     print(f"{path}: loaded; PyTorch vs ONNX Runtime max |diff| {diff:.2e}", flush=True)
+
+
+def recalibrate_batchnorm(single: nn.Module, path: str, batches):
+    """After `load_onnx`: each BatchNorm's running statistics from `batches` (a list of
+    [N, 3, H, W] float32 arrays), with γ and β chosen so that eval mode keeps each BatchNorm's
+    affine map y = a·x + c, so the network still gives ONNX Runtime's outputs (checked, as
+    `load_onnx` checks). Returns the number of BatchNorms."""
+    bns = [m for m in single.modules() if isinstance(m, nn.BatchNorm2d)]
+    acc = {id(m): [0.0, 0.0, 0] for m in bns}
+
+    def hook(m, inputs):
+        x = inputs[0].detach().double()
+        a = acc[id(m)]
+        a[0] = a[0] + x.sum((0, 2, 3))
+        a[1] = a[1] + (x * x).sum((0, 2, 3))
+        a[2] += x.shape[0] * x.shape[2] * x.shape[3]
+
+    handles = [m.register_forward_pre_hook(hook) for m in bns]
+    was = single.training
+    single.eval()
+    try:
+        with torch.no_grad():
+            for x in batches:
+                single(torch.from_numpy(np.ascontiguousarray(x)))
+    finally:
+        for h in handles:
+            h.remove()
+        single.train(was)
+    with torch.no_grad():
+        for m in bns:
+            s1, s2, n = acc[id(m)]
+            if n == 0:
+                raise ValueError("recalibrate_batchnorm: no frames went through the network")
+            mu = s1 / n
+            var = (s2 / n - mu * mu).clamp(min=0)
+            a = m.weight.double() / torch.sqrt(m.running_var.double() + m.eps)
+            c = m.bias.double() - m.running_mean.double() * a
+            m.running_mean.copy_(mu.float())
+            m.running_var.copy_(var.float())
+            m.weight.copy_((a * torch.sqrt(var + m.eps)).float())
+            m.bias.copy_((c + a * mu).float())
+    h, w = batches[0].shape[2:]
+    _check_against_runtime(single, path, {"input": {"width": w, "height": h}})
+    return len(bns)
 
 
 def freeze_batchnorm(net: nn.Module):

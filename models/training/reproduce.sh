@@ -45,11 +45,11 @@ fi
 [ -f out/synth-val7/annotations.json ] || $BIN synth --out out/synth-val7 --scenes 100 --seed 7
 TRAIN=../../out/synth-train,../../out/synth-train2
 (cd models/training && ../../.venv-train/bin/python train.py --data $TRAIN --val ../../out/synth-val7 \
-    --out ../../out/train-ft --reps polygon24 --init-onnx ../polygon24.onnx --width 0.3125 --input 272x144 \
+    --out ../../out/train-ft --reps polygon24 --init-onnx ../polygon24.onnx --init-bn frozen --width 0.3125 --input 272x144 \
     --epochs 15 --max-steps 2625 --batch 16 --lr 5e-4 --warmup 0.1 --poly-weight 10 --lower-rays 2 --seed 2027)
 .venv-train/bin/python models/training/export.py --checkpoint out/train-ft/best.pt --out out/train-ft --frames out/synth-test/images
 (cd models/training && ../../.venv-train/bin/python train.py --data $TRAIN --val ../../out/synth-val7 \
-    --out ../../out/train-ft-b --reps polygon24 --init-onnx ../../out/train-ft/polygon24.onnx --width 0.3125 --input 272x144 \
+    --out ../../out/train-ft-b --reps polygon24 --init-onnx ../../out/train-ft/polygon24.onnx --init-bn frozen --width 0.3125 --input 272x144 \
     --epochs 8 --batch 16 --lr 3e-4 --warmup 0.1 --poly-weight 10 --lower-rays 2 --vertex-weight 1 --seed 2028)
 .venv-train/bin/python models/training/export.py --checkpoint out/train-ft-b/best.pt --out models/ --frames out/synth-test/images
 # Stage 3, polygon24 on the street world (issue 23, models/README.md): fine-tuned from stage 2 on
@@ -62,7 +62,7 @@ S="--width 640 --height 483"
 [ -f out/street-neg/annotations.json ] || $BIN synth --out out/street-neg --scenes 150 --seed 105 --style sunny,overcast,random --scenario distractors $S
 [ -f out/street-val/annotations.json ] || $BIN synth --out out/street-val --scenes 60 --seed 102 --style sunny,overcast,random $S
 (cd models/training && ../../.venv-train/bin/python train.py --data ../../out/street-train,../../out/classic-train,../../out/street-neg \
-    --val ../../out/street-val --out ../../out/train-street --reps polygon24 --init-onnx ../polygon24.onnx --width 0.3125 \
+    --val ../../out/street-val --out ../../out/train-street --reps polygon24 --init-onnx ../polygon24.onnx --init-bn frozen --width 0.3125 \
     --input 272x144 --epochs 9 --batch 16 --lr 5e-4 --warmup 0.1 --poly-weight 10 --lower-rays 2 --vertex-weight 1 \
     --seed 2031 --augment)
 .venv-train/bin/python models/training/export.py --checkpoint out/train-street/best.pt --out out/train-street --frames out/synth-test/images

@@ -75,10 +75,10 @@ def epochs(out):
 
 class Distributed(unittest.TestCase):
     def test_two_processes_give_the_weights_of_one(self):
-        # Fine-tuned from the bundled graph (BatchNorm statistics frozen, as --init-onnx does):
-        # the only difference left is the order of float sums.
-        common = ["--init-onnx", os.path.join(ROOT, "models", "polygon24.onnx"), "--epochs", "1", "--max-steps", "3",
-                  "--augment", "--checkpoint-every", "0"]
+        # Fine-tuned from the bundled graph with its BatchNorm statistics frozen (on the CPU each
+        # process would otherwise keep its own): the only difference left is the order of float sums.
+        common = ["--init-onnx", os.path.join(ROOT, "models", "polygon24.onnx"), "--init-bn", "frozen", "--epochs", "1",
+                  "--max-steps", "3", "--augment", "--checkpoint-every", "0"]
         one, two = os.path.join(TMP, "one"), os.path.join(TMP, "two")
         train(one, *common, "--threads", "2")
         p = train(two, *common, "--threads", "1", torchrun=2)
@@ -91,6 +91,39 @@ class Distributed(unittest.TestCase):
         self.assertEqual(epochs(one), epochs(two))
         # Only rank 0 wrote: one line per epoch.
         self.assertEqual(len(epochs(two)), 1)
+
+
+class RecalibratedBatchNorm(unittest.TestCase):
+    def test_eval_mode_keeps_the_graph_and_train_mode_normalises(self):
+        sys.path.insert(0, HERE)
+        from model import FisheyeDetNet, SingleRepresentation
+        from onnx_init import load_onnx, recalibrate_batchnorm, runtime_diff
+
+        graph = os.path.join(ROOT, "models", "polygon24.onnx")
+        net = FisheyeDetNet(["polygon24"], classes=2, width=0.3125)
+        single = SingleRepresentation(net, "polygon24")
+        load_onnx(single, graph)
+        rng = np.random.default_rng(5)
+        # Frames unlike the seeded noise load_onnx checks with: smooth, offset images.
+        frames = [(rng.standard_normal((8, 3, 1, 1)) + 0.3 * rng.standard_normal((8, 3, 144, 272))).astype(np.float32)
+                  for _ in range(2)]
+        self.assertEqual(recalibrate_batchnorm(single, graph, frames), 40)
+        bn = [m for m in single.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+        # The statistics moved away from load_onnx's identity map (μ = 0, σ² = 1 − ε) ...
+        self.assertGreater(max(float(m.running_mean.abs().max()) for m in bn), 0.1)
+        self.assertGreater(max(float((m.running_var - 1).abs().max()) for m in bn), 0.1)
+        # ... and eval mode still gives ONNX Runtime's heads on other frames.
+        self.assertLess(runtime_diff(single, graph, frames[1][:2] * 0.5), 1e-4)
+        # In train mode a BatchNorm normalises by its batch: its output has the channel mean β
+        # (cloned in the hook: the ReLU after it works in place).
+        single.train()
+        seen = {}
+        hook = bn[0].register_forward_hook(lambda m, i, o: seen.update(out=o.detach().clone()))
+        with torch.no_grad():
+            single(torch.from_numpy(frames[0]))
+        hook.remove()
+        means = seen["out"].mean((0, 2, 3))
+        self.assertLess(float((means - bn[0].bias.detach()).abs().max()), 1e-3)
 
 
 class Resume(unittest.TestCase):

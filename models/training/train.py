@@ -38,7 +38,7 @@ from data import CLASSES, Dataset, kmeans_anchors  # noqa: E402
 from loader import loader  # noqa: E402
 from loss import rep_loss  # noqa: E402
 from model import FisheyeDetNet, SingleRepresentation  # noqa: E402
-from onnx_init import freeze_batchnorm, load_onnx  # noqa: E402
+from onnx_init import freeze_batchnorm, load_onnx, recalibrate_batchnorm  # noqa: E402
 from runtime import Runtime  # noqa: E402
 
 STRIDES = [8, 16, 32]
@@ -147,7 +147,11 @@ def arguments():
     ap.add_argument("--checkpoint-every", type=int, default=200, help="also write last.pt every this many steps (0: per epoch)")
     ap.add_argument("--log-every", type=int, default=20, help="a steps.jsonl line and curve point every this many steps")
     ap.add_argument("--init-onnx", help="start from this exported graph's weights (one representation; "
-                    "BatchNorm folded, so its statistics stay frozen: onnx_init.py)")
+                    "its BatchNorms are folded into the convolutions: see --init-bn and onnx_init.py)")
+    ap.add_argument("--init-bn", default="recalibrate", choices=["recalibrate", "frozen"],
+                    help="with --init-onnx: recalibrate = BatchNorm statistics measured on 128 training frames, "
+                    "then trained as usual; frozen = identity BatchNorms, statistics frozen (how the graphs of "
+                    "2026-12-15 to 12-20 were fine-tuned)")
     ap.add_argument("--poly-weight", type=float, default=5.0, help="L_poly's weight (the paper's λ)")
     ap.add_argument("--lower-rays", type=float, default=0.0, help="extra L_poly weight of the downward rays (loss.ray_weights)")
     ap.add_argument("--vertex-weight", type=float, default=0.0, help="weight of L_vertex, the polygon vertices in pixels (loss.py)")
@@ -176,11 +180,16 @@ def main():
         rt.barrier()
     anchors_path = os.path.join(args.out, "anchors.json")
     net = FisheyeDetNet(reps, classes=len(CLASSES), width=args.width, head_width=args.head_width)
-    frozen_bn = bool(args.init_onnx)
+    frozen_bn = bool(args.init_onnx) and args.init_bn == "frozen"
     if args.init_onnx:
         if len(reps) != 1:
             raise SystemExit("--init-onnx takes one representation (--reps)")
         meta = load_onnx(SingleRepresentation(net, reps[0]), args.init_onnx)
+        if not frozen_bn:
+            pick = np.random.default_rng(args.seed).permutation(len(ds))[:128]
+            frames = [ds.batch(np.sort(pick[k:k + 16]), [False] * len(pick[k:k + 16]))[0] for k in range(0, len(pick), 16)]
+            n_bn = recalibrate_batchnorm(SingleRepresentation(net, reps[0]), args.init_onnx, frames)
+            print(f"{n_bn} BatchNorms recalibrated on {len(pick)} training frames", flush=True)
         w0, h0 = meta["input"]["width"], meta["input"]["height"]
         if meta["classes"] != CLASSES or w * h0 != h * w0:
             raise SystemExit(f"{args.init_onnx}: classes differ from {CLASSES}, or its input's aspect from --input")
