@@ -4,9 +4,9 @@
     .venv/bin/python scripts/worlds-figure.py worlds CLASSIC_DIR STREET_DIR SCENE OUT.jpg
         the four cameras of scene SCENE of a classic set (top row) and of a street set
         (bottom row), as `fisheyedet synth` wrote them
-    .venv/bin/python scripts/worlds-figure.py detections MODEL.onnx DIR SCENE OUT.jpg
-        the four cameras of scene SCENE of DIR with MODEL's detections, each drawn by
-        `fisheyedet detect --draw`
+    .venv/bin/python scripts/worlds-figure.py detections MODEL.onnx[,MODEL2.onnx…] DIR SCENE OUT.jpg
+        the four cameras of scene SCENE of DIR with each MODEL's detections (a row per model,
+        in the order given), each drawn by `fisheyedet detect --draw`
 
 The binary is target/release/fisheyedet.
 """
@@ -47,14 +47,16 @@ def main():
                 row([frame(b, scene, c) for c in CAMERAS], "street")]
     else:
         binary = os.path.join(ROOT, "target", "release", "fisheyedet")
+        rows = []
         with tempfile.TemporaryDirectory() as tmp:
-            drawn = []
-            for c in CAMERAS:
-                d = os.path.join(tmp, f"{c}.png")
-                subprocess.run([binary, "detect", "--model", a, frame(b, scene, c), "--draw", d],
-                               check=True, stdout=subprocess.DEVNULL)
-                drawn.append(d)
-            rows = [row(drawn, os.path.basename(a)[:-5])]
+            for m, model in enumerate(a.split(",")):
+                drawn = []
+                for c in CAMERAS:
+                    d = os.path.join(tmp, f"{m}-{c}.png")
+                    subprocess.run([binary, "detect", "--model", model, frame(b, scene, c), "--draw", d],
+                                   check=True, stdout=subprocess.DEVNULL)
+                    drawn.append(d)
+                rows.append(row(drawn, os.path.basename(model)[:-5]))
     sheet = Image.new("RGB", (TILE[0] * 4, TILE[1] * len(rows)))
     for k, r in enumerate(rows):
         sheet.paste(r, (0, k * TILE[1]))
