@@ -9,12 +9,11 @@ carries the bias: γ = 1, β = b', μ = 0, σ² = 1 − ε. Those BatchNorms mus
 that the folded weights were never made for. `freeze_batchnorm` does that after every
 `net.train()`.
 
-Frozen, they do not normalise at all, and the network trains as one without BatchNorm: the
-fine-tunes on the street world ended at validation losses far above a run from random weights
-(models/README.md). `recalibrate_batchnorm` gives them back: it measures each BatchNorm's input
-statistics μ, σ² on training frames and sets μ, σ² as its running statistics with γ = √(σ² + ε)
-and β = b' + μ, which is the same map (y = x + b') in eval mode, and in train mode normalises by
-the batch as a BatchNorm does.
+Frozen, they do not normalise at all, and the network trains as one without BatchNorm.
+`recalibrate_batchnorm` gives them back: it measures each BatchNorm's input statistics μ, σ² on
+training frames and sets them as its running statistics with γ = √(σ² + ε) and β = b' + μ,
+which is the same map (y = x + b') in eval mode, and in train mode normalises by the batch as a
+BatchNorm does (models/README.md, the street card, has the first runs' validation losses).
 
 Convolutions are matched by name: the exporter names each Conv node after its module path
 (`/encoder/layer2/layer2.0/downsample/downsample.0/Conv` is `encoder.layer2.0.downsample.0`),
@@ -124,11 +123,12 @@ def _check_against_runtime(single: nn.Module, path: str, meta, tolerance=1e-4):
     print(f"{path}: loaded; PyTorch vs ONNX Runtime max |diff| {diff:.2e}", flush=True)
 
 
-def recalibrate_batchnorm(single: nn.Module, path: str, batches):
-    """After `load_onnx`: each BatchNorm's running statistics from `batches` (a list of
-    [N, 3, H, W] float32 arrays), with γ and β chosen so that eval mode keeps each BatchNorm's
-    affine map y = a·x + c, so the network still gives ONNX Runtime's outputs (checked, as
-    `load_onnx` checks). Returns the number of BatchNorms."""
+def recalibrate_batchnorm(single: nn.Module, path: str, meta, batches):
+    """After `load_onnx` (`meta` is what it returned): each BatchNorm's running statistics from
+    `batches` (a list of [N, 3, H, W] float32 arrays, at the training input, which may be larger
+    than the graph's), with γ and β chosen so that eval mode keeps each BatchNorm's affine map
+    y = a·x + c, so the network still gives ONNX Runtime's outputs (checked as `load_onnx`
+    checks, at the graph's own input size). Returns the number of BatchNorms."""
     bns = [m for m in single.modules() if isinstance(m, nn.BatchNorm2d)]
     acc = {id(m): [0.0, 0.0, 0] for m in bns}
 
@@ -163,8 +163,7 @@ def recalibrate_batchnorm(single: nn.Module, path: str, batches):
             m.running_var.copy_(var.float())
             m.weight.copy_((a * torch.sqrt(var + m.eps)).float())
             m.bias.copy_((c + a * mu).float())
-    h, w = batches[0].shape[2:]
-    _check_against_runtime(single, path, {"input": {"width": w, "height": h}})
+    _check_against_runtime(single, path, meta)
     return len(bns)
 
 

@@ -102,12 +102,12 @@ class RecalibratedBatchNorm(unittest.TestCase):
         graph = os.path.join(ROOT, "models", "polygon24.onnx")
         net = FisheyeDetNet(["polygon24"], classes=2, width=0.3125)
         single = SingleRepresentation(net, "polygon24")
-        load_onnx(single, graph)
+        meta = load_onnx(single, graph)
         rng = np.random.default_rng(5)
         # Frames unlike the seeded noise load_onnx checks with: smooth, offset images.
         frames = [(rng.standard_normal((8, 3, 1, 1)) + 0.3 * rng.standard_normal((8, 3, 144, 272))).astype(np.float32)
                   for _ in range(2)]
-        self.assertEqual(recalibrate_batchnorm(single, graph, frames), 40)
+        self.assertEqual(recalibrate_batchnorm(single, graph, meta, frames), 40)
         bn = [m for m in single.modules() if isinstance(m, torch.nn.BatchNorm2d)]
         # The statistics moved away from load_onnx's identity map (μ = 0, σ² = 1 − ε) ...
         self.assertGreater(max(float(m.running_mean.abs().max()) for m in bn), 0.1)
@@ -124,6 +124,19 @@ class RecalibratedBatchNorm(unittest.TestCase):
         hook.remove()
         means = seen["out"].mean((0, 2, 3))
         self.assertLess(float((means - bn[0].bias.detach()).abs().max()), 1e-3)
+
+    def test_a_larger_training_input_recalibrates(self):
+        # --input 408x216 from a 272×144 graph: statistics from frames at the training size, the
+        # check against ONNX Runtime at the graph's size (its input is fixed at 272×144).
+        sys.path.insert(0, HERE)
+        from model import FisheyeDetNet, SingleRepresentation
+        from onnx_init import load_onnx, recalibrate_batchnorm
+
+        graph = os.path.join(ROOT, "models", "polygon24.onnx")
+        single = SingleRepresentation(FisheyeDetNet(["polygon24"], classes=2, width=0.3125), "polygon24")
+        meta = load_onnx(single, graph)
+        frames = [np.random.default_rng(6).standard_normal((4, 3, 216, 408)).astype(np.float32)]
+        self.assertEqual(recalibrate_batchnorm(single, graph, meta, frames), 40)
 
 
 class Resume(unittest.TestCase):
