@@ -66,6 +66,26 @@ S="--width 640 --height 483"
     --input 272x144 --epochs 9 --batch 16 --lr 5e-4 --warmup 0.1 --poly-weight 10 --lower-rays 2 --vertex-weight 1 \
     --seed 2031 --augment)
 .venv-train/bin/python models/training/export.py --checkpoint out/train-street/best.pt --out out/train-street --frames out/synth-test/images
+# Stage 3b, the committed street graph models/street/polygon24-street-int8.onnx (2026-12-20):
+# as stage 3 but with the BatchNorms recalibrated (--init-bn recalibrate, the default), the
+# distractor-only streets twice, 13 epochs at 1.5e-3 (a); then (a)'s export, the distractor
+# streets four times, 3 epochs at 3e-4 (b); then int8 with 32 classic + 32 street frames.
+NEG=../../out/street-neg
+STREET=../../out/street-train,../../out/classic-train
+(cd models/training && ../../.venv-train/bin/python train.py --data $STREET,$NEG,$NEG \
+    --val ../../out/street-val --out ../../out/train-s13 --reps polygon24 --init-onnx ../polygon24.onnx --input 272x144 \
+    --epochs 13 --batch 16 --lr 1.5e-3 --warmup 0.1 --poly-weight 10 --lower-rays 2 --vertex-weight 1 --seed 2070 --augment)
+.venv-train/bin/python models/training/export.py --checkpoint out/train-s13/best.pt --out out/train-s13 --frames out/synth-test/images
+(cd models/training && ../../.venv-train/bin/python train.py --data $STREET,$NEG,$NEG,$NEG,$NEG \
+    --val ../../out/street-val --out ../../out/train-s13b --reps polygon24 --init-onnx ../../out/train-s13/polygon24.onnx \
+    --input 272x144 --epochs 3 --batch 16 --lr 3e-4 --warmup 0.1 --poly-weight 10 --lower-rays 2 --vertex-weight 1 \
+    --seed 2071 --augment)
+.venv-train/bin/python models/training/export.py --checkpoint out/train-s13b/best.pt --out out/train-s13b --frames out/synth-test/images
+[ -f out/calib-classic/annotations.json ] || $BIN synth --out out/calib-classic --scenes 8 --seed 777
+[ -f out/calib-street/annotations.json ] || $BIN synth --out out/calib-street --scenes 8 --seed 778 --style sunny,overcast,random
+mkdir -p out/calib-mix/images && cp out/calib-classic/images/*.jpg out/calib-mix/images/
+for f in out/calib-street/images/*.jpg; do cp "$f" "out/calib-mix/images/street_$(basename "$f")"; done
+.venv/bin/python models/training/quantize.py --calib out/calib-mix --frames 64 --out out/q13 out/train-s13b/polygon24.onnx
 # The held-out sets: classic seed 4242 (above), the training styles on seed 4243, the dusk family,
 # and streets with nothing to detect.
 [ -f out/street-test/annotations.json ] || $BIN synth --out out/street-test --scenes 60 --seed 4243 --style sunny,overcast,random

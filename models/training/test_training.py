@@ -138,6 +138,22 @@ class RecalibratedBatchNorm(unittest.TestCase):
         frames = [np.random.default_rng(6).standard_normal((4, 3, 216, 408)).astype(np.float32)]
         self.assertEqual(recalibrate_batchnorm(single, graph, meta, frames), 40)
 
+    def test_another_aspect_trains_with_anchors_stretched_per_axis(self):
+        # --input 352x256 (near the cameras' 4:3) from the 272×144 graph: two steps run and the
+        # anchors grow by 352/272 across and 256/144 down, as the frames are stretched.
+        import onnx
+
+        graph = os.path.join(ROOT, "models", "polygon24.onnx")
+        out = os.path.join(TMP, "aspect")
+        train(out, "--init-onnx", graph, "--input", "352x256", "--epochs", "1", "--max-steps", "2")
+        meta = json.loads(next(p.value for p in onnx.load(graph).metadata_props if p.key == "fisheyedet"))
+        with open(os.path.join(out, "anchors.json")) as f:
+            got = json.load(f)["polygon24"]
+        want = [[[round(a * 352 / 272, 2), round(b * 256 / 144, 2)] for a, b in s] for s in meta["anchors"]]
+        self.assertEqual(got, want)
+        self.assertNotEqual(got, meta["anchors"])
+        self.assertEqual(torch.load(os.path.join(out, "last.pt"), weights_only=False)["input"], [352, 256])
+
 
 class Resume(unittest.TestCase):
     common = ["--epochs", "2", "--checkpoint-every", "2", "--augment"]

@@ -186,16 +186,17 @@ def main():
             raise SystemExit("--init-onnx takes one representation (--reps)")
         meta = load_onnx(SingleRepresentation(net, reps[0]), args.init_onnx)
         w0, h0 = meta["input"]["width"], meta["input"]["height"]
-        if meta["classes"] != CLASSES or w * h0 != h * w0:
-            raise SystemExit(f"{args.init_onnx}: classes differ from {CLASSES}, or its input's aspect from --input")
+        if meta["classes"] != CLASSES:
+            raise SystemExit(f"{args.init_onnx}: classes {meta['classes']} differ from {CLASSES}")
         # A resumed run loads its BatchNorm statistics from last.pt: measuring them is for a start.
         if not frozen_bn and not os.path.exists(os.path.join(args.out, "last.pt")):
             pick = np.sort(np.random.default_rng(args.seed).permutation(len(ds))[:128])
             frames = [ds.batch(idx, [False] * len(idx))[0] for idx in np.array_split(pick, -(-len(pick) // 16))]
             n_bn = recalibrate_batchnorm(SingleRepresentation(net, reps[0]), args.init_onnx, meta, frames)
             print(f"{n_bn} BatchNorms recalibrated on {len(pick)} training frames", flush=True)
-        # A larger input of the same aspect (the network is fully convolutional): the anchors,
-        # in input pixels, grow with it, so each one still covers the objects it learned.
+        # Another input size (the network is fully convolutional): the anchors, in input
+        # pixels, are stretched with it along each axis, as the frames are, so each one still
+        # covers the objects it learned (a 4:3 input stretches objects less than 272x144 does).
         anchors = {reps[0]: [[[round(a * w / w0, 2), round(b * h / h0, 2)] for a, b in s] for s in meta["anchors"]]}
     elif os.path.exists(anchors_path):
         with open(anchors_path) as f:
