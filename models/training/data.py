@@ -85,12 +85,23 @@ def flip_rows(rep, rows, width):
     return out
 
 
+IGNORED = -1.0  # the class column of a target the loss neither rewards nor punishes (loss.py)
+
+
 class Dataset:
-    def __init__(self, data_dir, reps, width, height):
+    """min_area: instances whose visible mask covers fewer input pixels than this (a head over a
+    car's roof, a sliver at the image circle) become ignored targets: class IGNORED, no
+    positive, and no penalty for firing on them (loss.py); 0 keeps every instance."""
+
+    def __init__(self, data_dir, reps, width, height, min_area=0.0):
         self.dir, self.reps, self.width, self.height = data_dir, list(reps), width, height
         with open(os.path.join(data_dir, "annotations.json")) as f:
             coco = json.load(f)
         names = {c["id"]: c["name"] for c in coco["categories"]}
+        sizes = {img["id"]: (img["width"], img["height"]) for img in coco["images"]}
+        # Mask area in input pixels: the frame is stretched to width × height.
+        area = {a["id"]: a["area"] * width * height / (sizes[a["image_id"]][0] * sizes[a["image_id"]][1])
+                for a in coco["annotations"] if a["image_id"] in sizes}
         self.images = sorted(coco["images"], key=lambda i: i["id"])
         rays_list = sorted({rep_kind(r)[1] for r in reps if rep_kind(r)[0] == "polygon"}) or [24]
         fits = ensure_fits(data_dir, width, height, rays_list)
@@ -101,7 +112,8 @@ class Dataset:
         for a in fits["annotations"]:
             name = names.get(a["category_id"])
             if name in CLASSES and a["image_id"] in index:
-                per_image[index[a["image_id"]]].append((CLASSES.index(name), a["fits"]))
+                small = area.get(a["id"], float("inf")) < min_area
+                per_image[index[a["image_id"]]].append((IGNORED if small else CLASSES.index(name), a["fits"]))
         self.targets = {
             rep: [np.array([target_row(rep, c, f, rays_list) for c, f in anns], np.float32).reshape(len(anns), 5 + extra_channels(rep))
                   for anns in per_image]

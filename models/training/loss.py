@@ -2,7 +2,9 @@
 
 Assignment as YOLOv3: each ground truth goes to the anchor (of all nine) whose shape has the
 best IoU with its (w, h), at the cell holding its centre; anchors of other cells whose decoded
-box overlaps a ground truth by more than 0.5 are neither positive nor negative.
+box overlaps a ground truth by more than 0.5 are neither positive nor negative. An ignored
+ground truth (class −1, data.IGNORED: too small to see) makes no positive; the anchors of the
+cell holding its centre, and any whose box overlaps it by more than 0.5, are not negatives.
 
 - L_xy  = λ_coord Σ_pos (σ(tx) − x*)² + (σ(ty) − y*)², x*, y* the centre's offset in its cell (eq. 1);
 - L_wh  = λ_coord Σ_pos (√ŵ − √w)² + (√ĥ − √h)², w, h as fractions of the input size (eq. 2);
@@ -74,6 +76,8 @@ def rep_loss(rep, heads, targets, anchors, strides, classes, size, lambda_poly=L
         rows_t = torch.as_tensor(rows, device=dev)
         best = wh_iou(rows_t[:, 3:5].clamp(min=1e-3), all_anchors).argmax(1)
         for g in range(len(rows)):
+            if rows[g][0] < 0:
+                continue
             s, a = divmod(int(best[g]), na)
             hg, wg = heads[s].shape[-2:]
             gx = min(max(int(rows[g][1] // strides[s]), 0), wg - 1)
@@ -97,6 +101,8 @@ def rep_loss(rep, heads, targets, anchors, strides, classes, size, lambda_poly=L
                     gt = torch.as_tensor(rows[:, 1:5], device=dev)
                     over = box_iou(pred_boxes[i].reshape(-1, 4), gt).max(1).values > IGNORE_IOU
                     obj_weight[i].view(-1)[over] = 0.0
+                    for row in rows[rows[:, 0] < 0]:
+                        obj_weight[i, :, min(max(int(row[2] // stride), 0), hg - 1), min(max(int(row[1] // stride), 0), wg - 1)] = 0.0
         obj_target = torch.zeros(p.shape[:4], device=dev)
         if pos[s]:
             keys = list(pos[s].keys())

@@ -155,6 +155,48 @@ class RecalibratedBatchNorm(unittest.TestCase):
         self.assertEqual(torch.load(os.path.join(out, "last.pt"), weights_only=False)["input"], [352, 256])
 
 
+class IgnoredTargets(unittest.TestCase):
+    def test_an_ignored_target_is_no_positive_and_no_negative(self):
+        # Zero heads (every objectness 0.5, BCE ln 2 each) at 256×128: one ignored 3×3 target
+        # removes the nine anchors of its centre cells (3 per scale) from L_obj and adds nothing
+        # else; the same target as a pedestrian is a positive (L_xy, L_cls > 0).
+        import math
+
+        sys.path.insert(0, HERE)
+        from data import IGNORED
+        from loss import rep_loss
+
+        anchors = [[[10, 13], [16, 30], [33, 23]], [[30, 61], [62, 45], [59, 119]], [[116, 90], [156, 198], [373, 326]]]
+        heads = [torch.zeros(1, 3 * (5 + 2 + 24), 128 // st, 256 // st) for st in (8, 16, 32)]
+        row = [101.0, 61.0, 3.0, 3.0] + [1.5] * 24
+        args = ("polygon24", heads)
+        rest = (anchors, [8, 16, 32], 2, (256, 128))
+        _, none = rep_loss(*args, [np.zeros((0, 29), np.float32)], *rest)
+        _, ignored = rep_loss(*args, [np.array([[IGNORED] + row], np.float32)], *rest)
+        _, person = rep_loss(*args, [np.array([[1.0] + row], np.float32)], *rest)
+        self.assertAlmostEqual(float(none["obj"] - ignored["obj"]), 9 * math.log(2), delta=1e-3)  # float32 sums of ~2700 terms
+        for k in ("xy", "wh", "cls", "extra"):
+            self.assertEqual(float(ignored[k]), 0.0, k)
+        self.assertGreater(float(person["cls"]), 0.0)
+        self.assertGreater(float(person["xy"]), 0.0)
+
+    def test_min_area_ignores_the_smallest_instances(self):
+        sys.path.insert(0, HERE)
+        from data import IGNORED, Dataset
+
+        every = np.concatenate([t for t in Dataset(DATA, ["box"], 272, 144).targets["box"] if len(t)])
+        some = np.concatenate([t for t in Dataset(DATA, ["box"], 272, 144, min_area=12).targets["box"] if len(t)])
+        self.assertEqual(len(every), len(some))
+        self.assertFalse((every[:, 0] == IGNORED).any())
+        small = some[:, 0] == IGNORED
+        self.assertTrue(0 < small.sum() < len(some), f"{small.sum()} of {len(some)} ignored")
+        # As many as the masks under 12 pixels once the 320×241 frames are stretched to 272×144.
+        with open(os.path.join(DATA, "annotations.json")) as f:
+            coco = json.load(f)
+        scale = 272 * 144 / (320 * 241)
+        self.assertEqual(int(small.sum()), sum(a["area"] * scale < 12 for a in coco["annotations"]))
+
+
 class Resume(unittest.TestCase):
     common = ["--epochs", "2", "--checkpoint-every", "2", "--augment"]
 

@@ -158,6 +158,8 @@ def arguments():
     ap.add_argument("--warmup", type=float, default=0.2, help="share of the one-cycle schedule spent warming up")
     ap.add_argument("--max-steps", type=int, default=0, help="end the run's last epoch after this many steps in all")
     ap.add_argument("--augment", action="store_true", help="photometric and sensor augmentation (augment.py)")
+    ap.add_argument("--min-area", type=float, default=0.0,
+                    help="instances with fewer mask pixels than this at the input size are ignored (data.Dataset)")
     ap.add_argument("--max-minutes", type=float, default=0, help="stop cleanly (last.pt written) after the step that passes this wall time")
     return ap.parse_args()
 
@@ -173,9 +175,9 @@ def main():
     # Targets and the pixel cache are made once, by rank 0, then read by all.
     if not rt.main:
         rt.barrier()
-    folders = [Dataset(d, reps, w, h) for d in args.data.split(",")]
+    folders = [Dataset(d, reps, w, h, args.min_area) for d in args.data.split(",")]
     ds = folders[0] if len(folders) == 1 else Concat(folders)
-    val = Dataset(args.val, reps, w, h) if args.val else None
+    val = Dataset(args.val, reps, w, h, args.min_area) if args.val else None
     if rt.main:
         rt.barrier()
     anchors_path = os.path.join(args.out, "anchors.json")
