@@ -87,6 +87,66 @@ pub struct DetectionReport {
     pub ap: BTreeMap<String, BTreeMap<String, ApRow>>,
     /// Confident detections that touch no object of their class.
     pub false_alarms: FalseAlarms,
+    /// Objects found as a person checking real frames counts them.
+    pub found: Found,
+}
+
+/// Objects (crowds left out) that a detection of their class, at the service's default score
+/// threshold, overlaps with box IoU ≥ `iou`: how issue 23's real-frame check counts "found".
+#[derive(Debug, Clone, Serialize)]
+pub struct Found {
+    pub score_threshold: f32,
+    pub iou: f64,
+    /// Category name → its objects and how many were found (categories without objects are
+    /// absent).
+    pub per_category: BTreeMap<String, FoundRow>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct FoundRow {
+    pub objects: usize,
+    pub found: usize,
+    /// found / objects.
+    pub recall: f64,
+}
+
+/// [`Found`]'s score threshold: what `/detect` returns when the client names none.
+pub const FOUND_SCORE: f32 = crate::engine::options::DEFAULT_SCORE_THRESHOLD;
+
+fn found(ds: &Dataset, gts: &[Gt<'_>], preds: &BTreeMap<(u64, u64), Vec<&Prediction>>) -> Found {
+    let mut per_category = BTreeMap::new();
+    for (cat, name) in &ds.categories {
+        let objects: Vec<&Gt> = gts
+            .iter()
+            .filter(|g| g.category_id == *cat && !g.crowd)
+            .collect();
+        if objects.is_empty() {
+            continue;
+        }
+        let found = objects
+            .iter()
+            .filter(|g| {
+                preds.get(&(g.image_id, *cat)).is_some_and(|ps| {
+                    ps.iter().any(|p| {
+                        p.score >= FOUND_SCORE && box_iou(&p.bbox, &g.bbox) >= FALSE_ALARM_IOU
+                    })
+                })
+            })
+            .count();
+        per_category.insert(
+            name.clone(),
+            FoundRow {
+                objects: objects.len(),
+                found,
+                recall: found as f64 / objects.len() as f64,
+            },
+        );
+    }
+    Found {
+        score_threshold: FOUND_SCORE,
+        iou: FALSE_ALARM_IOU,
+        per_category,
+    }
 }
 
 /// Detections with score ≥ `score_threshold` whose box overlaps every ground-truth box of
@@ -336,5 +396,6 @@ pub fn evaluate(ds: &Dataset, preds: &[Prediction]) -> Result<DetectionReport, E
         iou_threshold: IOU_THRESHOLD,
         ap,
         false_alarms: false_alarms(ds, &gts, preds),
+        found: found(ds, &gts, &pred_by_image),
     })
 }

@@ -45,6 +45,20 @@ pub fn detections_table(r: &DetectionReport, categories: &[&String]) -> String {
         "false alarms (score ≥ {}, box IoU < {} with every object of the class): {} ({:.3} per frame)",
         fa.score_threshold, fa.iou, fa.count, fa.per_frame
     );
+    let f = &r.found;
+    let _ = write!(
+        out,
+        "found (a detection of the class with score ≥ {} and box IoU ≥ {}):",
+        f.score_threshold, f.iou
+    );
+    for (name, row) in &f.per_category {
+        let _ = write!(
+            out,
+            " {name} {:.3} ({} of {})",
+            row.recall, row.found, row.objects
+        );
+    }
+    let _ = writeln!(out);
     if let Some((_, rr, ri)) = PAPER_TABLE_II
         .iter()
         .find(|(k, _, _)| *k == r.representation)

@@ -7,7 +7,10 @@ VOC all-point implementation (the classic voc_eval.py logic), on the same inputs
     coco_eval.py compare DATA PRED.json REPORT.json
         REPORT.json is `fisheyedet eval detections --data DATA --predictions PRED.json --json`.
         Checks bbox and segm AP@0.5 per category and their mean, COCO 101-point (COCOeval) and
-        VOC all-point, to 1e-3. Exit 1 on any difference.
+        VOC all-point, to 1e-3; and, counted here with numpy, the objects found per category
+        (a detection of the class with score >= 0.25 and box IoU >= 0.3) and the false alarms
+        (score >= 0.5, box IoU < 0.3 with every object of the class), exactly. Exit 1 on any
+        difference.
 """
 
 import json
@@ -128,7 +131,41 @@ def compare(data, preds, report):
             ok = abs(ours["mean"] - ref_mean) <= TOL
             bad += not ok
             print(f"{iou_type:4} {interp:14} {'mean':10} fisheyedet {ours['mean']:.6f} reference {ref_mean:.6f} {'ok' if ok else 'DIFFERENT'}")
+    bad += found_and_false_alarms(gt.dataset, json.load(open(preds)), json.load(open(report)), names)
     sys.exit(1 if bad else 0)
+
+
+def box_iou(a, b):
+    """COCO boxes [x, y, w, h]."""
+    ix = max(0.0, min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    union = a[2] * a[3] + b[2] * b[3] - inter
+    return inter / union if union > 0 else 0.0
+
+
+def found_and_false_alarms(gt, dets, report, names):
+    """The report's `found` and `false_alarms`, counted again from the files; returns the number
+    of differences."""
+    bad = 0
+    objects = [a for a in gt["annotations"] if not a.get("iscrowd", 0)]
+    for cid, name in sorted(names.items()):
+        mine = [a for a in objects if a["category_id"] == cid]
+        if not mine:
+            continue
+        hits = sum(any(d["category_id"] == cid and d["image_id"] == a["image_id"] and d["score"] >= 0.25
+                       and box_iou(d["bbox"], a["bbox"]) >= 0.3 for d in dets) for a in mine)
+        ours = report["found"]["per_category"][name]
+        ok = ours["objects"] == len(mine) and ours["found"] == hits
+        bad += not ok
+        print(f"found {name:10} fisheyedet {ours['found']}/{ours['objects']} reference {hits}/{len(mine)} {'ok' if ok else 'DIFFERENT'}")
+    alarms = sum(d["score"] >= 0.5 and all(box_iou(d["bbox"], a["bbox"]) < 0.3 for a in gt["annotations"]
+                                           if a["image_id"] == d["image_id"] and a["category_id"] == d["category_id"])
+                 for d in dets)
+    ours = report["false_alarms"]["count"]
+    bad += ours != alarms
+    print(f"false alarms fisheyedet {ours} reference {alarms} {'ok' if ours == alarms else 'DIFFERENT'}")
+    return bad
 
 
 if __name__ == "__main__":
