@@ -27,6 +27,7 @@ from reps import rep_kind
 LAMBDA_COORD = 5.0
 LAMBDA_POLY = 5.0
 IGNORE_IOU = 0.5
+NEAR_IOU = 0.2
 
 
 def wh_iou(wh, anchors):
@@ -53,11 +54,15 @@ def ray_weights(rays, lower):
 
 
 def rep_loss(rep, heads, targets, anchors, strides, classes, size, lambda_poly=LAMBDA_POLY, lower_rays=0.0,
-             lambda_vertex=0.0):
+             lambda_vertex=0.0, near_ignore=False):
     """heads: [N, A·cpa, Hg, Wg] ×3; targets: per image [G, 5 + K] rows (cls, cx, cy, w, h, extra);
     anchors: [[[w, h]] ×3] ×3 in input pixels; size: (W, H); lambda_poly: L_poly's weight;
     lower_rays: extra weight of the downward rays (`ray_weights`; 0 = the paper's plain mean);
-    lambda_vertex: weight of L_vertex, the polygon's vertices in input pixels (off by default).
+    lambda_vertex: weight of L_vertex, the polygon's vertices in input pixels (off by default);
+    near_ignore: the anchors of the 3×3 cells around a ground truth's centre, at every scale,
+    whose shape overlaps its (w, h) by IoU > NEAR_IOU are not negatives (only one of them is the
+    positive: a small object's centre cell and best anchor are a near toss-up, and punishing the
+    others teaches the network to hedge its objectness).
     Returns (total, parts)."""
     kind, rays = rep_kind(rep)
     width, height = size
@@ -103,6 +108,11 @@ def rep_loss(rep, heads, targets, anchors, strides, classes, size, lambda_poly=L
                     obj_weight[i].view(-1)[over] = 0.0
                     for row in rows[rows[:, 0] < 0]:
                         obj_weight[i, :, min(max(int(row[2] // stride), 0), hg - 1), min(max(int(row[1] // stride), 0), wg - 1)] = 0.0
+                    if near_ignore:
+                        near = wh_iou(gt[:, 2:4].float().clamp(min=1e-3), anc) > NEAR_IOU  # [G, A]
+                        for row, ok in zip(rows, near):
+                            y, x = int(row[2] // stride), int(row[1] // stride)
+                            obj_weight[i, ok, max(y - 1, 0):max(y + 2, 0), max(x - 1, 0):max(x + 2, 0)] = 0.0
         obj_target = torch.zeros(p.shape[:4], device=dev)
         if pos[s]:
             keys = list(pos[s].keys())

@@ -180,6 +180,28 @@ class IgnoredTargets(unittest.TestCase):
         self.assertGreater(float(person["cls"]), 0.0)
         self.assertGreater(float(person["xy"]), 0.0)
 
+    def test_near_ignore_spares_the_anchors_around_an_object(self):
+        # A 10×12 pedestrian at (101, 61), 256×128 input, zero heads: its shape overlaps two
+        # stride-8 anchors (10×13 and 16×30) by IoU > 0.2 and none of the others, so near_ignore
+        # takes at most 2 × 9 − 1 anchors (the positive stays) out of L_obj, fewer where the
+        # decoded-box rule already ignores them; everything else is unchanged.
+        import math
+
+        sys.path.insert(0, HERE)
+        from loss import rep_loss
+
+        anchors = [[[10, 13], [16, 30], [33, 23]], [[30, 61], [62, 45], [59, 119]], [[116, 90], [156, 198], [373, 326]]]
+        heads = [torch.zeros(1, 3 * (5 + 2 + 24), 128 // st, 256 // st) for st in (8, 16, 32)]
+        t = [np.array([[1.0, 101.0, 61.0, 10.0, 12.0] + [5.0] * 24], np.float32)]
+        rest = (anchors, [8, 16, 32], 2, (256, 128))
+        _, plain = rep_loss("polygon24", heads, t, *rest)
+        _, near = rep_loss("polygon24", heads, t, *rest, near_ignore=True)
+        spared = float(plain["obj"] - near["obj"]) / math.log(2)
+        self.assertAlmostEqual(spared, round(spared), delta=1e-3)
+        self.assertTrue(8 <= round(spared) <= 17, spared)
+        for k in ("xy", "wh", "cls", "extra"):
+            self.assertEqual(float(plain[k]), float(near[k]), k)
+
     def test_min_area_ignores_the_smallest_instances(self):
         sys.path.insert(0, HERE)
         from data import IGNORED, Dataset

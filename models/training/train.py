@@ -158,6 +158,8 @@ def arguments():
     ap.add_argument("--warmup", type=float, default=0.2, help="share of the one-cycle schedule spent warming up")
     ap.add_argument("--max-steps", type=int, default=0, help="end the run's last epoch after this many steps in all")
     ap.add_argument("--augment", action="store_true", help="photometric and sensor augmentation (augment.py)")
+    ap.add_argument("--near-ignore", action="store_true",
+                    help="anchors of the cells around an object that fit its shape are not negatives (loss.rep_loss)")
     ap.add_argument("--min-area", type=float, default=0.0,
                     help="instances with fewer mask pixels than this at the input size are ignored (data.Dataset)")
     ap.add_argument("--max-minutes", type=float, default=0, help="stop cleanly (last.pt written) after the step that passes this wall time")
@@ -216,7 +218,8 @@ def main():
     channels_last = args.channels_last == "on" or (args.channels_last == "auto" and gpu)
     fmt = torch.channels_last if channels_last else torch.contiguous_format
     net = net.to(rt.device, memory_format=fmt)
-    loss_args = {"lambda_poly": args.poly_weight, "lower_rays": args.lower_rays, "lambda_vertex": args.vertex_weight}
+    loss_args = {"lambda_poly": args.poly_weight, "lower_rays": args.lower_rays, "lambda_vertex": args.vertex_weight,
+                 "near_ignore": args.near_ignore}
     opt = Lookahead(torch.optim.RAdam(net.parameters(), lr=args.lr, weight_decay=1e-4, decoupled_weight_decay=True))
     steps_per_epoch = len(ds) // args.batch
     if steps_per_epoch == 0:
