@@ -86,6 +86,17 @@ STREET=../../out/street-train,../../out/classic-train
 mkdir -p out/calib-mix/images && cp out/calib-classic/images/*.jpg out/calib-mix/images/
 for f in out/calib-street/images/*.jpg; do cp "$f" "out/calib-mix/images/street_$(basename "$f")"; done
 .venv/bin/python models/training/quantize.py --calib out/calib-mix --frames 64 --out out/q13 out/train-s13b/polygon24.onnx
+# Stage 3c, the committed street graph since 2026-12-21: (b)'s export fine-tuned at 352x256
+# (nearer the cameras' 4:3 than 272x144; the anchors stretched per axis), the distractor streets
+# of seeds 105 and 106 (8800 frames), 5 epochs at 1e-3 (planned as 6, re-planned to 5 in epoch 2
+# by SIGTERM and a resume with --epochs 5); then int8 as in 3b.
+[ -f out/street-neg2/annotations.json ] || $BIN synth --out out/street-neg2 --scenes 300 --seed 106 --style sunny,overcast,random --scenario distractors $S
+(cd models/training && ../../.venv-train/bin/python train.py --data $STREET,$NEG,../../out/street-neg2 \
+    --val ../../out/street-val --out ../../out/train-352 --reps polygon24 --init-onnx ../../out/train-s13b/polygon24.onnx \
+    --input 352x256 --epochs 5 --batch 16 --lr 1e-3 --warmup 0.1 --poly-weight 10 --lower-rays 2 --vertex-weight 1 \
+    --seed 2090 --augment --checkpoint-every 100)
+.venv-train/bin/python models/training/export.py --checkpoint out/train-352/best.pt --out out/train-352 --frames out/synth-test/images
+.venv/bin/python models/training/quantize.py --calib out/calib-mix --frames 64 --out out/train-352/q out/train-352/polygon24.onnx
 # The held-out sets: classic seed 4242 (above), the training styles on seed 4243, the dusk family,
 # and streets with nothing to detect.
 [ -f out/street-test/annotations.json ] || $BIN synth --out out/street-test --scenes 60 --seed 4243 --style sunny,overcast,random
