@@ -61,8 +61,9 @@ def rep_loss(rep, heads, targets, anchors, strides, classes, size, lambda_poly=L
     lambda_vertex: weight of L_vertex, the polygon's vertices in input pixels (off by default);
     near_ignore: the anchors of the 3×3 cells around a ground truth's centre, at every scale,
     whose shape overlaps its (w, h) by IoU > NEAR_IOU are not negatives (only one of them is the
-    positive: a small object's centre cell and best anchor are a near toss-up, and punishing the
-    others teaches the network to hedge its objectness).
+    positive; for a small object the centre cell and best anchor are a near toss-up). Written to
+    test whether punishing the others made the network hedge on street pedestrians: it raised
+    every objectness, false alarms too, and not the mAP (docs/training.md).
     Returns (total, parts)."""
     kind, rays = rep_kind(rep)
     width, height = size
