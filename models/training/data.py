@@ -101,7 +101,7 @@ class Dataset:
         sizes = {img["id"]: (img["width"], img["height"]) for img in coco["images"]}
         # Mask area in input pixels: the frame is stretched to width × height.
         area = {a["id"]: a["area"] * width * height / (sizes[a["image_id"]][0] * sizes[a["image_id"]][1])
-                for a in coco["annotations"] if a["image_id"] in sizes}
+                for a in coco["annotations"] if a["image_id"] in sizes} if min_area > 0 else {}
         self.images = sorted(coco["images"], key=lambda i: i["id"])
         rays_list = sorted({rep_kind(r)[1] for r in reps if rep_kind(r)[0] == "polygon"}) or [24]
         fits = ensure_fits(data_dir, width, height, rays_list)
