@@ -7,6 +7,7 @@
   stopped by SIGTERM saves, exits 143 and resumes the same way;
 - bf16 autocast runs on the CPU; CUDA is used only when PyTorch sees it, and asking for it
   without one is refused with a message;
+- hard-negative mining keeps exactly the frames a graph fires on, as a dataset train.py reads;
 - the curves are drawn (a PNG that opens and is not blank) and TensorBoard events written;
 - scripts/train-woodscape.sh runs end to end on a small WoodScape-layout set and the graph it
   serves answers /v1 and /v2.
@@ -217,6 +218,36 @@ class IgnoredTargets(unittest.TestCase):
             coco = json.load(f)
         scale = 272 * 144 / (320 * 241)
         self.assertEqual(int(small.sum()), sum(a["area"] * scale < 12 for a in coco["annotations"]))
+
+
+class HardNegatives(unittest.TestCase):
+    def test_the_frames_a_graph_fires_on_become_a_dataset(self):
+        sys.path.insert(0, HERE)
+        from data import Dataset
+        from mine_negatives import mine
+
+        neg, preds, out = (os.path.join(TMP, n) for n in ("neg", "neg-preds.json", "hardneg"))
+        subprocess.run([BIN, "synth", "--out", neg, "--scenes", "3", "--seed", "12", "--width", "320", "--height", "241",
+                        "--scenario", "distractors", "--style", "sunny,random"], check=True, capture_output=True)
+        # The toy-world graph: on street furniture it fires several times a frame.
+        subprocess.run([BIN, "eval", "detections", "--data", neg, "--model", os.path.join(ROOT, "models", "polygon24.onnx"),
+                        "--save-predictions", preds, "--json"], check=True, capture_output=True)
+        p = subprocess.run([PY, os.path.join(HERE, "mine_negatives.py"), "--data", neg, "--predictions", preds,
+                            "--score", "0.5", "--out", out], check=True, capture_output=True, text=True)
+        with open(preds) as f:
+            hot = {d["image_id"] for d in json.load(f) if d["score"] >= 0.5}
+        with open(os.path.join(out, "annotations.json")) as f:
+            mined = json.load(f)
+        self.assertEqual([i["id"] for i in mined["images"]], sorted(hot))
+        self.assertTrue(0 < len(hot) <= 12, p.stdout)
+        self.assertIn(f"{len(hot)} of 12 frames", p.stdout)
+        ds = Dataset(out, ["polygon24"], 272, 144)
+        self.assertEqual(len(ds), len(hot))
+        self.assertTrue(all(len(t) == 0 for t in ds.targets["polygon24"]))
+        self.assertGreater(float(ds.pixels.std()), 1.0)
+        with open(os.path.join(DATA, "annotations.json")) as f:
+            with self.assertRaisesRegex(ValueError, "object-free"):
+                mine(json.load(f), [], 0.5)
 
 
 class Resume(unittest.TestCase):

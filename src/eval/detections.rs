@@ -113,38 +113,41 @@ pub struct FoundRow {
 /// [`Found`]'s score threshold: what `/detect` returns when the client names none.
 pub const FOUND_SCORE: f32 = crate::engine::options::DEFAULT_SCORE_THRESHOLD;
 
-fn found(ds: &Dataset, gts: &[Gt<'_>], preds: &BTreeMap<(u64, u64), Vec<&Prediction>>) -> Found {
+fn found(
+    ds: &Dataset,
+    gts: &BTreeMap<(u64, u64), Vec<&Gt<'_>>>,
+    preds: &BTreeMap<(u64, u64), Vec<&Prediction>>,
+) -> Found {
     let mut per_category = BTreeMap::new();
     for (cat, name) in &ds.categories {
-        let objects: Vec<&Gt> = gts
-            .iter()
-            .filter(|g| g.category_id == *cat && !g.crowd)
-            .collect();
-        if objects.is_empty() {
+        let (mut objects, mut found) = (0, 0);
+        for ((image_id, _), group) in gts.iter().filter(|((_, c), _)| c == cat) {
+            let ps = preds.get(&(*image_id, *cat)).map_or(&[][..], |v| &v[..]);
+            for g in group.iter().filter(|g| !g.crowd) {
+                objects += 1;
+                if ps
+                    .iter()
+                    .any(|p| p.score >= FOUND_SCORE && box_iou(&p.bbox, &g.bbox) >= MATCH_IOU)
+                {
+                    found += 1;
+                }
+            }
+        }
+        if objects == 0 {
             continue;
         }
-        let found = objects
-            .iter()
-            .filter(|g| {
-                preds.get(&(g.image_id, *cat)).is_some_and(|ps| {
-                    ps.iter().any(|p| {
-                        p.score >= FOUND_SCORE && box_iou(&p.bbox, &g.bbox) >= FALSE_ALARM_IOU
-                    })
-                })
-            })
-            .count();
         per_category.insert(
             name.clone(),
             FoundRow {
-                objects: objects.len(),
+                objects,
                 found,
-                recall: found as f64 / objects.len() as f64,
+                recall: found as f64 / objects as f64,
             },
         );
     }
     Found {
         score_threshold: FOUND_SCORE,
-        iou: FALSE_ALARM_IOU,
+        iou: MATCH_IOU,
         per_category,
     }
 }
@@ -160,23 +163,28 @@ pub struct FalseAlarms {
     pub per_frame: f64,
 }
 
-/// [`FalseAlarms`]' thresholds: the issue's "found" is box IoU ≥ 0.3.
+/// Box IoU at which a detection counts as touching an object, for [`Found`] and
+/// [`FalseAlarms`]: issue 23's real-frame check counts "found" at box IoU ≥ 0.3.
+pub const MATCH_IOU: f64 = 0.3;
+/// [`FalseAlarms`]' score threshold: a confident detection.
 pub const FALSE_ALARM_SCORE: f32 = 0.5;
-pub const FALSE_ALARM_IOU: f64 = 0.3;
 
-fn false_alarms(ds: &Dataset, gts: &[Gt<'_>], preds: &[Prediction]) -> FalseAlarms {
+fn false_alarms(
+    ds: &Dataset,
+    gts: &BTreeMap<(u64, u64), Vec<&Gt<'_>>>,
+    preds: &[Prediction],
+) -> FalseAlarms {
     let count = preds
         .iter()
         .filter(|p| p.score >= FALSE_ALARM_SCORE)
         .filter(|p| {
-            gts.iter()
-                .filter(|g| g.image_id == p.image_id && g.category_id == p.category_id)
-                .all(|g| box_iou(&p.bbox, &g.bbox) < FALSE_ALARM_IOU)
+            gts.get(&(p.image_id, p.category_id))
+                .is_none_or(|group| group.iter().all(|g| box_iou(&p.bbox, &g.bbox) < MATCH_IOU))
         })
         .count();
     FalseAlarms {
         score_threshold: FALSE_ALARM_SCORE,
-        iou: FALSE_ALARM_IOU,
+        iou: MATCH_IOU,
         count,
         per_frame: count as f64 / ds.images.len().max(1) as f64,
     }
@@ -395,7 +403,7 @@ pub fn evaluate(ds: &Dataset, preds: &[Prediction]) -> Result<DetectionReport, E
         predictions: preds.len(),
         iou_threshold: IOU_THRESHOLD,
         ap,
-        false_alarms: false_alarms(ds, &gts, preds),
-        found: found(ds, &gts, &pred_by_image),
+        false_alarms: false_alarms(ds, &gt_by_image, preds),
+        found: found(ds, &gt_by_image, &pred_by_image),
     })
 }
