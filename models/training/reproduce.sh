@@ -97,6 +97,19 @@ for f in out/calib-street/images/*.jpg; do cp "$f" "out/calib-mix/images/street_
     --seed 2090 --augment --checkpoint-every 100)
 .venv-train/bin/python models/training/export.py --checkpoint out/train-352/best.pt --out out/train-352 --frames out/synth-test/images
 .venv/bin/python models/training/quantize.py --calib out/calib-mix --frames 64 --out out/train-352/q out/train-352/polygon24.onnx
+# Stage 3d, the committed street graph since 2026-12-21 (afternoon): 3c's export fine-tuned on
+# mined hard negatives: 500 new distractor-only scenes, the frames 3c fires on at score >= 0.3
+# (594 of 2000) listed twice beside the full mix, 2 epochs at 4e-4; then int8 as before.
+[ -f out/street-neg3/annotations.json ] || $BIN synth --out out/street-neg3 --scenes 500 --seed 107 --style sunny,overcast,random --scenario distractors $S
+$BIN eval detections --data out/street-neg3 --model out/train-352/q/polygon24-int8.onnx --save-predictions out/neg3-preds.json --json > /dev/null
+.venv-train/bin/python models/training/mine_negatives.py --data out/street-neg3 --predictions out/neg3-preds.json --score 0.3 --out out/hardneg3
+HARD=../../out/street-neg2,../../out/street-neg3,../../out/hardneg3,../../out/hardneg3
+(cd models/training && ../../.venv-train/bin/python train.py --data $STREET,$NEG,$HARD \
+    --val ../../out/street-val --out ../../out/train-hn --reps polygon24 --init-onnx ../../out/train-352/polygon24.onnx \
+    --input 352x256 --epochs 2 --batch 16 --lr 4e-4 --warmup 0.1 --poly-weight 10 --lower-rays 2 --vertex-weight 1 \
+    --seed 2110 --augment --checkpoint-every 100)
+.venv-train/bin/python models/training/export.py --checkpoint out/train-hn/best.pt --out out/train-hn --frames out/synth-test/images
+.venv/bin/python models/training/quantize.py --calib out/calib-mix --frames 64 --out out/train-hn/q out/train-hn/polygon24.onnx
 # The held-out sets: classic seed 4242 (above), the training styles on seed 4243, the dusk family,
 # and streets with nothing to detect.
 [ -f out/street-test/annotations.json ] || $BIN synth --out out/street-test --scenes 60 --seed 4243 --style sunny,overcast,random
