@@ -42,8 +42,20 @@ fn init_quiet_logs() {
     init_logs("warn,ort=warn", false);
 }
 
+/// A one-shot command whose reader goes away (`fisheyedet inspect m.onnx | head`) ends as other
+/// Unix tools do, killed by SIGPIPE, instead of `println!` panicking on the closed pipe (Rust
+/// starts every program with SIGPIPE ignored). Not for `serve` and `process`: a long-running
+/// process reports a closed socket or pipe as an error and goes on. (The `sigpipe` crate, as
+/// this crate forbids unsafe code and resetting a signal disposition is an unsafe libc call.)
+fn die_on_closed_pipe() {
+    sigpipe::reset();
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if !matches!(cli.command, Command::Serve(_) | Command::Process(_)) {
+        die_on_closed_pipe();
+    }
     let result = match cli.command {
         Command::Inspect { model } => {
             init_quiet_logs();

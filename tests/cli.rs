@@ -46,6 +46,22 @@ fn inspect_prints_the_metadata_and_graph_io() {
 }
 
 #[test]
+fn a_reader_that_goes_away_ends_the_command_without_a_panic() {
+    use std::os::unix::process::ExitStatusExt;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fisheyedet"))
+        .args(["inspect", &model("polygon24.onnx")])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // `| head -0`: the reader closes before the graph is loaded and anything is printed.
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    assert!(!stderr(&o).contains("panicked"), "{}", stderr(&o));
+    assert_eq!(o.status.signal(), Some(libc::SIGPIPE), "{:?}", o.status);
+}
+
+#[test]
 fn detect_prints_json_with_masks_and_draws_each_image() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("drawn.png");
