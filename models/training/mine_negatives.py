@@ -13,20 +13,17 @@ miss them.
 """
 
 import argparse
+import collections
 import json
 import os
 
 
 def mine(coco, predictions, score):
-    """(frames with a detection at >= score, sorted by id; {image id: its top score})."""
+    """The frames with a detection at >= score, sorted by id."""
     if coco["annotations"]:
         raise ValueError(f"the source has {len(coco['annotations'])} objects: mine only object-free sets")
-    top = {}
-    for p in predictions:
-        if p["score"] >= score:
-            top[p["image_id"]] = max(top.get(p["image_id"], 0.0), p["score"])
-    frames = sorted((img for img in coco["images"] if img["id"] in top), key=lambda i: i["id"])
-    return frames, top
+    hot = {p["image_id"] for p in predictions if p["score"] >= score}
+    return sorted((img for img in coco["images"] if img["id"] in hot), key=lambda i: i["id"])
 
 
 def main(argv=None):
@@ -40,7 +37,7 @@ def main(argv=None):
         coco = json.load(f)
     with open(a.predictions) as f:
         preds = json.load(f)
-    frames, top = mine(coco, preds, a.score)
+    frames = mine(coco, preds, a.score)
     os.makedirs(a.out, exist_ok=True)
     for sub in ("images", "masks", "calibration"):
         src, dst = os.path.abspath(os.path.join(a.data, sub)), os.path.join(a.out, sub)
@@ -50,9 +47,7 @@ def main(argv=None):
     out = dict(coco, info=info, images=frames, annotations=[])
     with open(os.path.join(a.out, "annotations.json"), "w") as f:
         json.dump(out, f)
-    cams = {}
-    for img in frames:
-        cams[img.get("camera", "?")] = cams.get(img.get("camera", "?"), 0) + 1
+    cams = collections.Counter(img.get("camera", "?") for img in frames)
     print(f"{len(frames)} of {len(coco['images'])} frames have a detection at >= {a.score} "
           f"(by camera: {dict(sorted(cams.items()))}) -> {a.out}")
 
