@@ -4,15 +4,17 @@ synthetic parking scene side by side, the free slot outlined in white.
 
     ./scripts/run.sh synth --out out/synth-parking --scenes 36 --seed 4343 --scenario parking
     .venv/bin/python scripts/parking-figure.py out/synth-parking 1 docs/parking-bev.png
+    .venv/bin/python scripts/parking-figure.py DATA SCENE OUT.png --models a.onnx,b.onnx
 
-Runs `fisheyedet detect-frames --world --bev` (target/release) once per graph on the scene's
+Runs `fisheyedet detect-frames --world --bev` (target/release) once per graph (the four
+bundled ones unless --models names others; each is labelled with its file name) on the scene's
 four images, keeps the map of each picture (the middle 484 x 484), draws the slot from
 annotations.json, and labels each map with its representation and the share of the slot
 it marks occupied. Needs Pillow and pycocotools (the test virtualenv has both).
 """
+import argparse
 import json
 import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
@@ -24,7 +26,7 @@ TILE_W, MAP = 320, 484
 GRAPHS = ["box", "oriented_box", "ellipse", "polygon24"]
 
 
-def main(data: Path, scene: int, out: Path) -> None:
+def main(data: Path, scene: int, out: Path, graphs: list) -> None:
     root = Path(__file__).resolve().parent.parent
     binary = root / "target" / "release" / "fisheyedet"
     ann = json.loads((data / "annotations.json").read_text())
@@ -32,10 +34,11 @@ def main(data: Path, scene: int, out: Path) -> None:
     images = [data / "images" / f"{scene:05d}_{c}.jpg" for c in ["FV", "MVL", "MVR", "RV"]]
     panels = []
     with tempfile.TemporaryDirectory() as tmp:
-        for g in GRAPHS:
+        for model in graphs:
+            g = model.stem
             png = Path(tmp) / f"{g}.png"
             doc = json.loads(subprocess.run(
-                [str(binary), "detect-frames", "--model", str(root / "models" / f"{g}.onnx"),
+                [str(binary), "detect-frames", "--model", str(model),
                  "--world", "--bev", str(png), *map(str, images)],
                 check=True, capture_output=True, text=True).stdout)
             occ = doc["world"]["occupancy"]
@@ -68,4 +71,13 @@ def main(data: Path, scene: int, out: Path) -> None:
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]), int(sys.argv[2]), Path(sys.argv[3]))
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("data", type=Path)
+    ap.add_argument("scene", type=int)
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--models", help="comma-separated graphs (default: the four bundled ones)")
+    a = ap.parse_args()
+    root = Path(__file__).resolve().parent.parent
+    graphs = ([Path(m) for m in a.models.split(",")] if a.models
+              else [root / "models" / f"{g}.onnx" for g in GRAPHS])
+    main(a.data, a.scene, a.out, graphs)

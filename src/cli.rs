@@ -259,7 +259,8 @@ pub struct SynthArgs {
     #[arg(long, value_enum, default_value_t = ImageFormat::Jpeg)]
     pub format: ImageFormat,
     /// street: objects anywhere around the car; parking: the paper's case, the car beside a
-    /// free slot between two parked cars (slot widths 2.4/2.8/3.2 m at 1/2/3 m, both sides).
+    /// free slot between two parked cars (slot widths 2.4/2.8/3.2 m at 1/2/3 m, both sides;
+    /// in the street styles a car park's aisle).
     /// distractors: the street styles' world with nothing to detect (false alarms).
     /// sequence: moving scenes (people walking across the camera seams, cars pulling out, the
     /// ego car still, at 2 or 4 m/s, straight or turning), --frames per sequence at --fps,

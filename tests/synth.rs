@@ -230,3 +230,89 @@ fn street_styles_are_deterministic_exact_and_distractors_are_never_annotated() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("classic"));
 }
+
+/// The parking scenario in the street styles (a car park's aisle): annotated exactly, the
+/// slot recorded per scene with a vehicle parked on each side of it and no annotated object
+/// on it (by the 3D poses), and `eval ground` over the instance masks scores every slot.
+#[test]
+fn street_parking_scenes_leave_the_slot_free_between_two_cars() {
+    use fisheyedet::geometry::ground::{inside, rectangle};
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("p");
+    synth_with(
+        &out,
+        "12",
+        ["640", "483"],
+        &["--style", "sunny,dusk,random", "--scenario", "parking"],
+    );
+    let coco = annotations_are_the_masks(&out);
+    let slots = coco["info"]["slots"].as_array().unwrap();
+    assert_eq!(slots.len(), 3, "{slots:?}");
+    // Points along a rectangle's edges, 0.02 m in from them (touching is not overlapping).
+    let edge_points = |r: &[[f64; 2]; 4]| -> Vec<[f64; 2]> {
+        let c = [0, 1].map(|k| r.iter().map(|p| p[k]).sum::<f64>() / 4.0);
+        let mut pts = vec![c];
+        for i in 0..4 {
+            let (a, b) = (r[i], r[(i + 1) % 4]);
+            for t in 0..10 {
+                let t = t as f64 / 10.0;
+                let p = [0, 1].map(|k| a[k] + t * (b[k] - a[k]));
+                let d = [p[0] - c[0], p[1] - c[1]];
+                let n = d[0].hypot(d[1]).max(1e-9);
+                pts.push([p[0] - 0.02 * d[0] / n, p[1] - 0.02 * d[1] / n]);
+            }
+        }
+        pts
+    };
+    for slot in slots {
+        let corners: [[f64; 2]; 4] = serde_json::from_value(slot["corners"].clone()).unwrap();
+        let scene = slot["scene"].as_u64().unwrap();
+        let images: BTreeSet<u64> = coco["images"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|i| i["scene"].as_u64() == Some(scene))
+            .map(|i| i["id"].as_u64().unwrap())
+            .collect();
+        let mut flanking = BTreeSet::new();
+        for a in coco["annotations"].as_array().unwrap() {
+            if !images.contains(&a["image_id"].as_u64().unwrap()) {
+                continue;
+            }
+            let (c, size) = (&a["pose"]["centre"], &a["pose"]["size"]);
+            let f = |v: &Value, k: usize| v[k].as_f64().unwrap();
+            let yaw = a["pose"]["yaw_deg"].as_f64().unwrap().to_radians();
+            let foot = rectangle([f(c, 0), f(c, 1)], f(size, 0), f(size, 1), yaw);
+            let overlaps = edge_points(&foot).iter().any(|p| inside(*p, &corners))
+                || edge_points(&corners).iter().any(|p| inside(*p, &foot));
+            assert!(
+                !overlaps,
+                "scene {scene}: {a} stands in the slot {corners:?}"
+            );
+            // Objects 1 and 2 are the cars beside the slot: vehicles, on its side of the car.
+            if a["object_id"].as_u64().unwrap() <= 2 {
+                assert_eq!(a["category_id"], 1, "{a}");
+                assert!(f(c, 1) * corners[0][1] > 0.0, "{a}");
+                flanking.insert(a["object_id"].as_u64().unwrap());
+            }
+        }
+        assert_eq!(
+            flanking.len(),
+            2,
+            "scene {scene}: both flanking cars are seen"
+        );
+    }
+    let o = Command::new(env!("CARGO_BIN_EXE_fisheyedet"))
+        .args(["eval", "ground", "--json", "--ground-truth-masks", "--data"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let ground: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(ground["parking"]["scenes"], 3);
+    assert!(
+        ground["parking"]["mean_occupied_share"].as_f64().unwrap() < 0.1,
+        "{}",
+        ground["parking"]
+    );
+}

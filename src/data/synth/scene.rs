@@ -449,27 +449,12 @@ const SLOT_DEPTH: f64 = 5.0;
 /// then vehicles and pedestrians around as in [`scene_objects`], none in the slot.
 pub fn parking_scene(seed: u64, index: u64) -> (Vec<Object>, ParkingSlot) {
     let mut rng = Rng::new(seed ^ 0x005E_ED0F_5107, index);
-    let width_m = SLOT_WIDTHS[(index % 3) as usize];
-    let distance_m = SLOT_DISTANCES[((index / 3) % 3) as usize];
-    let side = if (index / 9).is_multiple_of(2) {
-        1.0
-    } else {
-        -1.0
-    };
-    // The ego car's side is at |y| = 0.88; the slot centre beside its middle.
-    let xs = rng.uniform(0.4, 2.4);
-    let near = 0.88 + distance_m;
-    let yc = side * (near + SLOT_DEPTH / 2.0);
-    let corners = crate::geometry::ground::rectangle([xs, yc], width_m, SLOT_DEPTH, 0.0);
+    let place = SlotPlace::draw(&mut rng, index);
+    let (width_m, side, xs, near) = (place.slot.width_m, place.side, place.x, place.near);
+    let (centre, _) = place.centre_and_size();
     let mut out = Vec::new();
     for dir in [-1.0, 1.0] {
-        // Nose in or out.
-        let flip = if rng.next().is_multiple_of(2) {
-            0.0
-        } else {
-            std::f64::consts::PI
-        };
-        let yaw = side * std::f64::consts::FRAC_PI_2 + flip;
+        let yaw = place.flanking_yaw(&mut rng);
         // Peek at the car's size (vehicle() draws length, then width) to place it.
         let mut peek = rng.clone();
         let (l, w) = (peek.uniform(3.6, 5.2), peek.uniform(1.65, 2.0));
@@ -484,24 +469,68 @@ pub fn parking_scene(seed: u64, index: u64) -> (Vec<Object>, ParkingSlot) {
             &mut rng,
         ));
     }
-    let mut footprints: Vec<([f64; 2], f64)> = vec![
-        (EGO_CENTRE, 2.5),
-        ([xs, yc], 0.5 * width_m.hypot(SLOT_DEPTH)),
-    ];
+    let mut footprints: Vec<([f64; 2], f64)> =
+        vec![(EGO_CENTRE, 2.5), (centre, 0.5 * width_m.hypot(SLOT_DEPTH))];
     for o in &out {
         footprints.push(([o.centre[0], o.centre[1]], 0.5 * o.size[0].hypot(o.size[1])));
     }
     let n_veh = 2 + (rng.next() % 5) as usize;
     let n_ped = 1 + (rng.next() % 4) as usize;
     populate(&mut rng, &mut out, &mut footprints, n_veh, n_ped);
-    (
-        out,
-        ParkingSlot {
-            corners,
-            width_m,
-            distance_m,
-        },
-    )
+    (out, place.slot)
+}
+
+/// Where scene `index`'s free slot lies beside the ego car: its [`ParkingSlot`], the side
+/// (+1 left, −1 right), the slot's middle along the car (x) and the near edge's |y|. Shared by
+/// the classic and the street parking scenes.
+pub(super) struct SlotPlace {
+    pub slot: ParkingSlot,
+    pub side: f64,
+    pub x: f64,
+    pub near: f64,
+}
+
+impl SlotPlace {
+    pub(super) fn draw(rng: &mut Rng, index: u64) -> SlotPlace {
+        let width_m = SLOT_WIDTHS[(index % 3) as usize];
+        let distance_m = SLOT_DISTANCES[((index / 3) % 3) as usize];
+        let side = if (index / 9).is_multiple_of(2) {
+            1.0
+        } else {
+            -1.0
+        };
+        // The ego car's side is at |y| = 0.88; the slot centre beside its middle.
+        let x = rng.uniform(0.4, 2.4);
+        let near = 0.88 + distance_m;
+        let yc = side * (near + SLOT_DEPTH / 2.0);
+        let corners = crate::geometry::ground::rectangle([x, yc], width_m, SLOT_DEPTH, 0.0);
+        SlotPlace {
+            slot: ParkingSlot {
+                corners,
+                width_m,
+                distance_m,
+            },
+            side,
+            x,
+            near,
+        }
+    }
+
+    /// The centre of the slot (m, vehicle frame) and its size along x and y.
+    pub(super) fn centre_and_size(&self) -> ([f64; 2], [f64; 2]) {
+        let yc = self.side * (self.near + SLOT_DEPTH / 2.0);
+        ([self.x, yc], [self.slot.width_m, SLOT_DEPTH])
+    }
+
+    /// The heading of a car parked beside the slot: perpendicular to the ego car, nose in or out.
+    pub(super) fn flanking_yaw(&self, rng: &mut Rng) -> f64 {
+        let flip = if rng.next().is_multiple_of(2) {
+            0.0
+        } else {
+            std::f64::consts::PI
+        };
+        self.side * std::f64::consts::FRAC_PI_2 + flip
+    }
 }
 
 #[cfg(test)]

@@ -10,7 +10,7 @@ use crate::data::synth::look::{Sensor, Style};
 use crate::data::synth::render::{rays, render, render_moved, render_street, rig, thetas};
 use crate::data::synth::scene::{Object, Rng, hash, scene_objects};
 use crate::data::synth::sequence::Sequence;
-use crate::data::synth::street::street_scene;
+use crate::data::synth::street::{street_parking_scene, street_scene};
 use crate::geometry::camera::{Calibration, Vec3};
 use crate::geometry::mask::Rle;
 
@@ -63,6 +63,18 @@ impl Scenario {
     }
 }
 
+fn coco_slot(
+    scene: u64,
+    slot: crate::data::synth::scene::ParkingSlot,
+) -> crate::data::coco::CocoSlot {
+    crate::data::coco::CocoSlot {
+        scene,
+        corners: slot.corners,
+        width_m: slot.width_m,
+        distance_m: slot.distance_m,
+    }
+}
+
 /// Renders the dataset; returns scenes per second.
 pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
     let rig = rig(opts.width, opts.height)?;
@@ -92,14 +104,10 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
                 .into(),
         );
     }
-    if matches!(opts.scenario, Scenario::Parking | Scenario::Sequence)
-        && opts.styles != [Style::Classic]
-    {
-        return Err(format!(
-            "--scenario {} is drawn in the classic style only",
-            opts.scenario.as_str()
-        )
-        .into());
+    if opts.scenario == Scenario::Sequence && opts.styles != [Style::Classic] {
+        return Err("--scenario sequence is drawn in the classic style only"
+            .to_string()
+            .into());
     }
     if opts.scenario == Scenario::Sequence
         && !(opts.frames >= 1 && opts.fps.is_finite() && opts.fps > 0.0 && opts.fps <= 1000.0)
@@ -142,12 +150,18 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
         if opts.styles != [Style::Classic] {
             let pick = (hash(opts.seed, scene, 0x5717) * opts.styles.len() as f64) as usize;
             let style = opts.styles[pick.min(opts.styles.len() - 1)];
-            let street = street_scene(
-                opts.seed,
-                scene,
-                style,
-                opts.scenario == Scenario::Distractors,
-            );
+            let street = if opts.scenario == Scenario::Parking {
+                let (street, slot) = street_parking_scene(opts.seed, scene, style);
+                slots.push(coco_slot(scene, slot));
+                street
+            } else {
+                street_scene(
+                    opts.seed,
+                    scene,
+                    style,
+                    opts.scenario == Scenario::Distractors,
+                )
+            };
             let mut rng = Rng::new(opts.seed ^ 0xE60, scene);
             let ego = [
                 [0.88, 0.88, 0.87],
@@ -185,12 +199,7 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
             }
             Scenario::Parking => {
                 let (objects, slot) = crate::data::synth::scene::parking_scene(opts.seed, scene);
-                slots.push(crate::data::coco::CocoSlot {
-                    scene,
-                    corners: slot.corners,
-                    width_m: slot.width_m,
-                    distance_m: slot.distance_m,
-                });
+                slots.push(coco_slot(scene, slot));
                 objects
             }
         };

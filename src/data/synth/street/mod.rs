@@ -4,7 +4,7 @@
 //! the ego car. Objects to detect get ids from 1; the rest ("props") have id 0.
 
 use crate::data::synth::look::{Look, Style};
-use crate::data::synth::scene::{EGO_CENTRE, Object, Rng};
+use crate::data::synth::scene::{EGO_CENTRE, Object, ParkingSlot, Rng, SlotPlace};
 use crate::geometry::camera::Vec3;
 
 /// One street scene: what is detected, what is not, and its light.
@@ -58,6 +58,64 @@ pub fn street_scene(seed: u64, index: u64, style: Style, empty: bool) -> Street 
         props,
         look,
     }
+}
+
+/// The paper's parking case in the street world: the street runs along the ego car, wide
+/// enough for a row of perpendicular bays (a car park's aisle), and the slot of
+/// [`SlotPlace::draw`] lies free between two parked cars (no bus or truck: they would reach
+/// the buildings); the street's props and traffic around it, none in the slot.
+pub fn street_parking_scene(seed: u64, index: u64, style: Style) -> (Street, ParkingSlot) {
+    let mut rng = Rng::new(seed ^ 0x57EE_7A4C, index);
+    let mut look = Look::new(style, &mut rng, seed.wrapping_mul(31).wrapping_add(index));
+    let place = SlotPlace::draw(&mut rng, index);
+    look.axis = [1.0, 0.0];
+    look.offset = 0.0;
+    // The slot's far edge is at most 0.88 + 3 + 5 m from the car's middle; the kerb beyond.
+    look.road_half = look.road_half.max(10.0);
+    let (props, mut taken) = props(&look, &mut rng, style);
+    let (centre, size) = place.centre_and_size();
+    let slot = crate::geometry::ground::rectangle(centre, size[0], size[1], 0.0);
+    taken.push(footprint(EGO_CENTRE, [4.7, 1.8, 1.5], 0.0));
+    taken.push(slot);
+    let mut objects: Vec<Object> = Vec::new();
+    for dir in [-1.0, 1.0] {
+        let yaw = place.flanking_yaw(&mut rng);
+        let id = objects.len() as u16 + 1;
+        // The same draws twice: once to learn the car's size, once at its place.
+        let mut car = vehicle(id, [0.0, 0.0], yaw, style, &mut rng.clone());
+        for _ in 0..16 {
+            if car.size[0] <= 5.6 {
+                break;
+            }
+            rng.next();
+            car = vehicle(id, [0.0, 0.0], yaw, style, &mut rng.clone());
+        }
+        let (l, w) = (car.size[0], car.size[1]);
+        let at = [
+            place.x + dir * (place.slot.width_m / 2.0 + w / 2.0),
+            place.side * (place.near + l / 2.0),
+        ];
+        let car = vehicle(id, at, yaw, style, &mut rng);
+        taken.push(footprint(at, car.size, yaw));
+        objects.push(car);
+    }
+    // Props the bays reach into (the random style's shapes stand anywhere) are left out.
+    let bays: Vec<Footprint> = taken[taken.len() - 3..].to_vec();
+    let props = props
+        .into_iter()
+        .filter(|p| {
+            p.size[0] > 50.0 || free(&bays, &footprint([p.centre[0], p.centre[1]], p.size, p.yaw))
+        })
+        .collect();
+    place_traffic(&look, &mut rng, style, &mut objects, &mut taken);
+    (
+        Street {
+            objects,
+            props,
+            look,
+        },
+        place.slot,
+    )
 }
 
 /// A ground footprint: the rectangle an object stands on, 0.15 m larger all round.
