@@ -15,6 +15,11 @@ training frames and sets them as its running statistics with γ = √(σ² + ε)
 which is the same map (y = x + b') in eval mode, and in train mode normalises by the batch as a
 BatchNorm does (models/README.md, the street card, has the first runs' validation losses).
 
+A graph of another representation (a box graph for a polygon network) loads all but its output
+convolutions whole; of those, each anchor's detection channels (xy, wh, objectness, classes)
+are copied and the network's own shape channels keep their initialisation; the check against
+ONNX Runtime then compares the detection channels only.
+
 Convolutions are matched by name: the exporter names each Conv node after its module path
 (`/encoder/layer2/layer2.0/downsample/downsample.0/Conv` is `encoder.layer2.0.downsample.0`),
 and every shape is checked.
@@ -72,6 +77,8 @@ def load_onnx(single: nn.Module, path: str):
             full = _module_name(node.name)
             weights = [inits[i] for i in node.input[1:] if i in inits]
             convs[full] = weights
+    meta = json.loads({p.key: p.value for p in model.metadata_props}["fisheyedet"])
+    shared = _shared_channels(single, meta)
     pairs = _conv_bn_pairs(single)
     if len(pairs) != len(convs):
         raise ValueError(f"{path}: {len(convs)} convolutions, the network has {len(pairs)}")
@@ -80,6 +87,16 @@ def load_onnx(single: nn.Module, path: str):
             if name not in convs:
                 raise ValueError(f"{path}: no convolution named {name}")
             w, b = convs[name]
+            if shared and tuple(w.shape) != tuple(conv.weight.shape) and bn is None:
+                # An output conv of another representation: per anchor, its detection
+                # channels; the network's own shape channels keep their initialisation.
+                na, (cpa_net, cpa_graph, k) = len(meta["anchors"][0]), shared
+                if w.shape[0] != na * cpa_graph or conv.weight.shape[0] != na * cpa_net:
+                    raise ValueError(f"{name}: graph {w.shape}, network {tuple(conv.weight.shape)}")
+                for a in range(na):
+                    conv.weight[a * cpa_net:a * cpa_net + k] = torch.from_numpy(np.array(w[a * cpa_graph:a * cpa_graph + k]))
+                    conv.bias[a * cpa_net:a * cpa_net + k] = torch.from_numpy(np.array(b[a * cpa_graph:a * cpa_graph + k]))
+                continue
             if tuple(w.shape) != tuple(conv.weight.shape):
                 raise ValueError(f"{name}: graph {w.shape}, network {tuple(conv.weight.shape)}")
             conv.weight.copy_(torch.from_numpy(np.array(w)))
@@ -90,16 +107,31 @@ def load_onnx(single: nn.Module, path: str):
                 bn.bias.copy_(torch.from_numpy(np.array(b)))
                 bn.running_mean.zero_()
                 bn.running_var.fill_(1.0 - bn.eps)
-    meta = json.loads({p.key: p.value for p in model.metadata_props}["fisheyedet"])
+    if shared:
+        print(f"{path}: a {meta['representation']} graph; its encoder, decoder and detection "
+              f"channels loaded, the shape channels new", flush=True)
     _check_against_runtime(single, path, meta)
     return meta
 
 
-def runtime_diff(single: nn.Module, path: str, x: np.ndarray) -> float:
+def _shared_channels(single: nn.Module, meta):
+    """None when the graph at hand has the network's representation; otherwise (channels per
+    anchor of the network, of the graph, the leading ones both have: xy, wh, objectness and the
+    classes), so that a polygon network can start from a box graph's detection channels."""
+    from reps import extra_channels
+
+    rep = meta["representation"]
+    graph_rep = f"polygon{meta['rays']}" if rep == "polygon" else rep
+    cpa_graph = 5 + len(meta["classes"]) + extra_channels(graph_rep)
+    cpa_net = single.block.cpa
+    return None if cpa_graph == cpa_net else (cpa_net, cpa_graph, 5 + len(meta["classes"]))
+
+
+def runtime_diff(single: nn.Module, path: str, x: np.ndarray, shared=None) -> float:
     """Max |difference| of the raw heads between `single` (in eval mode, its mode restored
     after) and ONNX Runtime running the graph at `path`, on the batch `x` [N, 3, H, W]. The
     one check of a network against its graph: `export.py` after exporting, `load_onnx` after
-    loading."""
+    loading (`shared`, from `_shared_channels`: only the channels both have)."""
     import onnxruntime as ort
 
     sess = ort.InferenceSession(path, providers=["CPUExecutionProvider"])
@@ -109,6 +141,10 @@ def runtime_diff(single: nn.Module, path: str, x: np.ndarray) -> float:
     with torch.no_grad():
         got = [t.numpy() for t in single(torch.from_numpy(x))]
     single.train(was)
+    if shared:
+        cpa_net, cpa_graph, k = shared
+        pick = lambda t, cpa: t.reshape(t.shape[0], -1, cpa, *t.shape[2:])[:, :, :k]
+        got, want = [pick(t, cpa_net) for t in got], [pick(t, cpa_graph) for t in want]
     return max(float(np.abs(a - b).max()) for a, b in zip(got, want))
 
 
@@ -117,7 +153,7 @@ def _check_against_runtime(single: nn.Module, path: str, meta, tolerance=1e-4):
     which for these BatchNorms is also frozen train mode)."""
     w, h = meta["input"]["width"], meta["input"]["height"]
     x = np.random.default_rng(0).standard_normal((2, 3, h, w)).astype(np.float32)
-    diff = runtime_diff(single, path, x)
+    diff = runtime_diff(single, path, x, _shared_channels(single, meta))
     if diff > tolerance:
         raise ValueError(f"{path}: the loaded network differs from ONNX Runtime by {diff:.2e} > {tolerance}")
     print(f"{path}: loaded; PyTorch vs ONNX Runtime max |diff| {diff:.2e}", flush=True)

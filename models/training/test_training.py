@@ -126,6 +126,28 @@ class RecalibratedBatchNorm(unittest.TestCase):
         means = seen["out"].mean((0, 2, 3))
         self.assertLess(float((means - bn[0].bias.detach()).abs().max()), 1e-3)
 
+    def test_a_polygon_network_starts_from_a_box_graph_detection_channels(self):
+        # models/box.onnx into a polygon24 network: encoder, decoder and each anchor's xy, wh,
+        # objectness and class channels give ONNX Runtime's; the 24 ray channels keep their
+        # initialisation (normal, std 0.01; bias 0).
+        sys.path.insert(0, HERE)
+        from model import FisheyeDetNet, SingleRepresentation
+        from onnx_init import load_onnx, runtime_diff
+
+        graph = os.path.join(ROOT, "models", "box.onnx")
+        single = SingleRepresentation(FisheyeDetNet(["polygon24"], classes=2, width=0.3125), "polygon24")
+        meta = load_onnx(single, graph)
+        self.assertEqual(meta["representation"], "box")
+        x = np.random.default_rng(7).standard_normal((2, 3, 144, 272)).astype(np.float32)
+        self.assertLess(runtime_diff(single, graph, x, (31, 7, 7)), 1e-4)
+        for head in single.block.heads:
+            out = head[-1]
+            rays = out.bias.detach().view(3, 31)[:, 7:]
+            self.assertEqual(float(rays.abs().max()), 0.0)
+            self.assertLess(float(out.weight.detach().view(3, 31, -1)[:, 7:].std()), 0.02)
+        # The same network from a polygon graph is refused nothing and loads every channel.
+        load_onnx(single, os.path.join(ROOT, "models", "polygon24.onnx"))
+
     def test_a_larger_training_input_recalibrates(self):
         # --input 408x216 from a 272×144 graph: statistics from frames at the training size, the
         # check against ONNX Runtime at the graph's size (its input is fixed at 272×144).

@@ -147,7 +147,9 @@ def arguments():
     ap.add_argument("--checkpoint-every", type=int, default=200, help="also write last.pt every this many steps (0: per epoch)")
     ap.add_argument("--log-every", type=int, default=20, help="a steps.jsonl line and curve point every this many steps")
     ap.add_argument("--init-onnx", help="start from this exported graph's weights (one representation; "
-                    "its BatchNorms are folded into the convolutions: see --init-bn and onnx_init.py)")
+                    "its BatchNorms are folded into the convolutions: see --init-bn and onnx_init.py). A graph "
+                    "of another representation gives its encoder, decoder and detection channels; the shape "
+                    "channels start fresh (e.g. a polygon network from a box graph)")
     ap.add_argument("--init-bn", default="recalibrate", choices=["recalibrate", "frozen"],
                     help="with --init-onnx: recalibrate = BatchNorm statistics measured on 128 training frames, "
                     "then trained as usual; frozen = identity BatchNorms, statistics frozen (how the graphs of "
