@@ -15,6 +15,7 @@
 
 pub mod look;
 pub mod material;
+pub mod parking;
 pub mod render;
 pub mod scene;
 pub mod sequence;
@@ -22,6 +23,7 @@ pub mod street;
 pub mod write;
 
 pub use look::Style;
+pub use parking::{ParkingSlot, parking_scene};
 pub use render::{rays, render, rig};
-pub use scene::{Category, Object, ParkingSlot, parking_scene, scene_objects};
+pub use scene::{Category, Object, scene_objects};
 pub use write::{OutFormat, Scenario, SynthOptions, synthesize};

@@ -42,7 +42,7 @@ pub enum Scenario {
     /// Vehicles and pedestrians anywhere around the car ([`scene_objects`]).
     Street,
     /// The paper's parking case: a free slot between two parked cars beside the car
-    /// ([`crate::data::synth::scene::parking_scene`]); the slots go into annotations.json.
+    /// ([`crate::data::synth::parking::parking_scene`]); the slots go into annotations.json.
     Parking,
     /// The street styles' world with nothing to detect: buildings, poles, trees, bicycles and
     /// the rest only (a detector's false alarms, counted by `eval detections`).
@@ -65,7 +65,7 @@ impl Scenario {
 
 fn coco_slot(
     scene: u64,
-    slot: crate::data::synth::scene::ParkingSlot,
+    slot: crate::data::synth::parking::ParkingSlot,
 ) -> crate::data::coco::CocoSlot {
     crate::data::coco::CocoSlot {
         scene,
@@ -198,7 +198,7 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
                 scene_objects(opts.seed, scene)
             }
             Scenario::Parking => {
-                let (objects, slot) = crate::data::synth::scene::parking_scene(opts.seed, scene);
+                let (objects, slot) = crate::data::synth::parking::parking_scene(opts.seed, scene);
                 slots.push(coco_slot(scene, slot));
                 objects
             }

@@ -4,7 +4,8 @@
 //! the ego car. Objects to detect get ids from 1; the rest ("props") have id 0.
 
 use crate::data::synth::look::{Look, Style};
-use crate::data::synth::scene::{EGO_CENTRE, Object, ParkingSlot, Rng, SlotPlace};
+use crate::data::synth::parking::{ParkingSlot, SlotPlace};
+use crate::data::synth::scene::{EGO_CENTRE, Object, Rng};
 use crate::geometry::camera::Vec3;
 
 /// One street scene: what is detected, what is not, and its light.
@@ -73,10 +74,9 @@ pub fn street_parking_scene(seed: u64, index: u64, style: Style) -> (Street, Par
     // The slot's far edge is at most 0.88 + 3 + 5 m from the car's middle; the kerb beyond.
     look.road_half = look.road_half.max(10.0);
     let (props, mut taken) = props(&look, &mut rng, style);
-    let (centre, size) = place.centre_and_size();
-    let slot = crate::geometry::ground::rectangle(centre, size[0], size[1], 0.0);
     taken.push(footprint(EGO_CENTRE, [4.7, 1.8, 1.5], 0.0));
-    taken.push(slot);
+    // The slot and the two cars beside it: nothing else may stand on them.
+    let mut bays = vec![place.slot.corners];
     let mut objects: Vec<Object> = Vec::new();
     for dir in [-1.0, 1.0] {
         let yaw = place.flanking_yaw(&mut rng);
@@ -96,17 +96,18 @@ pub fn street_parking_scene(seed: u64, index: u64, style: Style) -> (Street, Par
             place.side * (place.near + l / 2.0),
         ];
         let car = vehicle(id, at, yaw, style, &mut rng);
-        taken.push(footprint(at, car.size, yaw));
+        bays.push(footprint(at, car.size, yaw));
         objects.push(car);
     }
-    // Props the bays reach into (the random style's shapes stand anywhere) are left out.
-    let bays: Vec<Footprint> = taken[taken.len() - 3..].to_vec();
+    // Props the bays reach into (the random style's shapes stand anywhere) are left out; the
+    // kerbs (120 m long, beyond the bays) stay.
     let props = props
         .into_iter()
         .filter(|p| {
             p.size[0] > 50.0 || free(&bays, &footprint([p.centre[0], p.centre[1]], p.size, p.yaw))
         })
         .collect();
+    taken.extend(bays);
     place_traffic(&look, &mut rng, style, &mut objects, &mut taken);
     (
         Street {
