@@ -7,6 +7,7 @@
   stopped by SIGTERM saves, exits 143 and resumes the same way;
 - bf16 autocast runs on the CPU; CUDA is used only when PyTorch sees it, and asking for it
   without one is refused with a message;
+- an int8 graph dequantised (dequantize.py) is a graph training can start from;
 - hard-negative mining keeps exactly the frames a graph fires on, as a dataset train.py reads;
 - the curves are drawn (a PNG that opens and is not blank) and TensorBoard events written;
 - scripts/train-woodscape.sh runs end to end on a small WoodScape-layout set and the graph it
@@ -176,6 +177,38 @@ class RecalibratedBatchNorm(unittest.TestCase):
         self.assertEqual(got, want)
         self.assertNotEqual(got, meta["anchors"])
         self.assertEqual(torch.load(os.path.join(out, "last.pt"), weights_only=False)["input"], [352, 256])
+
+
+class Dequantized(unittest.TestCase):
+    def test_the_int8_street_graph_becomes_an_fp32_graph_training_starts_from(self):
+        # dequantize.py on the committed int8 graph: no quantisation left, and load_onnx's
+        # check (PyTorch against ONNX Runtime within 1e-4) passes; without the ReLUs the
+        # quantiser folded into uint8 clipping it fails by orders of magnitude.
+        sys.path.insert(0, HERE)
+        import onnx
+        import onnxruntime as ort
+        from dequantize import dequantize
+        from model import FisheyeDetNet, SingleRepresentation
+        from onnx_init import load_onnx
+
+        int8 = os.path.join(ROOT, "models", "street", "polygon24-street-int8.onnx")
+        fp32 = os.path.join(TMP, "polygon24-street.onnx")
+        model = dequantize(onnx.load(int8))
+        self.assertFalse({"QuantizeLinear", "DequantizeLinear"} & {n.op_type for n in model.graph.node})
+        onnx.save(model, fp32)
+        single = SingleRepresentation(FisheyeDetNet(["polygon24"], classes=2, width=0.3125), "polygon24")
+        meta = load_onnx(single, fp32)
+        self.assertEqual((meta["name"], meta["input"]["width"], meta["input"]["height"]), ("polygon24", 352, 256))
+        # Its heads are the int8 graph's but for the activations' rounding: on a real frame,
+        # normalised as the service does, they correlate (measured 0.9997 or more per scale).
+        img = Image.open(os.path.join(ROOT, "tests", "fixtures", "synth_fv_1280x966.jpg")).convert("RGB")
+        x = np.asarray(img.resize((352, 256), Image.BILINEAR), np.float32) / 255.0
+        mean, std = np.array(meta["input"]["mean"], np.float32), np.array(meta["input"]["std"], np.float32)
+        x = ((x - mean) / std).transpose(2, 0, 1)[None].astype(np.float32).copy()
+        got = ort.InferenceSession(fp32, providers=["CPUExecutionProvider"]).run(None, {"images": x})
+        want = ort.InferenceSession(int8, providers=["CPUExecutionProvider"]).run(None, {"images": x})
+        for a, b in zip(got, want):
+            self.assertGreater(float(np.corrcoef(a.ravel(), b.ravel())[0, 1]), 0.995)
 
 
 class IgnoredTargets(unittest.TestCase):
