@@ -115,6 +115,28 @@ HARD=../../out/street-neg2,../../out/street-neg3,../../out/hardneg3,../../out/ha
 [ -f out/street-test/annotations.json ] || $BIN synth --out out/street-test --scenes 60 --seed 4243 --style sunny,overcast,random
 [ -f out/dusk-test/annotations.json ] || $BIN synth --out out/dusk-test --scenes 60 --seed 4244 --style dusk
 [ -f out/distractors-test/annotations.json ] || $BIN synth --out out/distractors-test --scenes 60 --seed 4245 --style sunny,overcast,dusk --scenario distractors
+# Stage 4, Table II in the street world (docs/training.md; these graphs are not committed): the
+# box graph from its classic graph, 8 epochs at 352x256 on the four sets of stage 3c; the oriented
+# box and the ellipse from the street polygon graph (its int8 form dequantised), 2 epochs each;
+# each exported fp32 and scored on the held-out sets beside the committed street polygon graph.
+(cd models/training && ../../.venv-train/bin/python train.py --init-onnx ../box.onnx --reps box --input 352x256 \
+    --data $STREET,$NEG,../../out/street-neg2 --val ../../out/street-val --out ../../out/train-box-352 \
+    --epochs 8 --batch 16 --lr 1.5e-3 --warmup 0.1 --augment --seed 2100 --checkpoint-every 100)
+.venv-train/bin/python models/training/dequantize.py models/street/polygon24-street-int8.onnx out/p24s.onnx
+for r in oriented_box ellipse; do
+  (cd models/training && ../../.venv-train/bin/python train.py --init-onnx ../../out/p24s.onnx --reps $r --input 352x256 \
+      --data $STREET,$NEG,../../out/street-neg2 --val ../../out/street-val --out ../../out/train-$r-352 \
+      --epochs 2 --batch 16 --lr 1e-3 --warmup 0.1 --augment --seed 2132 --checkpoint-every 100)
+done
+for r in box oriented_box ellipse; do
+  .venv-train/bin/python models/training/export.py --checkpoint out/train-$r-352/best.pt --out out/train-$r-352 --frames out/synth-test/images
+done
+for s in street-test dusk-test synth-test; do
+  for m in out/train-{box,oriented_box,ellipse}-352/*.onnx models/street/polygon24-street-int8.onnx; do
+    $BIN eval detections --data out/$s --model $m --json > "out/table2-$s-$(basename $m .onnx).json"
+  done
+  python3 models/training/table2.py out/table2-$s-{box,oriented_box,ellipse,polygon24-street-int8}.json
+done
 for m in box oriented_box ellipse polygon24; do
   $BIN eval detections --data out/synth-test --model models/$m.onnx --json > out/table2-$m.json
 done
