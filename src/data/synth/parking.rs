@@ -29,7 +29,7 @@ const SLOT_DEPTH: f64 = 5.0;
 pub fn parking_scene(seed: u64, index: u64) -> (Vec<Object>, ParkingSlot) {
     let mut rng = Rng::new(seed ^ 0x005E_ED0F_5107, index);
     let place = SlotPlace::draw(&mut rng, index);
-    let (width_m, side, xs, near) = (place.slot.width_m, place.side, place.x, place.near);
+    let width_m = place.slot.width_m;
     let centre = place.centre();
     let mut out = Vec::new();
     for dir in [-1.0, 1.0] {
@@ -37,8 +37,7 @@ pub fn parking_scene(seed: u64, index: u64) -> (Vec<Object>, ParkingSlot) {
         // Peek at the car's size (vehicle() draws length, then width) to place it.
         let mut peek = rng.clone();
         let (l, w) = (peek.uniform(3.6, 5.2), peek.uniform(1.65, 2.0));
-        let x = xs + dir * (width_m / 2.0 + w / 2.0);
-        let y = side * (near + l / 2.0);
+        let [x, y] = place.beside(dir, l, w);
         let id = out.len() as u16 + 1;
         out.push(vehicle(
             id,
@@ -98,6 +97,15 @@ impl SlotPlace {
     /// The centre of the slot (m, vehicle frame).
     pub(super) fn centre(&self) -> [f64; 2] {
         [self.x, self.side * (self.near + SLOT_DEPTH / 2.0)]
+    }
+
+    /// The centre of a car of `length` × `width` parked across the slot's side `dir` (−1
+    /// towards −x, +1 towards +x), its end level with the slot's near edge.
+    pub(super) fn beside(&self, dir: f64, length: f64, width: f64) -> [f64; 2] {
+        [
+            self.x + dir * (self.slot.width_m / 2.0 + width / 2.0),
+            self.side * (self.near + length / 2.0),
+        ]
     }
 
     /// The heading of a car parked beside the slot: perpendicular to the ego car, nose in or out.

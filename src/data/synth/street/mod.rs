@@ -90,11 +90,7 @@ pub fn street_parking_scene(seed: u64, index: u64, style: Style) -> (Street, Par
             rng.next();
             car = vehicle(id, [0.0, 0.0], yaw, style, &mut rng.clone());
         }
-        let (l, w) = (car.size[0], car.size[1]);
-        let at = [
-            place.x + dir * (place.slot.width_m / 2.0 + w / 2.0),
-            place.side * (place.near + l / 2.0),
-        ];
+        let at = place.beside(dir, car.size[0], car.size[1]);
         let car = vehicle(id, at, yaw, style, &mut rng);
         bays.push(footprint(at, car.size, yaw));
         objects.push(car);
