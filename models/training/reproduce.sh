@@ -131,7 +131,7 @@ done
 for r in box oriented_box ellipse; do
   .venv-train/bin/python models/training/export.py --checkpoint out/train-$r-352/best.pt --out out/train-$r-352 --frames out/synth-test/images
 done
-for s in street-test dusk-test synth-test; do
+for s in street-test dusk-test synth-test distractors-test; do
   for m in out/train-{box,oriented_box,ellipse}-352/*.onnx models/street/polygon24-street-int8.onnx; do
     $BIN eval detections --data out/$s --model $m --json > "out/table2-$s-$(basename $m .onnx).json"
   done

@@ -29,6 +29,13 @@ def main():
         for r in reports:
             f = lambda m: " / ".join(f"{v:.3f}" for v in cells(r["ap"][m][interp]))
             print(f"| {NAMES.get(r['representation'], r['representation'])} | {f('rep_vs_rep')} | {f('rep_vs_instance')} | {f('bbox')} |")
+    print("\nFound at the default score threshold (box IoU >= 0.3) and confident false alarms per frame:\n")
+    print("| representation | found (vehicle / pedestrian) | false alarms per frame |")
+    print("|---|---|---|")
+    for r in reports:
+        f = r["found"]["per_category"]
+        found = " / ".join(f"{f[c]['recall']:.3f}" if c in f else "-" for c in ("vehicle", "pedestrian"))
+        print(f"| {NAMES.get(r['representation'], r['representation'])} | {found} | {r['false_alarms']['per_frame']:.3f} |")
     print("\nThe paper's Table II (its data; interpolation not stated):\n")
     print("| representation | rep vs rep | rep vs instance |")
     print("|---|---|---|")
