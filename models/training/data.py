@@ -23,6 +23,7 @@ import subprocess
 import numpy as np
 from PIL import Image
 
+import zoom as zoom_aug
 from augment import augment
 from reps import extra_channels, rep_kind
 
@@ -119,6 +120,10 @@ class Dataset:
                   for anns in per_image]
             for rep in reps
         }
+        # Each target's instance box (x1, y1, x2, y2), in the targets' order: what zoom.rows
+        # judges a cut object by; and where each image is, to cut a zoom from.
+        self.boxes = [np.array([f["bbox"] for _, f in anns], np.float32).reshape(len(anns), 4) for anns in per_image]
+        self.paths = [os.path.join(data_dir, img["file_name"]) for img in self.images]
         self.pixels = self._cache()
 
     def _cache(self):
@@ -137,19 +142,31 @@ class Dataset:
     def __len__(self):
         return len(self.images)
 
-    def batch(self, idx, flips, rng=None):
+    def batch(self, idx, flips, rng=None, zooms=None):
         """(images [B, 3, H, W] float32 normalised, {rep: [rows per image]}); with `rng`, each
-        image is augmented (augment.py)."""
+        image is augmented (augment.py); `zooms`, one per image, a zoom.draw or None: a window
+        of the image placed by zoom.place, scaled up (zoom.py), before the flip."""
+        rep0 = self.reps[0]
+        wins = [None if zm is None else zoom_aug.place(zm, self.boxes[i], self.targets[rep0][i][:, 0], self.width, self.height)
+                for i, zm in zip(idx, zooms or [None] * len(idx))]
         x = self.pixels[idx].astype(np.float32) / 255.0
+        for j, (i, win) in enumerate(zip(idx, wins)):
+            if win is not None:
+                x[j] = zoom_aug.image(self.paths[i], win, self.width, self.height).astype(np.float32) / 255.0
         for j, f in enumerate(flips):
             if f:
                 x[j] = x[j, :, ::-1].copy()
         if rng is not None:
             x = augment(x, rng)
         x = ((x - MEAN) / STD).transpose(0, 3, 1, 2)
-        t = {rep: [flip_rows(rep, self.targets[rep][i], self.width) if f else self.targets[rep][i]
-                   for i, f in zip(idx, flips)] for rep in self.reps}
+        t = {rep: [self.rows(rep, i, win, f) for i, f, win in zip(idx, flips, wins)] for rep in self.reps}
         return np.ascontiguousarray(x), t
+
+    def rows(self, rep, i, win, flip):
+        r = self.targets[rep][i]
+        if win is not None:
+            r = zoom_aug.rows(rep, r, self.boxes[i], win, self.width, self.height, IGNORED)
+        return flip_rows(rep, r, self.width) if flip else r
 
 
 def kmeans_anchors(wh, k=9, seed=0, iters=100):

@@ -15,6 +15,8 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Sampler
 
+import zoom as zoom_aug
+
 
 
 def epoch_order(seed, epoch, n):
@@ -43,11 +45,11 @@ class GlobalBatchSampler(Sampler):
 
 
 class Frames(torch.utils.data.Dataset):
-    """One training frame: flipped with p = ½ and (with `augment`) augmented, from the
-    generator of its place in the epoch."""
+    """One training frame: flipped with p = ½, zoomed with p = zoom[0] up to zoom[1] (zoom.py)
+    and (with `augment`) augmented, from the generator of its place in the epoch."""
 
-    def __init__(self, ds, seed, epoch, augment):
-        self.ds, self.seed, self.epoch, self.augment = ds, seed, epoch, augment
+    def __init__(self, ds, seed, epoch, augment, zoom=(0.0, 1.0)):
+        self.ds, self.seed, self.epoch, self.augment, self.zoom = ds, seed, epoch, augment, zoom
 
     def __len__(self):
         return len(self.ds)
@@ -56,7 +58,8 @@ class Frames(torch.utils.data.Dataset):
         place, i = key
         rng = np.random.default_rng([self.seed, self.epoch, place])
         flip = bool(rng.random() < 0.5)
-        x, t = self.ds.batch(np.array([i]), [flip], rng if self.augment else None)
+        zm = zoom_aug.draw(rng, *self.zoom)
+        x, t = self.ds.batch(np.array([i]), [flip], rng if self.augment else None, [zm])
         return x[0], {r: v[0] for r, v in t.items()}
 
 
@@ -66,8 +69,8 @@ def collate(items):
     return x, {r: [t[r] for _, t in items] for r in reps}
 
 
-def loader(ds, batch, seed, epoch, augment, rank, world, start, workers, steps=None, pin=False):
+def loader(ds, batch, seed, epoch, augment, rank, world, start, workers, steps=None, pin=False, zoom=(0.0, 1.0)):
     sampler = GlobalBatchSampler(len(ds), batch, seed, epoch, rank, world, start, steps)
-    return DataLoader(Frames(ds, seed, epoch, augment), batch_sampler=sampler, collate_fn=collate,
+    return DataLoader(Frames(ds, seed, epoch, augment, zoom), batch_sampler=sampler, collate_fn=collate,
                       num_workers=workers, pin_memory=pin, persistent_workers=False,
                       prefetch_factor=4 if workers else None)

@@ -8,6 +8,7 @@
 - bf16 autocast runs on the CPU; CUDA is used only when PyTorch sees it, and asking for it
   without one is refused with a message;
 - an int8 graph dequantised (dequantize.py) is a graph training can start from;
+- a zoomed frame's targets are where its instance masks, cut by the same window, draw the objects;
 - hard-negative mining keeps exactly the frames a graph fires on, as a dataset train.py reads;
 - the curves are drawn (a PNG that opens and is not blank) and TensorBoard events written;
 - scripts/train-woodscape.sh runs end to end on a small WoodScape-layout set and the graph it
@@ -273,6 +274,65 @@ class IgnoredTargets(unittest.TestCase):
             coco = json.load(f)
         scale = 272 * 144 / (320 * 241)
         self.assertEqual(int(small.sum()), sum(a["area"] * scale < 12 for a in coco["annotations"]))
+
+
+class Zoom(unittest.TestCase):
+    def test_a_zoomed_frame_has_the_targets_its_masks_draw(self):
+        """The targets of a zoomed frame (zoom.py) are where the instance masks, cut and scaled
+        by the same window, put the objects; objects the window cuts are ignored."""
+        sys.path.insert(0, HERE)
+        import zoom
+        from data import IGNORED, Dataset
+
+        ds = Dataset(DATA, ["box", "polygon24"], 272, 144)
+        with open(os.path.join(DATA, "annotations.json")) as f:
+            masks = {img["file_name"]: img["mask_file"] for img in json.load(f)["images"]}
+        zm = (1.6, 0.3, 0.7, 0.5)
+        kept = cut = 0
+        for i, img in enumerate(ds.images):
+            x, t = ds.batch(np.array([i]), [False], None, [zm])
+            win = zoom.place(zm, ds.boxes[i], ds.targets["box"][i][:, 0], 272, 144)
+            plain, _ = ds.batch(np.array([i]), [False])
+            self.assertGreater(float(np.abs(x - plain).mean()), 0.01, "the zoomed frame differs")
+            with Image.open(os.path.join(DATA, masks[img["file_name"]])) as m:
+                x0, y0, x1, y1 = zoom.window(win, 272, 144)
+                sx, sy = m.width / 272, m.height / 144
+                ids = np.asarray(m.resize((272, 144), Image.NEAREST, box=(x0 * sx, y0 * sy, x1 * sx, y1 * sy)))
+            drawn = []
+            for k in np.unique(ids[ids > 0]):
+                ys, xs = np.nonzero(ids == k)
+                drawn.append((xs.min(), ys.min(), xs.max() + 1, ys.max() + 1))
+            drawn = np.array(drawn, np.float32).reshape(-1, 4)
+            box, poly = t["box"][0], t["polygon24"][0]
+            self.assertEqual(len(box), len(poly))
+            for b, p in zip(box, poly):
+                if b[0] == IGNORED:
+                    cut += 1
+                    continue
+                kept += 1
+                edges = np.array([b[1] - b[3] / 2, b[2] - b[4] / 2, b[1] + b[3] / 2, b[2] + b[4] / 2])
+                err = np.abs(drawn - edges).max(1).min() if len(drawn) else np.inf
+                self.assertLess(err, 1.5 * zm[0] + 1, f"image {i}: target box {edges} not drawn by the masks {drawn}")
+                k = np.arange(24)
+                vx = p[1] + p[5:] * np.cos(2 * np.pi * k / 24)
+                vy = p[2] + p[5:] * np.sin(2 * np.pi * k / 24)
+                tol = 1.5 * zm[0] + 1
+                self.assertTrue((vx >= edges[0] - tol).all() and (vx <= edges[2] + tol).all()
+                                and (vy >= edges[1] - tol).all() and (vy <= edges[3] + tol).all(), f"image {i}: polygon off its box")
+        self.assertGreater(kept, 5)
+        self.assertGreater(cut, 0)
+
+    def test_without_zoom_the_batches_are_unchanged(self):
+        sys.path.insert(0, HERE)
+        from loader import Frames
+        from data import Dataset
+
+        ds = Dataset(DATA, ["polygon24"], 272, 144)
+        a = Frames(ds, 3, 0, True)[(5, 2)]
+        b = Frames(ds, 3, 0, True, (0.0, 1.8))[(5, 2)]
+        c = Frames(ds, 3, 0, True, (1.0, 1.8))[(5, 2)]
+        self.assertTrue(np.array_equal(a[0], b[0]))
+        self.assertFalse(np.array_equal(a[0], c[0]))
 
 
 class HardNegatives(unittest.TestCase):

@@ -17,7 +17,8 @@ same weights as a run that was never stopped. `OUT/log.jsonl` has a line per epo
 validation loss (the paper's early-stopping criterion); curves in `OUT/tb/` and `OUT/curves.png`.
 
 Optimiser as the paper: Ranger (RAdam inside Lookahead, k = 6, α = 0.5) with a one-cycle learning
-rate; horizontal flips (p = ½), and with --augment the photometric and sensor augmentation of augment.py.
+rate; horizontal flips (p = ½), with --zoom windows of a frame scaled up (zoom.py), and with --augment
+the photometric and sensor augmentation of augment.py.
 """
 
 import argparse
@@ -83,6 +84,13 @@ def parse_size(s):
     return int(w), int(h)
 
 
+def parse_zoom(s):
+    p, zmax = (float(v) for v in s.split(","))
+    if not (0.0 <= p <= 1.0 and zmax >= 1.0):
+        raise argparse.ArgumentTypeError(f"--zoom {s}: P in 0..1 and ZMAX ≥ 1")
+    return p, zmax
+
+
 class Concat(Dataset):
     """Several dataset folders as one (images and targets in folder order); `batch` is
     Dataset's own."""
@@ -91,6 +99,8 @@ class Concat(Dataset):
         self.reps, self.width, self.height = folders[0].reps, folders[0].width, folders[0].height
         self.images = [img for d in folders for img in d.images]
         self.targets = {r: [t for d in folders for t in d.targets[r]] for r in self.reps}
+        self.boxes = [b for d in folders for b in d.boxes]
+        self.paths = [p for d in folders for p in d.paths]
         self.pixels = np.concatenate([d.pixels for d in folders])
 
 
@@ -160,6 +170,8 @@ def arguments():
     ap.add_argument("--warmup", type=float, default=0.2, help="share of the one-cycle schedule spent warming up")
     ap.add_argument("--max-steps", type=int, default=0, help="end the run's last epoch after this many steps in all")
     ap.add_argument("--augment", action="store_true", help="photometric and sensor augmentation (augment.py)")
+    ap.add_argument("--zoom", type=parse_zoom, default=(0.0, 1.0),
+                    help="P,ZMAX: with probability P a frame is a window of itself scaled up by 1..ZMAX (zoom.py); 0,1 = off")
     ap.add_argument("--near-ignore", action="store_true",
                     help="anchors of the cells around an object that fit its shape are not negatives (loss.rep_loss)")
     ap.add_argument("--min-area", type=float, default=0.0,
@@ -298,7 +310,7 @@ def main():
         if epoch != start_epoch:
             sums = {}
         set_train(net, frozen_bn)
-        batches = loader(ds, args.batch, args.seed, epoch, args.augment, rt.rank, rt.world, first, workers, steps, gpu)
+        batches = loader(ds, args.batch, args.seed, epoch, args.augment, rt.rank, rt.world, first, workers, steps, gpu, args.zoom)
         bar = tqdm(total=steps, initial=first, desc=f"epoch {epoch}", unit="step", dynamic_ncols=True,
                    disable=None if rt.main else True)
         step_times = []
