@@ -335,7 +335,7 @@ fn bundled_models_load_and_run() {
         assert_eq!(model.spec.representation, rep);
         assert_eq!(
             (model.spec.input.width, model.spec.input.height),
-            (272, 144)
+            (352, 256)
         );
         let mut det = Pipeline::new(model);
         let (res, _) = det

@@ -85,7 +85,21 @@ async fn a_stream_with_tracking_follows_the_objects_of_its_sets() {
         state(&answers[0], pb::TrackState::Tentative),
         answers[0].tracks.len()
     );
-    assert!(answers[0].tracks.len() >= objects / 2);
+    // Tracks are born from the objects at or above the birth score (0.6 by default), except
+    // where one stands too near an older birth.
+    let confident = answers[0]
+        .world
+        .as_ref()
+        .unwrap()
+        .objects
+        .iter()
+        .filter(|o| o.score >= 0.6)
+        .count();
+    assert!(
+        answers[0].tracks.len() >= confident / 2 && answers[0].tracks.len() <= confident,
+        "{} tracks of {confident} objects at score >= 0.6",
+        answers[0].tracks.len()
+    );
     let ids = |a: &pb::DetectFramesResponse| {
         let mut v: Vec<u64> = a
             .tracks

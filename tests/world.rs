@@ -127,7 +127,7 @@ async fn a_frame_set_with_world_gives_footprints_objects_and_free_space_where_th
     }
     // Against the scene's 3D poses: each detection's contact (within 10 m of its camera) to
     // the nearest true footprint of its class, false positives included. The graph is small
-    // (272×144 input) and its outlines coarse, so the bound is loose (`eval ground` measures
+    // (352×256 input) and its outlines coarse, so the bound is loose (`eval ground` measures
     // the matched error); a wrong axis or camera pose is metres off for all of them.
     let truth = truth();
     let mut errors: Vec<f64> = body["cameras"]

@@ -1,7 +1,8 @@
 """fp32 graphs from the int8 ones (quantize.py's QDQ form), so that `train.py --init-onnx` can
-start from a graph that is committed only as int8 (models/street/polygon24-street-int8.onnx).
+start from a graph that was committed only as int8 (the street polygon graph of 2026-12-21,
+models/int8/polygon24-int8.onnx since it became the bundled polygon24).
 
-    .venv-train/bin/python models/training/dequantize.py models/street/polygon24-street-int8.onnx out/p24s.onnx
+    .venv-train/bin/python models/training/dequantize.py models/int8/polygon24-int8.onnx out/p24s.onnx
 
 Every DequantizeLinear of a stored tensor (the int8 weights, the int32 biases) becomes the fp32
 tensor it computes, (q - zero_point) * scale, per channel along its axis; every

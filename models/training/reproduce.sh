@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # Redoes the bundled graphs end to end: data, training, export, evaluation (Table II).
-# About 3 h on the 2-core CPU machine this was made on (see models/README.md).
+# Stages 1-2 make the classic graphs (out/classic/, served until 2026-12-21), stages 3-5 the
+# street graphs from them; the last step writes the bundled graphs into models/. Many hours of
+# training on a 2-core CPU (each run's time is on its card: models/README.md,
+# docs/model-history.md).
 #   models/training/reproduce.sh                 the bundled graphs (CPU)
 #   models/training/reproduce.sh --paper-size    the paper's network, for GPUs (below)
 set -euo pipefail
@@ -37,7 +40,7 @@ fi
 [ -f out/synth-test/annotations.json ] || $BIN synth --out out/synth-test --scenes 100 --seed 4242
 (cd models/training && ../../.venv-train/bin/python train.py --data ../../out/synth-train --val ../../out/synth-val \
     --out ../../out/train --width 0.3125 --input 272x144 --epochs 28 --batch 16)
-.venv-train/bin/python models/training/export.py --checkpoint out/train/best.pt --out models/ --frames out/synth-test/images
+.venv-train/bin/python models/training/export.py --checkpoint out/train/best.pt --out out/classic --frames out/synth-test/images
 # Stage 2, polygon24 only (models/README.md): fine-tuned from the stage-1 graph on twice the data
 # (seed 2 added), the checkpoint picked on a third set (seed 7). 2a: L_poly weighted up, its
 # downward rays most, 7 epochs of a 15-epoch plan; 2b: from 2a's pick, plus L_vertex, 8 epochs.
@@ -45,13 +48,13 @@ fi
 [ -f out/synth-val7/annotations.json ] || $BIN synth --out out/synth-val7 --scenes 100 --seed 7
 TRAIN=../../out/synth-train,../../out/synth-train2
 (cd models/training && ../../.venv-train/bin/python train.py --data $TRAIN --val ../../out/synth-val7 \
-    --out ../../out/train-ft --reps polygon24 --init-onnx ../polygon24.onnx --init-bn frozen --width 0.3125 --input 272x144 \
+    --out ../../out/train-ft --reps polygon24 --init-onnx ../../out/classic/polygon24.onnx --init-bn frozen --width 0.3125 --input 272x144 \
     --epochs 15 --max-steps 2625 --batch 16 --lr 5e-4 --warmup 0.1 --poly-weight 10 --lower-rays 2 --seed 2027)
 .venv-train/bin/python models/training/export.py --checkpoint out/train-ft/best.pt --out out/train-ft --frames out/synth-test/images
 (cd models/training && ../../.venv-train/bin/python train.py --data $TRAIN --val ../../out/synth-val7 \
     --out ../../out/train-ft-b --reps polygon24 --init-onnx ../../out/train-ft/polygon24.onnx --init-bn frozen --width 0.3125 --input 272x144 \
     --epochs 8 --batch 16 --lr 3e-4 --warmup 0.1 --poly-weight 10 --lower-rays 2 --vertex-weight 1 --seed 2028)
-.venv-train/bin/python models/training/export.py --checkpoint out/train-ft-b/best.pt --out models/ --frames out/synth-test/images
+.venv-train/bin/python models/training/export.py --checkpoint out/train-ft-b/best.pt --out out/classic --frames out/synth-test/images
 # Stage 3, polygon24 on the street world (issue 23, models/README.md): fine-tuned from stage 2 on
 # the street styles sunny, overcast and random (dusk held out), distractor-only streets and the
 # classic set, with photometric and sensor augmentation; picked on street seed 102. Written to
@@ -62,7 +65,7 @@ S="--width 640 --height 483"
 [ -f out/street-neg/annotations.json ] || $BIN synth --out out/street-neg --scenes 150 --seed 105 --style sunny,overcast,random --scenario distractors $S
 [ -f out/street-val/annotations.json ] || $BIN synth --out out/street-val --scenes 60 --seed 102 --style sunny,overcast,random $S
 (cd models/training && ../../.venv-train/bin/python train.py --data ../../out/street-train,../../out/classic-train,../../out/street-neg \
-    --val ../../out/street-val --out ../../out/train-street --reps polygon24 --init-onnx ../polygon24.onnx --init-bn frozen --width 0.3125 \
+    --val ../../out/street-val --out ../../out/train-street --reps polygon24 --init-onnx ../../out/classic/polygon24.onnx --init-bn frozen --width 0.3125 \
     --input 272x144 --epochs 9 --batch 16 --lr 5e-4 --warmup 0.1 --poly-weight 10 --lower-rays 2 --vertex-weight 1 \
     --seed 2031 --augment)
 .venv-train/bin/python models/training/export.py --checkpoint out/train-street/best.pt --out out/train-street --frames out/synth-test/images
@@ -73,7 +76,7 @@ S="--width 640 --height 483"
 NEG=../../out/street-neg
 STREET=../../out/street-train,../../out/classic-train
 (cd models/training && ../../.venv-train/bin/python train.py --data $STREET,$NEG,$NEG \
-    --val ../../out/street-val --out ../../out/train-s13 --reps polygon24 --init-onnx ../polygon24.onnx --input 272x144 \
+    --val ../../out/street-val --out ../../out/train-s13 --reps polygon24 --init-onnx ../../out/classic/polygon24.onnx --input 272x144 \
     --epochs 13 --batch 16 --lr 1.5e-3 --warmup 0.1 --poly-weight 10 --lower-rays 2 --vertex-weight 1 --seed 2070 --augment)
 .venv-train/bin/python models/training/export.py --checkpoint out/train-s13/best.pt --out out/train-s13 --frames out/synth-test/images
 (cd models/training && ../../.venv-train/bin/python train.py --data $STREET,$NEG,$NEG,$NEG,$NEG \
@@ -115,14 +118,15 @@ HARD=../../out/street-neg2,../../out/street-neg3,../../out/hardneg3,../../out/ha
 [ -f out/street-test/annotations.json ] || $BIN synth --out out/street-test --scenes 60 --seed 4243 --style sunny,overcast,random
 [ -f out/dusk-test/annotations.json ] || $BIN synth --out out/dusk-test --scenes 60 --seed 4244 --style dusk
 [ -f out/distractors-test/annotations.json ] || $BIN synth --out out/distractors-test --scenes 60 --seed 4245 --style sunny,overcast,dusk --scenario distractors
-# Stage 4, Table II in the street world (docs/training.md; these graphs are not committed): the
+# Stage 4, Table II in the street world (docs/training.md; the oriented box and the ellipse are
+# bundled since 2026-12-21, the box graph of this stage is not): the
 # box graph from its classic graph, 8 epochs at 352x256 on the four sets of stage 3c; the oriented
 # box and the ellipse from the street polygon graph (its int8 form dequantised), 2 epochs each;
 # each exported fp32 and scored on the held-out sets beside the committed street polygon graph.
-(cd models/training && ../../.venv-train/bin/python train.py --init-onnx ../box.onnx --reps box --input 352x256 \
+(cd models/training && ../../.venv-train/bin/python train.py --init-onnx ../../out/classic/box.onnx --reps box --input 352x256 \
     --data $STREET,$NEG,../../out/street-neg2 --val ../../out/street-val --out ../../out/train-box-352 \
     --epochs 8 --batch 16 --lr 1.5e-3 --warmup 0.1 --augment --seed 2100 --checkpoint-every 100)
-.venv-train/bin/python models/training/dequantize.py models/street/polygon24-street-int8.onnx out/p24s.onnx
+.venv-train/bin/python models/training/dequantize.py out/train-hn/q/polygon24-int8.onnx out/p24s.onnx
 for r in oriented_box ellipse; do
   (cd models/training && ../../.venv-train/bin/python train.py --init-onnx ../../out/p24s.onnx --reps $r --input 352x256 \
       --data $STREET,$NEG,../../out/street-neg2 --val ../../out/street-val --out ../../out/train-$r-352 \
@@ -132,17 +136,34 @@ for r in box oriented_box ellipse; do
   .venv-train/bin/python models/training/export.py --checkpoint out/train-$r-352/best.pt --out out/train-$r-352 --frames out/synth-test/images
 done
 for s in street-test dusk-test synth-test distractors-test; do
-  for m in out/train-{box,oriented_box,ellipse}-352/*.onnx models/street/polygon24-street-int8.onnx; do
+  for m in out/train-{box,oriented_box,ellipse}-352/*.onnx out/train-hn/q/polygon24-int8.onnx; do
     $BIN eval detections --data out/$s --model $m --json > "out/table2-$s-$(basename $m .onnx).json"
   done
-  python3 models/training/table2.py out/table2-$s-{box,oriented_box,ellipse,polygon24-street-int8}.json
+  python3 models/training/table2.py out/table2-$s-{box,oriented_box,ellipse,polygon24-int8}.json
 done
+# Stage 5 (2026-12-21, evening; models/README.md): 600 more street scenes (seed 108), the frames
+# the stage-3d graph fires on among stage 3d's 2000 distractor frames, and --zoom (a window of
+# a frame around one of its pedestrians, scaled up: zoom.py). The box graph from the street
+# polygon graph (2 epochs), and the polygon graph from itself (planned as 3 epochs, re-planned
+# to 2 at step 565 of the first by SIGTERM and a resume with --epochs 2; run here as 2).
+[ -f out/street-train2/annotations.json ] || $BIN synth --out out/street-train2 --scenes 600 --seed 108 --style sunny,overcast,random $S
+$BIN eval detections --data out/street-neg3 --model out/train-hn/q/polygon24-int8.onnx --save-predictions out/neg3-preds4.json --json > /dev/null
+.venv-train/bin/python models/training/mine_negatives.py --data out/street-neg3 --predictions out/neg3-preds4.json --score 0.3 --out out/hardneg4
+D=../../out
+MIX=$D/street-train,$D/street-train2,$D/classic-train,$D/street-neg,$D/street-neg2,$D/street-neg3,$D/hardneg4,$D/hardneg4
+(cd models/training && ../../.venv-train/bin/python train.py --reps box --init-onnx $D/p24s.onnx --input 352x256 \
+    --data $MIX --val $D/street-val --out $D/train-box-zoom --epochs 2 --batch 16 --lr 1e-3 --warmup 0.1 \
+    --seed 2141 --augment --zoom 0.4,1.8 --checkpoint-every 100)
+(cd models/training && ../../.venv-train/bin/python train.py --reps polygon24 --init-onnx $D/p24s.onnx --input 352x256 \
+    --data $MIX --val $D/street-val --out $D/train-zoom --epochs 2 --batch 16 --lr 1e-3 --warmup 0.1 \
+    --poly-weight 10 --lower-rays 2 --vertex-weight 1 --seed 2140 --augment --zoom 0.4,1.8 --checkpoint-every 100)
+for r in train-box-zoom:box train-zoom:polygon24; do
+  .venv-train/bin/python models/training/export.py --checkpoint out/${r%%:*}/best.pt --out out/${r%%:*} --frames out/synth-test/images
+done
+# The bundled graphs (models/README.md): each fp32 export stored as fp16, and its int8 form.
+mkdir -p out/bundle
+cp out/train-oriented_box-352/oriented_box.onnx out/train-ellipse-352/ellipse.onnx out/train-box-zoom/box.onnx out/train-zoom/polygon24.onnx out/bundle/
 for m in box oriented_box ellipse polygon24; do
-  $BIN eval detections --data out/synth-test --model models/$m.onnx --json > out/table2-$m.json
+  .venv/bin/python scripts/compact-graph.py out/bundle/$m.onnx models/$m.onnx --check out/street-test/images
 done
-python3 models/training/table2.py out/table2-{box,oriented_box,ellipse,polygon24}.json
-# The committed graphs store their weights as fp16 (models/README.md); make the int8 graphs
-# (quantize.py) from the fp32 exports before this step.
-for m in box oriented_box ellipse polygon24; do
-  .venv/bin/python scripts/compact-graph.py models/$m.onnx models/$m.onnx
-done
+.venv/bin/python models/training/quantize.py --calib out/calib-mix --frames 64 --out models/int8 out/bundle/*.onnx

@@ -192,8 +192,8 @@ class Dequantized(unittest.TestCase):
         from model import FisheyeDetNet, SingleRepresentation
         from onnx_init import load_onnx
 
-        int8 = os.path.join(ROOT, "models", "street", "polygon24-street-int8.onnx")
-        fp32 = os.path.join(TMP, "polygon24-street.onnx")
+        int8 = os.path.join(ROOT, "models", "int8", "polygon24-int8.onnx")
+        fp32 = os.path.join(TMP, "polygon24-dequantized.onnx")
         model = dequantize(onnx.load(int8))
         self.assertFalse({"QuantizeLinear", "DequantizeLinear"} & {n.op_type for n in model.graph.node})
         onnx.save(model, fp32)
