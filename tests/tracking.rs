@@ -10,6 +10,7 @@ mod common;
 
 use futures::StreamExt;
 
+use fisheyedet::engine::track::TrackerConfig;
 use fisheyedet::server::grpc::pb;
 
 const CAMERAS: [&str; 4] = ["FV", "MVL", "MVR", "RV"];
@@ -85,19 +86,20 @@ async fn a_stream_with_tracking_follows_the_objects_of_its_sets() {
         state(&answers[0], pb::TrackState::Tentative),
         answers[0].tracks.len()
     );
-    // Tracks are born from the objects at or above the birth score (0.6 by default), except
-    // where one stands too near an older birth.
+    // Tracks are born from the objects at or above the birth score, except where one stands
+    // too near an older birth.
+    let birth = TrackerConfig::default().birth_score;
     let confident = answers[0]
         .world
         .as_ref()
         .unwrap()
         .objects
         .iter()
-        .filter(|o| o.score >= 0.6)
+        .filter(|o| o.score >= birth)
         .count();
     assert!(
         answers[0].tracks.len() >= confident / 2 && answers[0].tracks.len() <= confident,
-        "{} tracks of {confident} objects at score >= 0.6",
+        "{} tracks of {confident} objects at score >= {birth}",
         answers[0].tracks.len()
     );
     let ids = |a: &pb::DetectFramesResponse| {

@@ -30,6 +30,7 @@ from reps import extra_channels, rep_kind
 MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 STD = np.array([0.229, 0.224, 0.225], np.float32)
 CLASSES = ["vehicle", "pedestrian"]
+PEDESTRIAN = CLASSES.index("pedestrian")  # the class a zoom is placed around (zoom.place)
 
 
 def fisheyedet_binary():
@@ -147,7 +148,8 @@ class Dataset:
         image is augmented (augment.py); `zooms`, one per image, a zoom.draw or None: a window
         of the image placed by zoom.place, scaled up (zoom.py), before the flip."""
         rep0 = self.reps[0]
-        wins = [None if zm is None else zoom_aug.place(zm, self.boxes[i], self.targets[rep0][i][:, 0], self.width, self.height)
+        wins = [None if zm is None else zoom_aug.place(zm, self.boxes[i], self.targets[rep0][i][:, 0], PEDESTRIAN,
+                                                      self.width, self.height)
                 for i, zm in zip(idx, zooms or [None] * len(idx))]
         x = self.pixels[idx].astype(np.float32) / 255.0
         for j, (i, win) in enumerate(zip(idx, wins)):

@@ -10,8 +10,8 @@ QuantizeLinear → DequantizeLinear pair on an activation is removed, its consum
 unquantised activation (through a Relu where the pair clipped at zero: the quantiser drops
 the ReLUs that a uint8 quantisation from 0 performs). The result is the int8 graph's own
 weights without the activations' rounding: load_onnx's check (PyTorch against ONNX Runtime,
-1e-4) holds for it exactly as for an exported graph. Inputs, outputs and the `fisheyedet` metadata are kept ("-int8" dropped from
-the name). Written by hand: onnxruntime.quantization has no inverse of quantize_static.
+1e-4) holds for it exactly as for an exported graph. Inputs, outputs and the `fisheyedet`
+metadata are kept ("-int8" dropped from the name). Written by hand: onnxruntime.quantization has no inverse of quantize_static.
 """
 
 import argparse

@@ -282,16 +282,17 @@ class Zoom(unittest.TestCase):
         by the same window, put the objects; objects the window cuts are ignored."""
         sys.path.insert(0, HERE)
         import zoom
-        from data import IGNORED, Dataset
+        from data import IGNORED, PEDESTRIAN, Dataset
 
         ds = Dataset(DATA, ["box", "polygon24"], 272, 144)
         with open(os.path.join(DATA, "annotations.json")) as f:
             masks = {img["file_name"]: img["mask_file"] for img in json.load(f)["images"]}
         zm = (1.6, 0.3, 0.7, 0.5)
+        tol = 1.5 * zm[0] + 1  # input pixels: nearest-neighbour resampling of the masks, zoomed
         kept = cut = 0
         for i, img in enumerate(ds.images):
             x, t = ds.batch(np.array([i]), [False], None, [zm])
-            win = zoom.place(zm, ds.boxes[i], ds.targets["box"][i][:, 0], 272, 144)
+            win = zoom.place(zm, ds.boxes[i], ds.targets["box"][i][:, 0], PEDESTRIAN, 272, 144)
             plain, _ = ds.batch(np.array([i]), [False])
             self.assertGreater(float(np.abs(x - plain).mean()), 0.01, "the zoomed frame differs")
             with Image.open(os.path.join(DATA, masks[img["file_name"]])) as m:
@@ -312,26 +313,31 @@ class Zoom(unittest.TestCase):
                 kept += 1
                 edges = np.array([b[1] - b[3] / 2, b[2] - b[4] / 2, b[1] + b[3] / 2, b[2] + b[4] / 2])
                 err = np.abs(drawn - edges).max(1).min() if len(drawn) else np.inf
-                self.assertLess(err, 1.5 * zm[0] + 1, f"image {i}: target box {edges} not drawn by the masks {drawn}")
+                self.assertLess(err, tol, f"image {i}: target box {edges} not drawn by the masks {drawn}")
                 k = np.arange(24)
                 vx = p[1] + p[5:] * np.cos(2 * np.pi * k / 24)
                 vy = p[2] + p[5:] * np.sin(2 * np.pi * k / 24)
-                tol = 1.5 * zm[0] + 1
                 self.assertTrue((vx >= edges[0] - tol).all() and (vx <= edges[2] + tol).all()
                                 and (vy >= edges[1] - tol).all() and (vy <= edges[3] + tol).all(), f"image {i}: polygon off its box")
         self.assertGreater(kept, 5)
         self.assertGreater(cut, 0)
 
     def test_without_zoom_the_batches_are_unchanged(self):
+        # A frame made as Frames made it before --zoom existed (flip, then augmentation, from
+        # the generator of its place): with the zoom off, drawing it consumes nothing, so the
+        # pixels and targets are the same as then.
         sys.path.insert(0, HERE)
         from loader import Frames
         from data import Dataset
 
         ds = Dataset(DATA, ["polygon24"], 272, 144)
-        a = Frames(ds, 3, 0, True)[(5, 2)]
-        b = Frames(ds, 3, 0, True, (0.0, 1.8))[(5, 2)]
+        rng = np.random.default_rng([3, 0, 5])
+        flip = bool(rng.random() < 0.5)
+        before, t = ds.batch(np.array([2]), [flip], rng)
+        a = Frames(ds, 3, 0, True, (0.0, 1.8))[(5, 2)]
         c = Frames(ds, 3, 0, True, (1.0, 1.8))[(5, 2)]
-        self.assertTrue(np.array_equal(a[0], b[0]))
+        self.assertTrue(np.array_equal(a[0], before[0]))
+        self.assertTrue(np.array_equal(a[1]["polygon24"], t["polygon24"][0]))
         self.assertFalse(np.array_equal(a[0], c[0]))
 
 

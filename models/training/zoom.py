@@ -1,8 +1,9 @@
 """Zoom augmentation (issue 23): a frame now and then shows a window of itself, cut from the
 source image and scaled up to the input, so the network sees more large, near objects than the
-scenes hold. On the street world a pedestrian 100–250 source pixels tall (25–65 input pixels)
-was found by the street polygon graph 0.35–0.51 of the time, against 0.59–0.92 for vehicles of
-those heights, and the training scenes hold 2288 such pedestrians in 4000 frames.
+scenes hold. On the street world (seed 4243, 1280×966) a pedestrian 96–256 pixels tall (25–68
+input pixels) was found by the street polygon graph 0.35–0.51 of the time, against 0.59–0.79
+for vehicles of those heights; the 4000 street training frames hold 2288 pedestrians at least
+24 input pixels tall.
 
 The window is placed around one of the frame's pedestrians (one of its objects where it shows no
 pedestrian) at a random place in the window, so that it holds what the zoom is for rather than
@@ -25,9 +26,6 @@ from reps import rep_kind
 SLACK = 1.0  # input pixels a zoomed object's box may pass the frame's edge by and stay a target
 
 
-PEDESTRIAN = 1  # data.CLASSES.index("pedestrian")
-
-
 def draw(rng, p, zmax):
     """(z, u, v, pick) or None: with probability p a zoom z uniform in 1..zmax, where in the
     window its object lands (u, v in 0..1 of the window's width and height) and which object
@@ -37,13 +35,13 @@ def draw(rng, p, zmax):
     return float(rng.uniform(1.0, zmax)), float(rng.random()), float(rng.random()), float(rng.random())
 
 
-def place(zoom, boxes, classes, width, height):
+def place(zoom, boxes, classes, prefer, width, height):
     """The window (z, x0, y0) of a drawn zoom on a frame whose objects have these boxes [G, 4]
-    (x1, y1, x2, y2, input pixels) and classes [G]: the picked pedestrian's (else object's) box
-    centre at (u, v) of the window, the window kept inside the frame."""
+    (x1, y1, x2, y2, input pixels) and classes [G]: the box centre of the picked object of class
+    `prefer` (else of any class) at (u, v) of the window, the window kept inside the frame."""
     z, u, v, pick = zoom
     w, h = width / z, height / z
-    cand = np.nonzero(classes == PEDESTRIAN)[0]
+    cand = np.nonzero(classes == prefer)[0]
     if len(cand) == 0:
         cand = np.nonzero(classes >= 0)[0]
     if len(cand):
@@ -78,8 +76,7 @@ def rows(rep, targets, boxes, win, width, height, ignored):
     kind, _ = rep_kind(rep)
     if len(targets) == 0:
         return targets
-    z = win[0]
-    x0, y0, x1, y1 = window(win, width, height)
+    z, x0, y0 = win
     b = (boxes - np.array([x0, y0, x0, y0], np.float32)) * z
     overlaps = (b[:, 2] > 0) & (b[:, 0] < width) & (b[:, 3] > 0) & (b[:, 1] < height)
     inside = (b[:, 0] >= -SLACK) & (b[:, 1] >= -SLACK) & (b[:, 2] <= width + SLACK) & (b[:, 3] <= height + SLACK)
