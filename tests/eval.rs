@@ -64,8 +64,9 @@ fn coco_and_voc_ap_agree_with_pycocotools_on_perturbed_ground_truth() {
     let out = dir.path().join("report.json");
     std::fs::write(&out, r.to_string()).unwrap();
     let log = common::run_python("coco_eval.py", &[Path::new("compare"), &data, &preds, &out]);
-    // 12 APs, the objects found of the two categories, the false alarms.
-    assert_eq!(log.matches(" ok").count(), 15, "{log}");
+    // 12 APs, the objects found of the two categories (all, and by box height), the false
+    // alarms.
+    assert_eq!(log.matches(" ok").count(), 17, "{log}");
     // The perturbed copies are found (a sixth dropped, shifts of a few pixels), not all.
     for c in ["vehicle", "pedestrian"] {
         let recall = r["found"]["per_category"][c]["recall"].as_f64().unwrap();

@@ -108,6 +108,28 @@ pub struct FoundRow {
     pub found: usize,
     /// found / objects.
     pub recall: f64,
+    /// The same by the object's box height in image pixels, split at [`FOUND_HEIGHTS`]: how a
+    /// graph does on the people of a real 1280×966 frame depends on how tall they are there.
+    pub by_height: Vec<HeightRow>,
+}
+
+/// Box heights (image pixels) that split [`FoundRow::by_height`] into four rows: under 32,
+/// 32–96, 96–256 and from 256 up.
+pub const FOUND_HEIGHTS: [f64; 3] = [32.0, 96.0, 256.0];
+
+#[derive(Debug, Clone, Serialize)]
+pub struct HeightRow {
+    /// Box heights h with min_px ≤ h < max_px (no max_px: no upper bound).
+    pub min_px: f64,
+    pub max_px: Option<f64>,
+    pub objects: usize,
+    pub found: usize,
+    /// found / objects; none without objects.
+    pub recall: Option<f64>,
+}
+
+fn height_row(h: f64) -> usize {
+    FOUND_HEIGHTS.iter().take_while(|&&e| h >= e).count()
 }
 
 /// [`Found`]'s score threshold: what `/detect` returns when the client names none.
@@ -121,27 +143,43 @@ fn found(
     let mut per_category = BTreeMap::new();
     for (cat, name) in &ds.categories {
         let (mut objects, mut found) = (0, 0);
+        let mut rows = [(0usize, 0usize); FOUND_HEIGHTS.len() + 1];
         for ((image_id, _), group) in gts.iter().filter(|((_, c), _)| c == cat) {
             let ps = preds.get(&(*image_id, *cat)).map_or(&[][..], |v| &v[..]);
             for g in group.iter().filter(|g| !g.crowd) {
+                let row = &mut rows[height_row(g.bbox[3] - g.bbox[1])];
                 objects += 1;
+                row.0 += 1;
                 if ps
                     .iter()
                     .any(|p| p.score >= FOUND_SCORE && box_iou(&p.bbox, &g.bbox) >= MATCH_IOU)
                 {
                     found += 1;
+                    row.1 += 1;
                 }
             }
         }
         if objects == 0 {
             continue;
         }
+        let by_height = rows
+            .iter()
+            .enumerate()
+            .map(|(i, &(objects, found))| HeightRow {
+                min_px: if i == 0 { 0.0 } else { FOUND_HEIGHTS[i - 1] },
+                max_px: FOUND_HEIGHTS.get(i).copied(),
+                objects,
+                found,
+                recall: (objects > 0).then(|| found as f64 / objects as f64),
+            })
+            .collect();
         per_category.insert(
             name.clone(),
             FoundRow {
                 objects,
                 found,
                 recall: found as f64 / objects as f64,
+                by_height,
             },
         );
     }

@@ -59,6 +59,21 @@ pub fn detections_table(r: &DetectionReport, categories: &[&String]) -> String {
         );
     }
     let _ = writeln!(out);
+    for (name, row) in &f.per_category {
+        let _ = write!(out, "  {name} by box height:");
+        for h in &row.by_height {
+            let span = match h.max_px {
+                Some(max) => format!("{}-{max} px", h.min_px),
+                None => format!("≥ {} px", h.min_px),
+            };
+            match h.recall {
+                Some(r) => write!(out, " {span} {r:.3} ({} of {})", h.found, h.objects),
+                None => write!(out, " {span} none"),
+            }
+            .ok();
+        }
+        let _ = writeln!(out);
+    }
     if let Some((_, rr, ri)) = PAPER_TABLE_II
         .iter()
         .find(|(k, _, _)| *k == r.representation)

@@ -153,12 +153,25 @@ def found_and_false_alarms(gt, dets, report, names):
         mine = [a for a in objects if a["category_id"] == cid]
         if not mine:
             continue
-        hits = sum(any(d["category_id"] == cid and d["image_id"] == a["image_id"] and d["score"] >= 0.25
-                       and box_iou(d["bbox"], a["bbox"]) >= 0.3 for d in dets) for a in mine)
+        def found(a):
+            return any(d["category_id"] == cid and d["image_id"] == a["image_id"] and d["score"] >= 0.25
+                       and box_iou(d["bbox"], a["bbox"]) >= 0.3 for d in dets)
+
+        hits = sum(found(a) for a in mine)
         ours = report["found"]["per_category"][name]
         ok = ours["objects"] == len(mine) and ours["found"] == hits
         bad += not ok
         print(f"found {name:10} fisheyedet {ours['found']}/{ours['objects']} reference {hits}/{len(mine)} {'ok' if ok else 'DIFFERENT'}")
+        # The same split by box height at 32, 96 and 256 pixels.
+        edges = [0, 32, 96, 256, float("inf")]
+        want = []
+        for lo, hi in zip(edges, edges[1:]):
+            rows = [a for a in mine if lo <= a["bbox"][3] < hi]
+            want.append((len(rows), sum(found(a) for a in rows)))
+        got = [(r["objects"], r["found"]) for r in ours["by_height"]]
+        ok = got == want and sum(n for n, _ in want) == len(mine) and sum(1 for n, _ in want if n) > 1
+        bad += not ok
+        print(f"found {name:10} by height fisheyedet {got} reference {want} {'ok' if ok else 'DIFFERENT'}")
     alarms = sum(d["score"] >= 0.5 and all(box_iou(d["bbox"], a["bbox"]) < 0.3 for a in gt["annotations"]
                                            if a["image_id"] == d["image_id"] and a["category_id"] == d["category_id"])
                  for d in dets)
