@@ -61,23 +61,7 @@ def _module_name(node_name: str) -> str:
 def load_onnx(single: nn.Module, path: str):
     """Loads the folded weights of the graph at `path` into `single` (a SingleRepresentation:
     module names encoder.*, decoder.*, block.*). Returns the graph's fisheyedet metadata."""
-    import onnx
-    from onnx import numpy_helper
-
-    model = onnx.load(path)
-    inits = {i.name: numpy_helper.to_array(i) for i in model.graph.initializer}
-    # Graphs stored compactly (scripts/compact-graph.py) keep fp16 initialisers, each followed
-    # by a Cast to fp32: the Cast's output is the weight.
-    for node in model.graph.node:
-        if node.op_type == "Cast" and node.input[0] in inits:
-            inits[node.output[0]] = inits[node.input[0]].astype(np.float32)
-    convs = {}
-    for node in model.graph.node:
-        if node.op_type == "Conv":
-            full = _module_name(node.name)
-            weights = [inits[i] for i in node.input[1:] if i in inits]
-            convs[full] = weights
-    meta = json.loads({p.key: p.value for p in model.metadata_props}["fisheyedet"])
+    convs, meta = _graph_convs(path)
     shared = _shared_channels(single, meta)
     pairs = _conv_bn_pairs(single)
     if len(pairs) != len(convs):
@@ -112,6 +96,80 @@ def load_onnx(single: nn.Module, path: str):
               f"channels loaded, the shape channels new", flush=True)
     _check_against_runtime(single, path, meta)
     return meta
+
+
+def _graph_convs(path: str):
+    """({module path: [folded weight, bias]} of every Conv, fisheyedet metadata) of a graph."""
+    import onnx
+    from onnx import numpy_helper
+
+    model = onnx.load(path)
+    inits = {i.name: numpy_helper.to_array(i) for i in model.graph.initializer}
+    # Graphs stored compactly (scripts/compact-graph.py) keep fp16 initialisers, each followed
+    # by a Cast to fp32: the Cast's output is the weight.
+    for node in model.graph.node:
+        if node.op_type == "Cast" and node.input[0] in inits:
+            inits[node.output[0]] = inits[node.input[0]].astype(np.float32)
+    convs = {}
+    for node in model.graph.node:
+        if node.op_type == "Conv":
+            convs[_module_name(node.name)] = [inits[i] for i in node.input[1:] if i in inits]
+    return convs, json.loads({p.key: p.value for p in model.metadata_props}["fisheyedet"])
+
+
+def output_convs(single: nn.Module):
+    """(name, conv) of the output convolutions: those with no BatchNorm after them."""
+    return [(name, conv) for name, conv, bn in _conv_bn_pairs(single) if bn is None]
+
+
+def load_shape_channels(single: nn.Module, path: str, anchors):
+    """Copies the shape channels (each anchor's channels after xy, wh, objectness and the
+    classes: rays, angle, axes) of the output convolutions of the graph at `path`, which has the
+    network's own representation, into `single`; all else stays. For a polygon network made of a
+    box graph (`load_onnx`) and the polygon graph that box graph was trained from: their
+    encoders are near each other, so the old rays are a start far better than fresh ones.
+    `anchors` (per scale, [w, h] in input pixels) must be the graph's. Returns the number of
+    channels copied."""
+    convs, meta = _graph_convs(path)
+    if _shared_channels(single, meta) is not None:
+        raise ValueError(f"{path}: a {meta['representation']} graph; the shape channels need the network's own representation")
+    if [[list(map(float, a)) for a in s] for s in meta["anchors"]] != [[list(map(float, a)) for a in s] for s in anchors]:
+        raise ValueError(f"{path}: anchors {meta['anchors']} differ from the network's {anchors}")
+    cpa, k, na = single.block.cpa, 5 + len(meta["classes"]), len(meta["anchors"][0])
+    n = 0
+    with torch.no_grad():
+        for name, conv in output_convs(single):
+            w, b = convs[name]
+            if tuple(w.shape) != tuple(conv.weight.shape):
+                raise ValueError(f"{name}: graph {w.shape}, network {tuple(conv.weight.shape)}")
+            for a in range(na):
+                rows = slice(a * cpa + k, (a + 1) * cpa)
+                conv.weight[rows] = torch.from_numpy(np.array(w[rows]))
+                conv.bias[rows] = torch.from_numpy(np.array(b[rows]))
+                n += rows.stop - rows.start
+    print(f"{path}: its shape channels loaded ({n} output channels)", flush=True)
+    return n
+
+
+def train_shape_only(single: nn.Module, classes: int):
+    """Freezes all of `single` but the shape channels of its output convolutions (gradient
+    masks on the detection rows), so that a polygon network keeps the objectness and classes of
+    the box graph it was made from, and with them its people (docs/training.md). The caller
+    must keep BatchNorms in eval mode and use no weight decay. Returns the trainable tensors."""
+    for p in single.parameters():
+        p.requires_grad_(False)
+    cpa, k = single.block.cpa, 5 + classes
+    trainable = []
+    for _, conv in output_convs(single):
+        mask = torch.ones(conv.weight.shape[0])
+        for a in range(conv.weight.shape[0] // cpa):
+            mask[a * cpa:a * cpa + k] = 0
+        for p in (conv.weight, conv.bias):
+            p.requires_grad_(True)
+            m = mask.view(-1, *([1] * (p.dim() - 1))).to(p.device)
+            p.register_hook(lambda g, m=m: g * m)
+            trainable.append(p)
+    return trainable
 
 
 def _shared_channels(single: nn.Module, meta):

@@ -7,6 +7,8 @@
   stopped by SIGTERM saves, exits 143 and resumes the same way;
 - bf16 autocast runs on the CPU; CUDA is used only when PyTorch sees it, and asking for it
   without one is refused with a message;
+- --train-only shape trains only the rays: the rest still gives the box graph it came from;
+  --train-only head leaves the encoder and decoder as loaded;
 - an int8 graph dequantised (dequantize.py) is a graph training can start from;
 - a zoomed frame's targets are where its instance masks, cut by the same window, draw the objects;
 - hard-negative mining keeps exactly the frames a graph fires on, as a dataset train.py reads;
@@ -107,8 +109,9 @@ class RecalibratedBatchNorm(unittest.TestCase):
         single = SingleRepresentation(net, "polygon24")
         meta = load_onnx(single, graph)
         rng = np.random.default_rng(5)
+        h, w = meta["input"]["height"], meta["input"]["width"]
         # Frames unlike the seeded noise load_onnx checks with: smooth, offset images.
-        frames = [(rng.standard_normal((8, 3, 1, 1)) + 0.3 * rng.standard_normal((8, 3, 144, 272))).astype(np.float32)
+        frames = [(rng.standard_normal((8, 3, 1, 1)) + 0.3 * rng.standard_normal((8, 3, h, w))).astype(np.float32)
                   for _ in range(2)]
         self.assertEqual(recalibrate_batchnorm(single, graph, meta, frames), 40)
         bn = [m for m in single.modules() if isinstance(m, torch.nn.BatchNorm2d)]
@@ -140,7 +143,7 @@ class RecalibratedBatchNorm(unittest.TestCase):
         single = SingleRepresentation(FisheyeDetNet(["polygon24"], classes=2, width=0.3125), "polygon24")
         meta = load_onnx(single, graph)
         self.assertEqual(meta["representation"], "box")
-        x = np.random.default_rng(7).standard_normal((2, 3, 144, 272)).astype(np.float32)
+        x = np.random.default_rng(7).standard_normal((2, 3, meta["input"]["height"], meta["input"]["width"])).astype(np.float32)
         self.assertLess(runtime_diff(single, graph, x, (31, 7, 7)), 1e-4)
         for head in single.block.heads:
             out = head[-1]
@@ -151,8 +154,8 @@ class RecalibratedBatchNorm(unittest.TestCase):
         load_onnx(single, os.path.join(ROOT, "models", "polygon24.onnx"))
 
     def test_a_larger_training_input_recalibrates(self):
-        # --input 408x216 from a 272×144 graph: statistics from frames at the training size, the
-        # check against ONNX Runtime at the graph's size (its input is fixed at 272×144).
+        # --input 544x384 from the 352×256 graph: statistics from frames at the training size, the
+        # check against ONNX Runtime at the graph's size (its input is fixed at 352×256).
         sys.path.insert(0, HERE)
         from model import FisheyeDetNet, SingleRepresentation
         from onnx_init import load_onnx, recalibrate_batchnorm
@@ -160,24 +163,92 @@ class RecalibratedBatchNorm(unittest.TestCase):
         graph = os.path.join(ROOT, "models", "polygon24.onnx")
         single = SingleRepresentation(FisheyeDetNet(["polygon24"], classes=2, width=0.3125), "polygon24")
         meta = load_onnx(single, graph)
-        frames = [np.random.default_rng(6).standard_normal((4, 3, 216, 408)).astype(np.float32)]
+        self.assertEqual((meta["input"]["width"], meta["input"]["height"]), (352, 256))
+        frames = [np.random.default_rng(6).standard_normal((4, 3, 384, 544)).astype(np.float32)]
         self.assertEqual(recalibrate_batchnorm(single, graph, meta, frames), 40)
 
     def test_another_aspect_trains_with_anchors_stretched_per_axis(self):
-        # --input 352x256 (near the cameras' 4:3) from the 272×144 graph: two steps run and the
-        # anchors grow by 352/272 across and 256/144 down, as the frames are stretched.
+        # --input 544x288 (the paper's) from the 352×256 graph: two steps run and the anchors
+        # grow by 544/352 across and 288/256 down, as the frames are stretched.
         import onnx
 
         graph = os.path.join(ROOT, "models", "polygon24.onnx")
         out = os.path.join(TMP, "aspect")
-        train(out, "--init-onnx", graph, "--input", "352x256", "--epochs", "1", "--max-steps", "2")
+        train(out, "--init-onnx", graph, "--input", "544x288", "--epochs", "1", "--max-steps", "2")
         meta = json.loads(next(p.value for p in onnx.load(graph).metadata_props if p.key == "fisheyedet"))
         with open(os.path.join(out, "anchors.json")) as f:
             got = json.load(f)["polygon24"]
-        want = [[[round(a * 352 / 272, 2), round(b * 256 / 144, 2)] for a, b in s] for s in meta["anchors"]]
+        want = [[[round(a * 544 / 352, 2), round(b * 288 / 256, 2)] for a, b in s] for s in meta["anchors"]]
         self.assertEqual(got, want)
         self.assertNotEqual(got, meta["anchors"])
-        self.assertEqual(torch.load(os.path.join(out, "last.pt"), weights_only=False)["input"], [352, 256])
+        self.assertEqual(torch.load(os.path.join(out, "last.pt"), weights_only=False)["input"], [544, 288])
+
+
+class ShapeOnly(unittest.TestCase):
+    def test_only_the_shape_channels_train(self):
+        # A polygon network from the bundled box graph, its rays from the bundled polygon graph
+        # (--shape-onnx), two steps of --train-only shape: the encoder, decoder, objectness and
+        # classes still give the box graph's heads under ONNX Runtime (BatchNorms included),
+        # while the rays moved away from the polygon graph's.
+        sys.path.insert(0, HERE)
+        from model import FisheyeDetNet, SingleRepresentation
+        from onnx_init import _graph_convs, output_convs, runtime_diff
+
+        box, poly = (os.path.join(ROOT, "models", f"{m}.onnx") for m in ("box", "polygon24"))
+        out = os.path.join(TMP, "shape-only")
+        train(out, "--init-onnx", box, "--shape-onnx", poly, "--train-only", "shape", "--input", "352x256",
+              "--epochs", "1", "--max-steps", "2", "--lr", "1e-2")
+        ck = torch.load(os.path.join(out, "last.pt"), weights_only=False)
+        net = FisheyeDetNet(["polygon24"], classes=2, width=0.3125)
+        net.load_state_dict(ck["fast_model"])
+        single = SingleRepresentation(net, "polygon24")
+        x = np.random.default_rng(8).standard_normal((2, 3, 256, 352)).astype(np.float32)
+        self.assertLess(runtime_diff(single, box, x, (31, 7, 7)), 1e-4)
+        convs, _ = _graph_convs(poly)
+        moved = [float((conv.weight.detach().view(3, 31, -1)[:, 7:] - torch.from_numpy(np.array(convs[name][0])).view(3, 31, -1)[:, 7:])
+                       .abs().max()) for name, conv in output_convs(single)]
+        self.assertEqual(len(moved), 3)
+        self.assertGreater(min(moved), 1e-4)
+        # Without --train-only the same two steps move the detection channels too.
+        out = os.path.join(TMP, "shape-all")
+        train(out, "--init-onnx", box, "--shape-onnx", poly, "--input", "352x256", "--epochs", "1", "--max-steps", "2",
+              "--lr", "1e-2")
+        net.load_state_dict(torch.load(os.path.join(out, "last.pt"), weights_only=False)["fast_model"])
+        self.assertGreater(runtime_diff(single, box, x, (31, 7, 7)), 1e-3)
+
+    def test_head_only_keeps_the_encoder_and_decoder(self):
+        sys.path.insert(0, HERE)
+        from onnx_init import load_onnx
+        from model import FisheyeDetNet, SingleRepresentation
+
+        poly = os.path.join(ROOT, "models", "polygon24.onnx")
+        out = os.path.join(TMP, "head-only")
+        train(out, "--init-onnx", poly, "--train-only", "head", "--input", "352x256", "--epochs", "1", "--max-steps", "2",
+              "--lr", "1e-2")
+        got = weights(out)
+        net = FisheyeDetNet(["polygon24"], classes=2, width=0.3125)
+        load_onnx(SingleRepresentation(net, "polygon24"), poly)
+        want = net.state_dict()
+        # Conv weights are as loaded (the BatchNorms were recalibrated: their buffers differ from
+        # load_onnx's identity, but training in eval mode did not move them either way).
+        convs = [k for k in want if k.endswith(".weight") and want[k].dim() == 4]
+        trunk = [k for k in convs if k.startswith(("encoder.", "decoder."))]
+        head = [k for k in convs if k.startswith("blocks.")]
+        self.assertGreater(len(trunk), 20)
+        self.assertEqual(max_diff({k: got[k] for k in trunk}, {k: want[k] for k in trunk}), 0.0)
+        self.assertGreater(min(float((got[k] - want[k]).abs().max()) for k in head), 1e-5)
+
+    def test_shape_channels_need_the_same_representation_and_anchors(self):
+        sys.path.insert(0, HERE)
+        from model import FisheyeDetNet, SingleRepresentation
+        from onnx_init import load_shape_channels
+
+        single = SingleRepresentation(FisheyeDetNet(["polygon24"], classes=2, width=0.3125), "polygon24")
+        poly = os.path.join(ROOT, "models", "polygon24.onnx")
+        with self.assertRaisesRegex(ValueError, "own representation"):
+            load_shape_channels(single, os.path.join(ROOT, "models", "box.onnx"), [])
+        with self.assertRaisesRegex(ValueError, "anchors"):
+            load_shape_channels(single, poly, [[[1.0, 2.0]] * 3] * 3)
 
 
 class Dequantized(unittest.TestCase):

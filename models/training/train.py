@@ -39,7 +39,7 @@ from data import CLASSES, Dataset, kmeans_anchors  # noqa: E402
 from loader import loader  # noqa: E402
 from loss import rep_loss  # noqa: E402
 from model import FisheyeDetNet, SingleRepresentation  # noqa: E402
-from onnx_init import freeze_batchnorm, load_onnx, recalibrate_batchnorm  # noqa: E402
+from onnx_init import freeze_batchnorm, load_onnx, load_shape_channels, recalibrate_batchnorm, train_shape_only  # noqa: E402
 from runtime import Runtime  # noqa: E402
 
 STRIDES = [8, 16, 32]
@@ -164,6 +164,12 @@ def arguments():
                     help="with --init-onnx: recalibrate = BatchNorm statistics measured on 128 training frames, "
                     "then trained as usual; frozen = identity BatchNorms, statistics frozen (how the graphs of "
                     "2026-12-15 to 12-20 were fine-tuned)")
+    ap.add_argument("--shape-onnx", help="with --init-onnx of another representation: the shape channels of the "
+                    "output convolutions from this graph of the network's own (onnx_init.load_shape_channels)")
+    ap.add_argument("--train-only", default="all", choices=["all", "head", "shape"],
+                    help="head = only the representation block trains (the encoder and decoder stay as loaded); "
+                    "shape = only the shape channels of its output convolutions train, the objectness and "
+                    "classes stay as loaded too (onnx_init.train_shape_only). BatchNorms stay in eval mode")
     ap.add_argument("--poly-weight", type=float, default=5.0, help="L_poly's weight (the paper's λ)")
     ap.add_argument("--lower-rays", type=float, default=0.0, help="extra L_poly weight of the downward rays (loss.ray_weights)")
     ap.add_argument("--vertex-weight", type=float, default=0.0, help="weight of L_vertex, the polygon vertices in pixels (loss.py)")
@@ -199,6 +205,10 @@ def main():
     anchors_path = os.path.join(args.out, "anchors.json")
     net = FisheyeDetNet(reps, classes=len(CLASSES), width=args.width, head_width=args.head_width)
     frozen_bn = bool(args.init_onnx) and args.init_bn == "frozen"
+    if args.train_only != "all" and not args.init_onnx:
+        raise SystemExit(f"--train-only {args.train_only} trains part of a loaded graph: it needs --init-onnx")
+    # BatchNorms in eval mode while training: frozen ones, and all when only the shapes train.
+    bn_eval = frozen_bn or args.train_only != "all"
     if args.init_onnx:
         if len(reps) != 1:
             raise SystemExit("--init-onnx takes one representation (--reps)")
@@ -216,6 +226,8 @@ def main():
         # pixels, are stretched with it along each axis, as the frames are, so each one still
         # covers the objects it learned (a 4:3 input stretches objects less than 272x144 does).
         anchors = {reps[0]: [[[round(a * w / w0, 2), round(b * h / h0, 2)] for a, b in s] for s in meta["anchors"]]}
+        if args.shape_onnx:
+            load_shape_channels(SingleRepresentation(net, reps[0]), args.shape_onnx, meta["anchors"])
     elif os.path.exists(anchors_path):
         with open(anchors_path) as f:
             anchors = json.load(f)
@@ -234,7 +246,15 @@ def main():
     net = net.to(rt.device, memory_format=fmt)
     loss_args = {"lambda_poly": args.poly_weight, "lower_rays": args.lower_rays, "lambda_vertex": args.vertex_weight,
                  "near_ignore": args.near_ignore}
-    opt = Lookahead(torch.optim.RAdam(net.parameters(), lr=args.lr, weight_decay=1e-4, decoupled_weight_decay=True))
+    params, decay = net.parameters(), 1e-4
+    if args.train_only == "shape":
+        # No weight decay: it would shrink the frozen detection rows of the same tensors.
+        params, decay = train_shape_only(SingleRepresentation(net, reps[0]), len(CLASSES)), 0.0
+    elif args.train_only == "head":
+        for p in [*net.encoder.parameters(), *net.decoder.parameters()]:
+            p.requires_grad_(False)
+        params = [p for p in net.parameters() if p.requires_grad]
+    opt = Lookahead(torch.optim.RAdam(params, lr=args.lr, weight_decay=decay, decoupled_weight_decay=True))
     steps_per_epoch = len(ds) // args.batch
     if steps_per_epoch == 0:
         raise SystemExit(f"{len(ds)} training frames make no global batch of {args.batch}")
@@ -309,7 +329,7 @@ def main():
             break
         if epoch != start_epoch:
             sums = {}
-        set_train(net, frozen_bn)
+        set_train(net, bn_eval)
         batches = loader(ds, args.batch, args.seed, epoch, args.augment, rt.rank, rt.world, first, workers, steps, gpu, args.zoom)
         bar = tqdm(total=steps, initial=first, desc=f"epoch {epoch}", unit="step", dynamic_ncols=True,
                    disable=None if rt.main else True)
@@ -376,13 +396,13 @@ def main():
                "step_s_median": round(float(np.median(step_times)), 4) if step_times else None,
                "train": {k: round(v / max(b, 1), 4) for k, v in sums.items()}}
         if val is not None:
-            row["val_loss"] = round(evaluate_loss(net, val, reps, anchors, (w, h), args.batch, loss_args, frozen_bn, rt), 4)
+            row["val_loss"] = round(evaluate_loss(net, val, reps, anchors, (w, h), args.batch, loss_args, bn_eval, rt), 4)
         with torch.no_grad():
             fast = [p.detach().clone() for p in opt.params]
             for p, s in zip(opt.params, opt.slow):
                 p.copy_(s)
             if val is not None:
-                row["val_loss_slow"] = round(evaluate_loss(net, val, reps, anchors, (w, h), args.batch, loss_args, frozen_bn, rt), 4)
+                row["val_loss_slow"] = round(evaluate_loss(net, val, reps, anchors, (w, h), args.batch, loss_args, bn_eval, rt), 4)
             for p, f in zip(opt.params, fast):
                 p.copy_(f)
         score = row.get("val_loss_slow", row.get("val_loss", 0.0))
