@@ -56,6 +56,20 @@ struct Row {
     /// One client sending one shared-memory NV12 set at a time: an idle server's latency.
     idle_shm_set_p50_ms: f64,
     failed_raw_sets: usize,
+    /// With --tiles: the JPEG load with tiled detection (camera frames/s, each 1 + C·R model
+    /// inputs), and its ratio to the untiled JPEG load.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    tiled: Option<Tiled>,
+}
+
+#[derive(Debug, Serialize)]
+struct Tiled {
+    tiles: String,
+    frames_per_s: f64,
+    over_untiled: f64,
+    set_p50_ms: f64,
+    set_p99_ms: f64,
+    failed_sets: usize,
 }
 
 #[derive(Debug, Serialize)]
@@ -142,6 +156,18 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     if let Some(b) = args.batches.iter().find(|b| !(1..=256).contains(*b)) {
         bail!("--batches: {b} is not 1..=256");
     }
+    if let Some((t, b)) = args.tiles.and_then(|t| {
+        args.batches
+            .iter()
+            .find(|b| **b < t.inputs())
+            .map(|b| (t, b))
+    }) {
+        bail!(
+            "--tiles {t} takes {} model inputs per frame, more than a batch of {b}: give --batches of at least {}",
+            t.inputs(),
+            t.inputs()
+        );
+    }
     for &b in &args.batches {
         let (raw_fps, raw_p50) = raw(args, &providers, &jpegs, b)?;
         let clients = if args.clients > 0 {
@@ -154,7 +180,8 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             sessions,
             clients,
         };
-        let [svc, nv12, shm, idle] = rt.block_on(service(args, &providers, &jpegs, phase))?;
+        let ([svc, nv12, shm, idle], tiled) =
+            rt.block_on(service(args, &providers, &jpegs, phase))?;
         let frames_per_s = CAMERAS.len() as f64 * svc.sets_per_s();
         let nv12_per_s = CAMERAS.len() as f64 * nv12.sets_per_s();
         let shm_per_s = CAMERAS.len() as f64 * shm.sets_per_s();
@@ -178,6 +205,17 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             shm_set_p99_ms: percentile(&shm.set_ms, 0.99),
             idle_shm_set_p50_ms: percentile(&idle.set_ms, 0.5),
             failed_raw_sets: nv12.failed + shm.failed + idle.failed,
+            tiled: tiled.map(|(t, load)| {
+                let per_s = CAMERAS.len() as f64 * load.sets_per_s();
+                Tiled {
+                    tiles: t.to_string(),
+                    frames_per_s: per_s,
+                    over_untiled: per_s / frames_per_s,
+                    set_p50_ms: percentile(&load.set_ms, 0.5),
+                    set_p99_ms: percentile(&load.set_ms, 0.99),
+                    failed_sets: load.failed,
+                }
+            }),
         };
         eprintln!("bench: {row:?}");
         report.rows.push(row);
@@ -254,6 +292,12 @@ pub fn raw_rate(
     Ok((fps, percentile(&times, 0.5)))
 }
 
+/// The JPEG, NV12 gRPC, NV12 shared-memory and idle loads; with --tiles, the tiled JPEG load.
+type Loads = (
+    [loadgen::Load; 4],
+    Option<(fisheyedet::engine::tiles::Tiling, loadgen::Load)>,
+);
+
 /// One service measurement: batch size, sessions and clients.
 #[derive(Clone, Copy)]
 struct Phase {
@@ -270,7 +314,7 @@ async fn service(
     providers: &Providers,
     jpegs: &[Vec<u8>],
     phase: Phase,
-) -> Result<[loadgen::Load; 4]> {
+) -> Result<Loads> {
     let b = phase.batch;
     // A models folder of its own holding the graph as "bench".
     let dir = std::env::temp_dir().join(format!("fisheyedet-bench-{}-{b}", std::process::id()));
@@ -291,7 +335,7 @@ async fn serve_and_load(
     jpegs: &[Vec<u8>],
     phase: &Phase,
     dir: &Path,
-) -> Result<[loadgen::Load; 4]> {
+) -> Result<Loads> {
     let Phase {
         batch: b,
         sessions,
@@ -302,7 +346,7 @@ async fn serve_and_load(
         http: "127.0.0.1:0".parse()?,
         grpc: "127.0.0.1:0".parse()?,
         max_batch: b,
-        max_queue: (clients * CAMERAS.len() * 2).max(b),
+        max_queue: (clients * CAMERAS.len() * 2).max(b) * args.tiles.map_or(1, |t| t.inputs()),
         sessions_per_model: sessions,
         intra_threads: if providers.uses_gpu() { 0 } else { 1 },
         providers: providers.clone(),
@@ -348,12 +392,33 @@ async fn serve_and_load(
             .register("bench", &format!("/{key}"), 0, set.len() as u64)
             .map_err(|e| e.message)?;
         let n = CAMERAS.len();
-        Ok::<_, String>([
+        let four = [
             loadgen::frame_sets(srv.grpc, "bench", &frames, clients, duration).await?,
             loadgen::raw_frame_sets(srv.grpc, "bench", &nv12, clients, duration).await?,
             loadgen::shm_sets(srv.grpc, "bench", "bench", layout, n, clients, duration).await?,
             loadgen::shm_sets(srv.grpc, "bench", "bench", layout, n, 1, duration).await?,
-        ])
+        ];
+        let tiled = match args.tiles {
+            Some(t) => {
+                let options = fisheyedet::server::grpc::pb::Options {
+                    tiles: Some(t.to_string()),
+                    ..Default::default()
+                };
+                // As many model inputs in flight as the untiled load keeps.
+                let load = loadgen::frame_sets_with(
+                    srv.grpc,
+                    "bench",
+                    &frames,
+                    Some(options),
+                    clients.div_ceil(t.inputs()),
+                    duration,
+                )
+                .await?;
+                Some((t, load))
+            }
+            None => None,
+        };
+        Ok::<_, String>((four, tiled))
     }
     .await;
     srv.shutdown().await;
@@ -442,6 +507,27 @@ fn print_table(r: &Report) {
             row.clients,
             row.failed_sets + row.failed_raw_sets
         );
+    }
+    if r.rows.iter().any(|row| row.tiled.is_some()) {
+        println!();
+        println!(
+            "| batch | tiles | JPEG tiled: frames/s | / untiled | set p50 / p99 ms | failed sets |"
+        );
+        println!("|---|---|---|---|---|---|");
+        for row in &r.rows {
+            if let Some(t) = &row.tiled {
+                println!(
+                    "| {} | {} | {:.1} | **{:.2}** | {:.1} / {:.1} | {} |",
+                    row.batch,
+                    t.tiles,
+                    t.frames_per_s,
+                    t.over_untiled,
+                    t.set_p50_ms,
+                    t.set_p99_ms,
+                    t.failed_sets
+                );
+            }
+        }
     }
     if let Some(a) = &r.against_cpu {
         println!();

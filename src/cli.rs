@@ -9,6 +9,7 @@ use fisheyedet::data::synth::OutFormat;
 use fisheyedet::engine::detection::MaskFormat;
 use fisheyedet::engine::options;
 use fisheyedet::engine::preprocess::{DEFAULT_MAX_PIXELS, DEFAULT_MAX_SIDE, ImageLimits};
+use fisheyedet::engine::tiles::Tiling;
 
 #[derive(Parser)]
 #[command(
@@ -100,6 +101,10 @@ pub struct BenchArgs {
     /// Also write the report as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Also load the service with tiled detection (COLSxROWS, e.g. 2x1) and report its
+    /// frames/s against the untiled JPEG load's.
+    #[arg(long)]
+    pub tiles: Option<Tiling>,
 }
 
 #[derive(Subcommand)]
@@ -202,6 +207,10 @@ pub struct DetectionsArgs {
     /// `serve` does by default (`false`: full-size decoding).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub jpeg_dct_scaling: bool,
+    /// With --model: tiled detection, each image also run as a COLSxROWS grid of overlapping
+    /// windows (e.g. 2x2; docs/tiles.md).
+    #[arg(long)]
+    pub tiles: Option<Tiling>,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -438,6 +447,11 @@ pub struct RunArgs {
     /// YUV frames likewise, as `serve` does by default (`false`: full-size decoding).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub jpeg_dct_scaling: bool,
+    /// Tiled detection: each image also runs as a COLSxROWS grid of overlapping windows (e.g.
+    /// 2x2), for small objects, at 1 + COLS*ROWS model inputs per image; JPEG and PNG only
+    /// (docs/tiles.md).
+    #[arg(long)]
+    pub tiles: Option<Tiling>,
 }
 
 /// `--masks`.
@@ -458,6 +472,7 @@ impl RunArgs {
                 max_detections: self.max_detections,
             },
             masks: self.masks.into(),
+            tiles: self.tiles,
             ..options::DetectOptions::default()
         }
     }

@@ -95,6 +95,7 @@ pub fn eval_detections(args: &DetectionsArgs) -> Result<()> {
                 iou_threshold: args.iou_threshold,
                 max_detections: args.max_detections,
                 dct_scaling: args.jpeg_dct_scaling,
+                tiles: args.tiles,
                 progress: std::io::stderr().is_terminal(),
             };
             let p = fisheyedet::eval::predictions::predict(&ds, m, &opts)?;
@@ -130,6 +131,7 @@ pub fn eval_ground(args: &GroundArgs) -> Result<()> {
                 iou_threshold: fisheyedet::engine::options::DEFAULT_IOU_THRESHOLD,
                 max_detections: fisheyedet::engine::options::DEFAULT_MAX_DETECTIONS,
                 dct_scaling: true,
+                tiles: None,
                 progress: std::io::stderr().is_terminal(),
             };
             Some(fisheyedet::eval::predictions::predict(&ds, m, &opts)?)
@@ -253,9 +255,11 @@ fn run_batch(args: &DetectArgs) -> Result<Batch> {
     for path in &args.images {
         let bytes =
             std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-        let frame = detector
-            .prepare_encoded(&bytes, args.run.limits(), args.run.jpeg_dct_scaling)
-            .with_context(|| format!("{}", path.display()))?;
+        let frame = match opts.tiles {
+            Some(t) => detector.prepare_tiled(&bytes, args.run.limits(), t),
+            None => detector.prepare_encoded(&bytes, args.run.limits(), args.run.jpeg_dct_scaling),
+        }
+        .with_context(|| format!("{}", path.display()))?;
         frames.push(frame);
         files.push(bytes);
     }

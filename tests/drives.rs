@@ -652,3 +652,76 @@ fn a_run_on_a_terminal_shows_its_progress() {
         );
     }
 }
+
+#[test]
+fn tiled_processing_finds_what_tiled_detect_finds() {
+    let dir = tempfile::tempdir().unwrap();
+    let frames = dir.path().join("drive-t");
+    std::fs::create_dir_all(&frames).unwrap();
+    let mut paths = Vec::new();
+    for cam in CAMERAS {
+        let p = frames.join(format!("00000_{cam}.jpg"));
+        std::fs::write(&p, common::synth_frame(cam)).unwrap();
+        paths.push(p);
+    }
+    let out = dir.path().join("out");
+    process(&[&frames], &out, &["--no-annotations", "--tiles", "2x1"]);
+    let rows = read_outputs(&out)["rows"].as_array().unwrap().clone();
+    let detect = |tiles: &[&str]| -> Value {
+        let o = Command::new(env!("CARGO_BIN_EXE_fisheyedet"))
+            .args(["detect", "--model"])
+            .arg(model())
+            .args(["--intra-threads", "1"])
+            .args(tiles)
+            .args(&paths)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let doc = detect(&["--tiles", "2x1"]);
+    let count = |d: &Value| -> usize {
+        d["images"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|i| i["detections"].as_array().unwrap().len())
+            .sum()
+    };
+    for (cam, img) in CAMERAS.iter().zip(doc["images"].as_array().unwrap()) {
+        let mut want: Vec<(String, f64)> = img["detections"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|d| {
+                (
+                    d["class"].as_str().unwrap().to_string(),
+                    d["bbox"][0].as_f64().unwrap(),
+                )
+            })
+            .collect();
+        let mut got: Vec<(String, f64)> = rows
+            .iter()
+            .filter(|r| r["camera"] == *cam)
+            .map(|r| {
+                (
+                    r["class"].as_str().unwrap().to_string(),
+                    r["x1"].as_f64().unwrap(),
+                )
+            })
+            .collect();
+        want.sort_by(|a, b| a.1.total_cmp(&b.1));
+        got.sort_by(|a, b| a.1.total_cmp(&b.1));
+        assert_eq!(got.len(), want.len(), "{cam}: {got:?} vs {want:?}");
+        for (g, w) in got.iter().zip(&want) {
+            assert!(
+                g.0 == w.0 && (g.1 - w.1).abs() < 1e-3,
+                "{cam}: {g:?} vs {w:?}"
+            );
+        }
+    }
+    // And tiling changed what was found (the windows' finds, fewer nested duplicates).
+    let untiled = detect(&[]);
+    assert!(count(&doc) > 0);
+    assert_ne!(doc["images"], untiled["images"]);
+}

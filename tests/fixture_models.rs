@@ -380,3 +380,132 @@ fn the_contract_read_from_the_onnx_bytes_is_the_one_the_session_reads() {
         );
     }
 }
+
+/// Box IoU, written out here so the tiled merge is checked against an independent sum.
+fn box_iou(a: &[f64; 4], b: &[f64; 4]) -> f64 {
+    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let inter = w * h;
+    let area = |r: &[f64; 4]| (r[2] - r[0]) * (r[3] - r[1]);
+    inter / (area(a) + area(b) - inter)
+}
+
+#[test]
+fn tiled_detection_maps_each_window_keeps_what_the_rules_keep_and_merges() {
+    use fisheyedet::engine::tiles::{
+        EDGE_MARGIN_PX, EVIDENCE_IOU, EVIDENCE_SCORE, FRAGMENT_COVER, Tiling, windows,
+    };
+    // The fixture's outputs do not depend on where the input comes from, so every window
+    // reports the black image's objects at the same model pixels: where each lands in the
+    // frame follows from the window alone.
+    let mut det = detector("box");
+    let black = read(&fixture("black.png"));
+    let opts = DetectOptions {
+        score_threshold: 0.7, // B, A, A-ped; not the edge object (0.68)
+        ..Default::default()
+    };
+    let (whole, _) = det
+        .detect_encoded(&[&black], DEFAULT_LIMITS, false, &opts)
+        .unwrap();
+    let whole = &whole[0].detections;
+    assert_eq!(whole.len(), 3);
+    // Every whole-frame candidate down to the evidence score (no NMS).
+    let mut all = DetectOptions {
+        score_threshold: EVIDENCE_SCORE,
+        ..Default::default()
+    };
+    all.nms.iou_threshold = 1.0;
+    let (ev, _) = det
+        .detect_encoded(&[&black], DEFAULT_LIMITS, false, &all)
+        .unwrap();
+    let evidence: Vec<(usize, [f64; 4])> = ev[0]
+        .detections
+        .iter()
+        .map(|d| (d.class_id, d.bbox))
+        .collect();
+    assert_eq!(evidence.len(), 6);
+    let inside = |a: &[f64; 4], b: &[f64; 4]| {
+        let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+        let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+        w * h / ((a[2] - a[0]) * (a[3] - a[1]))
+    };
+    let mut added = 0;
+    for t in ["2x2", "3x3", "2x1", "2x3", "4x1"] {
+        let tiling: Tiling = t.parse().unwrap();
+        let (tiled, timings) = det
+            .detect_tiled_encoded(&[&black], DEFAULT_LIMITS, tiling, &opts)
+            .unwrap();
+        assert_eq!(timings.batch_size, 1);
+        // Expected: the whole frame's detections, then each window's (model px = frame px
+        // / (2, 1.5) for the whole frame; × window size / (96, 64) + window origin), less
+        // those within the margin of an inner edge and those with no whole-frame candidate of
+        // their class at box IoU ≥ EVIDENCE_IOU; class-aware greedy NMS at IoU 0.7; then
+        // no box lying over FRAGMENT_COVER of its area inside a better one of its class.
+        let mut cands: Vec<(usize, f32, [f64; 4])> = Vec::new();
+        for (k, w) in windows(192, 96, tiling).into_iter().enumerate() {
+            let (sx, sy) = (w.width / 96.0, w.height / 64.0);
+            for d in whole {
+                let m = [
+                    d.bbox[0] / 2.0,
+                    d.bbox[1] / 1.5,
+                    d.bbox[2] / 2.0,
+                    d.bbox[3] / 1.5,
+                ];
+                let b = [
+                    w.x + m[0] * sx,
+                    w.y + m[1] * sy,
+                    w.x + m[2] * sx,
+                    w.y + m[3] * sy,
+                ];
+                let (mx, my) = (EDGE_MARGIN_PX * sx, EDGE_MARGIN_PX * sy);
+                let cut = (w.inner[0] && b[0] <= w.x + mx)
+                    || (w.inner[1] && b[1] <= w.y + my)
+                    || (w.inner[2] && b[2] >= w.x + w.width - mx)
+                    || (w.inner[3] && b[3] >= w.y + w.height - my);
+                let seen = k == 0
+                    || evidence
+                        .iter()
+                        .any(|(c, e)| *c == d.class_id && box_iou(&b, e) >= EVIDENCE_IOU);
+                if k == 0 {
+                    assert!(!cut);
+                }
+                if !cut && seen {
+                    cands.push((d.class_id, d.score, b));
+                }
+            }
+        }
+        cands.sort_by(|a, b| b.1.total_cmp(&a.1));
+        let mut nms: Vec<(usize, f32, [f64; 4])> = Vec::new();
+        for c in cands {
+            if !nms.iter().any(|k| k.0 == c.0 && box_iou(&k.2, &c.2) > 0.7) {
+                nms.push(c);
+            }
+        }
+        let mut want: Vec<(usize, f32, [f64; 4])> = Vec::new();
+        for c in nms {
+            if !want
+                .iter()
+                .any(|k| k.0 == c.0 && inside(&c.2, &k.2) > FRAGMENT_COVER)
+            {
+                want.push(c);
+            }
+        }
+        let got = &tiled[0].detections;
+        added += want.len() - whole.len();
+        assert_eq!(got.len(), want.len(), "{t}: {got:#?}\nwant {want:#?}");
+        for w in &want {
+            assert!(
+                got.iter().any(|g| g.class_id == w.0
+                    && close(g.score as f64, w.1 as f64, 1e-6)
+                    && g.bbox.iter().zip(&w.2).all(|(a, b)| close(*a, *b, 2e-3))),
+                "{t}: {w:?} missing from {got:#?}"
+            );
+        }
+        // The whole frame's own detections are all there, unmoved.
+        for d in whole {
+            assert!(got.iter().any(|g| g.score == d.score
+                && g.bbox.iter().zip(&d.bbox).all(|(a, b)| close(*a, *b, 1e-3))));
+        }
+    }
+    assert!(added > 0, "some window adds a detection");
+}

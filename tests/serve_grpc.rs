@@ -297,3 +297,37 @@ async fn health_follows_readiness() {
     );
     srv.shutdown().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tiled_detection_over_grpc_returns_what_the_library_finds() {
+    let (srv, _dir) = serve_fixtures(&["box.onnx"], |_| {}).await;
+    let mut c = common::grpc_client(srv.grpc).await;
+    let req = |tiles: &str| pb::DetectRequest {
+        model: "box".into(),
+        image: read(&fixture("white.png")).into(),
+        options: Some(pb::Options {
+            tiles: Some(tiles.into()),
+            ..Default::default()
+        }),
+        raw: None,
+    };
+    let r = c.detect(req("2x3")).await.unwrap().into_inner();
+    let want: Vec<_> = common::library_tiled("box.onnx", "white.png", "2x3")
+        .iter()
+        .map(|d| (d.class_id as u32, d.score, d.bbox.to_vec()))
+        .collect();
+    assert_eq!(summary(&r.detections), want);
+    assert_ne!(want, library("box.onnx", "white.png"));
+    // Empty: untiled.
+    let r = c.detect(req("")).await.unwrap().into_inner();
+    assert_eq!(summary(&r.detections), library("box.onnx", "white.png"));
+    for bad in ["0x2", "2x", "4x4"] {
+        let e = c.detect(req(bad)).await.unwrap_err();
+        assert_eq!(e.code(), Code::InvalidArgument, "{bad}: {e:?}");
+        assert_eq!(
+            e.metadata().get("fisheyedet-error-code").unwrap(),
+            "invalid_parameter"
+        );
+    }
+    srv.shutdown().await;
+}

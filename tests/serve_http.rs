@@ -648,3 +648,85 @@ async fn unknown_model_names_add_no_metric_series_and_are_echoed_only_in_part() 
     );
     srv.shutdown().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tiled_detection_returns_what_the_library_finds_and_refuses_what_cannot_run() {
+    let (srv, _dir) = serve_fixtures(&["box.onnx"], |_| {}).await;
+    let base = format!("http://{}", srv.http);
+    let c = reqwest::Client::new();
+    let tiled = |image: &str, t: &str| -> Value {
+        let d = common::library_tiled("box.onnx", image, t);
+        serde_json::from_str(&serde_json::to_string(&d).unwrap()).unwrap()
+    };
+    let (w23, b21) = (tiled("white.png", "2x3"), tiled("black.png", "2x1"));
+    assert_ne!(
+        w23,
+        library_detections("box.onnx", "white.png"),
+        "tiles add detections"
+    );
+    let body: Value = common::send_json(
+        c.post(format!("{base}/v1/models/box/detect?tiles=2x3"))
+            .header("content-type", "image/png")
+            .body(read(&fixture("white.png"))),
+    )
+    .await;
+    assert_eq!(body["detections"], w23);
+    // A frame set: 4 cameras of 3 inputs each (12) run in batches of at most 8 inputs.
+    let form = Form::new()
+        .part("FV", part("black.png"))
+        .part("MVL", part("black.png"))
+        .part("MVR", part("black.png"))
+        .part("RV", part("black.png"));
+    let body: Value = common::send_json(
+        c.post(format!("{base}/v1/models/box/frames?tiles=2x1"))
+            .multipart(form),
+    )
+    .await;
+    for cam in body["cameras"].as_array().unwrap() {
+        assert_eq!(cam["detections"], b21, "{}", cam["camera"]);
+    }
+    let batch = body["timings"]["batch_size"].as_u64().unwrap();
+    assert!((3..=8).contains(&batch), "{batch}");
+    let png = || read(&fixture("white.png"));
+    let cases = [
+        ("tiles=5x5", png(), "image/png", "each in 1..=4"),
+        ("tiles=1x1", png(), "image/png", "at least two windows"),
+        ("tiles=two", png(), "image/png", "COLSxROWS"),
+        // 10 inputs per frame: more than a batch (--max-batch 8).
+        ("tiles=3x3", png(), "image/png", "--max-batch"),
+        (
+            "tiles=2x2&format=RGB8&width=4&height=2",
+            vec![0u8; 24],
+            "application/octet-stream",
+            "not on raw frames",
+        ),
+    ];
+    for (q, body, ctype, says) in cases {
+        let r = c
+            .post(format!("{base}/v1/models/box/detect?{q}"))
+            .header("content-type", ctype)
+            .body(body)
+            .send()
+            .await
+            .unwrap();
+        let (status, code, message) = error_code(r).await;
+        assert_eq!(
+            (status, code.as_str()),
+            (400, "invalid_parameter"),
+            "{q}: {message}"
+        );
+        assert!(message.contains(says), "{q}: {message}");
+    }
+    // Still serving, untiled as before.
+    let body: Value = common::send_json(
+        c.post(format!("{base}/v1/models/box/detect"))
+            .header("content-type", "image/png")
+            .body(png()),
+    )
+    .await;
+    assert_eq!(
+        body["detections"],
+        library_detections("box.onnx", "white.png")
+    );
+    srv.shutdown().await;
+}

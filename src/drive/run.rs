@@ -30,7 +30,9 @@ use crate::drive::store::{self, Store};
 use crate::drive::table;
 use crate::drive::writer::Writer;
 use crate::engine::model::Model;
-use crate::engine::pipeline::{Pipeline, PreparedFrame, prepare_encoded, prepare_raw};
+use crate::engine::pipeline::{
+    Pipeline, PreparedFrame, prepare_encoded, prepare_raw, prepare_tiled,
+};
 use crate::engine::preprocess::Preprocessor;
 
 /// One recording's share of a shard's output.
@@ -358,14 +360,20 @@ fn prepare_batch(
             || Preprocessor::new(input),
             |pre, (key, payload)| {
                 let enc = |pre: &mut Preprocessor, b: &[u8]| {
-                    prepare_encoded(pre, b, opts.limits, opts.dct_scaling)
-                        .map_err(|e| e.to_string())
+                    match opts.detect.tiles {
+                        Some(t) => prepare_tiled(pre, b, opts.limits, t),
+                        None => prepare_encoded(pre, b, opts.limits, opts.dct_scaling),
+                    }
+                    .map_err(|e| e.to_string())
                 };
                 let r = match payload {
                     Payload::Bytes(b) => enc(pre, &b),
                     Payload::File(p) => std::fs::read(&p)
                         .map_err(|e| format!("{}: {e}", p.display()))
                         .and_then(|b| enc(pre, &b)),
+                    Payload::Raw { .. } if opts.detect.tiles.is_some() => {
+                        Err("tiles works on JPEG and PNG frames, not on raw frames".into())
+                    }
                     Payload::Raw { layout, data } => {
                         prepare_raw(pre, &layout, &data, opts.limits, opts.dct_scaling)
                             .map_err(|e| e.to_string())

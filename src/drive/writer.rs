@@ -13,7 +13,7 @@ use crate::drive::parts::{self, ChunkStats, Layout, SkippedFrame};
 use crate::drive::source::Recording;
 use crate::drive::table::{self, Row};
 use crate::engine::detection::{Detection, Segmentation};
-use crate::engine::pipeline::postprocess;
+use crate::engine::pipeline::{first_slots, postprocess_frame};
 use crate::engine::track::{Track, TrackState, Tracker, TrackerConfig};
 use crate::engine::world::{self, Placed};
 use std::sync::mpsc::Receiver;
@@ -50,17 +50,15 @@ impl Writer<'_> {
                     frames,
                     heads,
                 } => {
+                    let slots = first_slots(frames.iter());
                     let outs: Vec<_> = (0..frames.len())
                         .into_par_iter()
                         .map(|i| {
-                            let f = &frames[i];
-                            postprocess(
+                            postprocess_frame(
                                 self.spec,
                                 &heads,
-                                i,
-                                &f.placement,
-                                f.width,
-                                f.height,
+                                slots[i],
+                                &frames[i],
                                 &self.opts.detect,
                             )
                         })

@@ -18,5 +18,6 @@ pub mod preprocess;
 pub mod providers;
 pub mod rig;
 pub mod runtime;
+pub mod tiles;
 pub mod track;
 pub mod world;

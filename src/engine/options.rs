@@ -4,6 +4,7 @@
 
 use crate::engine::detection::MaskFormat;
 use crate::engine::error::{Error, Result};
+use crate::engine::tiles::Tiling;
 
 /// Minimum objectness × class probability (Ultralytics' default).
 pub const DEFAULT_SCORE_THRESHOLD: f32 = 0.25;
@@ -49,6 +50,10 @@ pub struct DetectOptions {
     /// Most columns the RLE masks of one image may cover (set by whoever runs the pipeline,
     /// not by a request): past it the image fails with `response_too_large`.
     pub max_mask_columns: u64,
+    /// Tiled detection: each frame also runs as this grid of windows
+    /// ([`crate::engine::tiles`]). Read where frames are prepared (the server's preprocessing);
+    /// a prepared frame carries its windows.
+    pub tiles: Option<Tiling>,
 }
 
 impl Default for DetectOptions {
@@ -58,6 +63,7 @@ impl Default for DetectOptions {
             nms: NmsOptions::default(),
             masks: MaskFormat::None,
             max_mask_columns: DEFAULT_MAX_MASK_COLUMNS,
+            tiles: None,
         }
     }
 }
@@ -82,6 +88,11 @@ impl DetectOptions {
             masks: masks.unwrap_or(d.masks),
             ..d
         }
+    }
+
+    /// Model inputs one frame takes with these options (1, or a tiled frame's windows).
+    pub fn inputs_per_frame(&self) -> usize {
+        self.tiles.map_or(1, |t| t.inputs())
     }
 
     pub fn validate(&self) -> Result<()> {

@@ -17,16 +17,66 @@ use crate::engine::model::{HeadOutput, Model};
 use crate::engine::nms::nms;
 use crate::engine::options::DetectOptions;
 use crate::engine::preprocess::{ImageLimits, Placement, Preprocessor, RawLayout, decode_for};
+use crate::engine::tiles::{self, Tiling, Window};
 use crate::geometry::shape::Transform;
 
 /// One frame ready for the model: its slot of the batch tensor (3·H·W floats) and how the
-/// model's pixels map back to the original image.
+/// model's pixels map back to the original image. A tiled frame ([`prepare_tiled`]) has a slot
+/// per window: the whole frame first, then the grid; `placement` is the whole frame's.
 #[derive(Debug, Clone)]
 pub struct PreparedFrame {
     pub tensor: Vec<f32>,
     pub placement: Placement,
     pub width: u32,
     pub height: u32,
+    /// The windows of a tiled frame, in slot order, with their placements (empty: one slot, the
+    /// whole frame).
+    pub windows: Vec<(Window, Placement)>,
+}
+
+impl PreparedFrame {
+    /// Slots of the batch tensor this frame takes.
+    pub fn slots(&self) -> usize {
+        self.windows.len().max(1)
+    }
+}
+
+/// The first slot of each frame in a batch of `frames`.
+pub fn first_slots<'a>(frames: impl Iterator<Item = &'a PreparedFrame>) -> Vec<usize> {
+    let mut next = 0;
+    frames
+        .map(|f| {
+            let first = next;
+            next += f.slots();
+            first
+        })
+        .collect()
+}
+
+/// Decodes a JPEG or PNG at full size (the windows need every pixel) and prepares it whole and
+/// as `tiling`'s windows ([`crate::engine::tiles`]), a slot each.
+pub fn prepare_tiled(
+    pre: &mut Preprocessor,
+    bytes: &[u8],
+    limits: ImageLimits,
+    tiling: Tiling,
+) -> Result<PreparedFrame> {
+    let d = decode_for(bytes, limits, pre.input(), false)?;
+    let slot = pre.slot_len();
+    let ws = tiles::windows(d.width, d.height, tiling);
+    let mut tensor = vec![0.0f32; slot * ws.len()];
+    let mut windows = Vec::with_capacity(ws.len());
+    for (w, out) in ws.into_iter().zip(tensor.chunks_exact_mut(slot)) {
+        let p = pre.run_window(&d.image, d.width, d.height, &w, out)?;
+        windows.push((w, p));
+    }
+    Ok(PreparedFrame {
+        tensor,
+        placement: windows[0].1,
+        width: d.width,
+        height: d.height,
+        windows,
+    })
 }
 
 /// Resizes and normalises one decoded image for a model input.
@@ -38,6 +88,7 @@ pub fn prepare(pre: &mut Preprocessor, img: &RgbImage) -> Result<PreparedFrame> 
         placement,
         width: img.width(),
         height: img.height(),
+        windows: Vec::new(),
     })
 }
 
@@ -57,6 +108,7 @@ pub fn prepare_encoded(
         placement,
         width: d.width,
         height: d.height,
+        windows: Vec::new(),
     })
 }
 
@@ -78,6 +130,7 @@ pub fn prepare_raw(
         placement,
         width: layout.width,
         height: layout.height,
+        windows: Vec::new(),
     })
 }
 
@@ -136,39 +189,33 @@ impl Pipeline {
         &self.model.spec
     }
 
-    /// Runs `frames` through ONNX Runtime as one batch.
+    /// Runs `frames` through ONNX Runtime as one batch (a slot per window of a tiled frame).
     pub fn infer<'a>(
         &mut self,
         frames: impl ExactSizeIterator<Item = &'a PreparedFrame>,
     ) -> Result<Vec<HeadOutput>> {
-        let n = frames.len();
-        let mut input = Vec::with_capacity(n * self.pre.slot_len());
+        let mut input = Vec::with_capacity(frames.len() * self.pre.slot_len());
+        let mut n = 0;
         for f in frames {
             input.extend_from_slice(&f.tensor);
+            n += f.slots();
         }
         self.model.run(input, n)
     }
 
-    /// Decode + NMS + mapping to the original image for frame `i` of a batch's heads.
+    /// Decode + NMS + mapping to the original image for the frame whose first slot of a
+    /// batch's heads is `slot` ([`first_slots`]; a frame's index when no frame is tiled).
     pub fn postprocess(
         &self,
         heads: &[HeadOutput],
-        i: usize,
+        slot: usize,
         frame: &PreparedFrame,
         opts: &DetectOptions,
     ) -> Result<ImageDetections> {
         Ok(ImageDetections {
             width: frame.width,
             height: frame.height,
-            detections: postprocess(
-                &self.model.spec,
-                heads,
-                i,
-                &frame.placement,
-                frame.width,
-                frame.height,
-                opts,
-            )?,
+            detections: postprocess_frame(&self.model.spec, heads, slot, frame, opts)?,
         })
     }
 
@@ -193,6 +240,28 @@ impl Pipeline {
         self.detect_each(images, opts, |pre, b| {
             prepare_encoded(pre, b, limits, dct_scaling)
         })
+    }
+
+    /// [`Pipeline::detect_encoded`] with each image also run as `tiling`'s windows
+    /// ([`prepare_tiled`]), in one batch.
+    pub fn detect_tiled_encoded(
+        &mut self,
+        images: &[&[u8]],
+        limits: ImageLimits,
+        tiling: Tiling,
+        opts: &DetectOptions,
+    ) -> Result<(Vec<ImageDetections>, Timings)> {
+        self.detect_each(images, opts, |pre, b| prepare_tiled(pre, b, limits, tiling))
+    }
+
+    /// [`prepare_tiled`] with this pipeline's preprocessor.
+    pub fn prepare_tiled(
+        &mut self,
+        bytes: &[u8],
+        limits: ImageLimits,
+        tiling: Tiling,
+    ) -> Result<PreparedFrame> {
+        prepare_tiled(&mut self.pre, bytes, limits, tiling)
     }
 
     /// Prepares each of `items` (after checking `opts`), then runs them as one batch.
@@ -237,8 +306,8 @@ impl Pipeline {
         let t2 = Instant::now();
         let results = frames
             .iter()
-            .enumerate()
-            .map(|(i, f)| self.postprocess(&heads, i, f, opts))
+            .zip(first_slots(frames.iter()))
+            .map(|(f, slot)| self.postprocess(&heads, slot, f, opts))
             .collect::<Result<Vec<_>>>()?;
         let timings = Timings {
             queue_ms: 0.0,
@@ -271,6 +340,71 @@ pub fn postprocess(
     Ok(kept
         .iter()
         .map(|c| to_detection(spec, c, &placement.to_original, width, height, opts.masks))
+        .collect())
+}
+
+/// [`postprocess`] for a prepared frame whose first slot of `heads` is `slot` (tiled or not).
+pub fn postprocess_frame(
+    spec: &ModelSpec,
+    heads: &[HeadOutput],
+    slot: usize,
+    frame: &PreparedFrame,
+    opts: &DetectOptions,
+) -> Result<Vec<Detection>> {
+    if frame.windows.is_empty() {
+        postprocess(
+            spec,
+            heads,
+            slot,
+            &frame.placement,
+            frame.width,
+            frame.height,
+            opts,
+        )
+    } else {
+        postprocess_tiled(spec, heads, slot, frame, opts)
+    }
+}
+
+/// [`postprocess`] for a tiled frame whose slots start at `first` (the whole frame first):
+/// every window's candidates in the frame's pixels, without those its inner edges cut or the
+/// whole frame has no evidence of, merged by one NMS, then without fragments
+/// ([`crate::engine::tiles`]).
+fn postprocess_tiled(
+    spec: &ModelSpec,
+    heads: &[HeadOutput],
+    first: usize,
+    frame: &PreparedFrame,
+    opts: &DetectOptions,
+) -> Result<Vec<Detection>> {
+    let mut all = Vec::new();
+    let mut evidence = Vec::new();
+    for (k, (w, p)) in frame.windows.iter().enumerate() {
+        let views: Vec<_> = heads.iter().map(|h| h.view(first + k)).collect();
+        if k == 0 {
+            // The whole frame, decoded down to the evidence score.
+            let low = opts.score_threshold.min(tiles::EVIDENCE_SCORE);
+            let whole = tiles::window_candidates(decode(spec, &views, low), &p.to_original, w);
+            evidence = tiles::evidence(&whole);
+            all.extend(
+                whole
+                    .into_iter()
+                    .filter(|c| c.score >= opts.score_threshold),
+            );
+        } else {
+            let cands = decode(spec, &views, opts.score_threshold);
+            let cands = tiles::window_candidates(cands, &p.to_original, w);
+            all.extend(tiles::confirmed(cands, &evidence));
+        }
+    }
+    let kept = tiles::drop_fragments(nms(all, &opts.nms));
+    let (width, height) = (frame.width, frame.height);
+    if opts.masks == MaskFormat::Rle {
+        check_mask_columns(&kept, &Transform::IDENTITY, width, opts.max_mask_columns)?;
+    }
+    Ok(kept
+        .iter()
+        .map(|c| to_detection(spec, c, &Transform::IDENTITY, width, height, opts.masks))
         .collect())
 }
 

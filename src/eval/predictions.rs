@@ -242,6 +242,8 @@ pub struct PredictOptions {
     pub max_detections: usize,
     /// Decode JPEGs at a reduced DCT scale, as the server does by default.
     pub dct_scaling: bool,
+    /// Tiled detection: each image also run as this grid of windows.
+    pub tiles: Option<crate::engine::tiles::Tiling>,
     pub progress: bool,
 }
 
@@ -289,15 +291,14 @@ pub fn predict(
     for chunk in ds.images.chunks(4) {
         let bytes = read_images(ds, chunk)?;
         let bytes: Vec<&[u8]> = bytes.iter().map(Vec::as_slice).collect();
-        let (results, _) = detector.detect_encoded(
-            &bytes,
-            ImageLimits {
-                max_pixels: u64::MAX,
-                max_side: u32::MAX,
-            },
-            o.dct_scaling,
-            &opts,
-        )?;
+        let limits = ImageLimits {
+            max_pixels: u64::MAX,
+            max_side: u32::MAX,
+        };
+        let (results, _) = match o.tiles {
+            Some(t) => detector.detect_tiled_encoded(&bytes, limits, t, &opts)?,
+            None => detector.detect_encoded(&bytes, limits, o.dct_scaling, &opts)?,
+        };
         for (info, r) in chunk.iter().zip(results) {
             if (r.width, r.height) != (info.width, info.height) {
                 return Err(format!(

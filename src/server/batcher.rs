@@ -23,11 +23,15 @@ pub trait Pending {
     fn is_cancelled(&self) -> bool;
     /// The frame must have started inference by then.
     fn deadline(&self) -> Option<Instant>;
+    /// Model inputs the frame takes in a batch (a tiled frame: one per window).
+    fn slots(&self) -> usize {
+        1
+    }
 }
 
 struct Set<T> {
     frames: VecDeque<T>,
-    /// Frames the set had when it arrived (a set is split only when larger than a batch).
+    /// Model inputs the set had when it arrived (a set is split only when larger than a batch).
     size: usize,
     arrived: Instant,
 }
@@ -44,6 +48,8 @@ pub struct Taken<T> {
 
 pub struct BatchQueue<T> {
     sets: VecDeque<Set<T>>,
+    /// Model inputs waiting (a frame's [`Pending::slots`] each); batches hold at most
+    /// `max_batch` of them, or one frame that takes more.
     frames: usize,
     max_batch: usize,
     max_delay: Duration,
@@ -59,7 +65,7 @@ impl<T: Pending> BatchQueue<T> {
         }
     }
 
-    /// Frames waiting.
+    /// Model inputs waiting (frames, when none is tiled).
     pub fn len(&self) -> usize {
         self.frames
     }
@@ -73,9 +79,10 @@ impl<T: Pending> BatchQueue<T> {
         if frames.is_empty() {
             return;
         }
-        self.frames += frames.len();
+        let size = frames.iter().map(Pending::slots).sum();
+        self.frames += size;
         self.sets.push_back(Set {
-            size: frames.len(),
+            size,
             frames: frames.into(),
             arrived: now,
         });
@@ -113,39 +120,56 @@ impl<T: Pending> BatchQueue<T> {
             expired: Vec::new(),
             cancelled: 0,
         };
+        // Model inputs in `out.batch`.
+        let mut taken = 0;
         while let Some(set) = self.sets.front_mut() {
             // Drop what can no longer run, so it neither takes room nor holds a set back.
-            let before = set.frames.len();
-            let mut live = VecDeque::with_capacity(before);
+            let mut live = VecDeque::with_capacity(set.frames.len());
             for f in set.frames.drain(..) {
                 if f.is_cancelled() {
                     out.cancelled += 1;
+                    self.frames -= f.slots();
                 } else if f.deadline().is_some_and(|d| now >= d) {
+                    self.frames -= f.slots();
                     out.expired.push(f);
                 } else {
                     live.push_back(f);
                 }
             }
-            self.frames -= before - live.len();
             set.frames = live;
             if set.frames.is_empty() {
                 self.sets.pop_front();
                 continue;
             }
-            let room = limit - out.batch.len();
-            if set.frames.len() <= room {
-                self.frames -= set.frames.len();
+            let room = limit.saturating_sub(taken);
+            let need: usize = set.frames.iter().map(Pending::slots).sum();
+            if need <= room {
+                self.frames -= need;
+                taken += need;
                 out.batch.extend(set.frames.drain(..));
                 self.sets.pop_front();
             } else if out.batch.is_empty() || set.size > limit {
-                // Too big for any batch: fill this one and leave the rest at the front.
-                self.frames -= room;
-                out.batch.extend(set.frames.drain(..room));
+                // Too big for any batch: fill this one (at least one frame, however many
+                // inputs it takes) and leave the rest at the front.
+                while let Some(f) = set.frames.front() {
+                    let s = f.slots();
+                    if !out.batch.is_empty() && taken + s > limit {
+                        break;
+                    }
+                    if let Some(f) = set.frames.pop_front() {
+                        self.frames -= s;
+                        taken += s;
+                        out.batch.push(f);
+                    }
+                }
+                if set.frames.is_empty() {
+                    self.sets.pop_front();
+                }
                 break;
             } else {
                 break;
             }
-            if out.batch.len() == limit {
+            if taken >= limit {
                 break;
             }
         }
@@ -246,6 +270,7 @@ mod tests {
         id: u32,
         gone: Arc<AtomicBool>,
         deadline: Option<Instant>,
+        slots: usize,
     }
 
     impl Pending for F {
@@ -255,13 +280,22 @@ mod tests {
         fn deadline(&self) -> Option<Instant> {
             self.deadline
         }
+        fn slots(&self) -> usize {
+            self.slots
+        }
     }
 
     fn set(ids: std::ops::Range<u32>) -> Vec<F> {
+        tiled(ids, 1)
+    }
+
+    /// Frames of `slots` model inputs each (tiled frames).
+    fn tiled(ids: std::ops::Range<u32>, slots: usize) -> Vec<F> {
         ids.map(|id| F {
             id,
             gone: Arc::new(AtomicBool::new(false)),
             deadline: None,
+            slots,
         })
         .collect()
     }
@@ -355,6 +389,36 @@ mod tests {
             vec![6, 7, 20],
             "the tail shares a batch"
         );
+        assert!(q.is_empty());
+    }
+
+    #[test]
+    fn tiled_frames_count_each_model_input() {
+        let t0 = Instant::now();
+        let mut q = BatchQueue::new(8, 5 * MS);
+        // Two cameras of 3 inputs (2x1 tiles) and a plain frame: 7 inputs, not ready.
+        q.push(tiled(0..2, 3), t0);
+        q.push(set(10..11), t0);
+        assert_eq!(q.len(), 7);
+        assert!(!q.ready(t0));
+        // A four-camera set of 5 inputs each (2x2) is 20: it fills whole batches of its own,
+        // each of as many frames as fit (at most 8 inputs).
+        q.push(tiled(20..24, 5), t0);
+        assert!(q.ready(t0));
+        assert_eq!(ids(&q.take(t0).batch), vec![0, 1, 10]);
+        assert_eq!(ids(&q.take(t0).batch), vec![20]);
+        assert_eq!(q.len(), 15);
+        assert_eq!(ids(&q.take(t0).batch), vec![21]);
+        // A frame of more inputs than a batch still runs, alone.
+        q.push(tiled(30..31, 10), t0);
+        assert_eq!(ids(&q.take(t0).batch), vec![22]);
+        assert_eq!(ids(&q.take(t0).batch), vec![23]);
+        assert_eq!(ids(&q.take(t0).batch), vec![30]);
+        assert!(q.is_empty() && q.due().is_none());
+        // Shares split by inputs: 2 idle workers, 4 frames of 3 → at most 6 inputs each.
+        q.push(tiled(40..44, 3), t0);
+        assert_eq!(ids(&q.take_share(t0, 2).batch), vec![40, 41]);
+        assert_eq!(ids(&q.take_share(t0, 1).batch), vec![42, 43]);
         assert!(q.is_empty());
     }
 

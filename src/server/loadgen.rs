@@ -43,6 +43,18 @@ pub async fn frame_sets(
     clients: usize,
     phase: Duration,
 ) -> Result<Load, String> {
+    frame_sets_with(grpc, model, frames, None, clients, phase).await
+}
+
+/// [`frame_sets`] with the sets' detect `options` (e.g. tiles).
+pub async fn frame_sets_with(
+    grpc: SocketAddr,
+    model: &str,
+    frames: &[(&str, Vec<u8>)],
+    options: Option<pb::Options>,
+    clients: usize,
+    phase: Duration,
+) -> Result<Load, String> {
     let frames = frames
         .iter()
         .map(|(camera, image)| pb::Frame {
@@ -51,7 +63,7 @@ pub async fn frame_sets(
             raw: None,
         })
         .collect();
-    sets_of(grpc, model, frames, clients, phase).await
+    sets_of(grpc, model, frames, options, clients, phase).await
 }
 
 /// [`frame_sets`] with raw frames ((camera, layout, bytes)) sent as `Frame.raw`.
@@ -76,7 +88,7 @@ pub async fn raw_frame_sets(
             }),
         })
         .collect();
-    sets_of(grpc, model, frames, clients, phase).await
+    sets_of(grpc, model, frames, None, clients, phase).await
 }
 
 /// [`frame_sets`] for any frames (encoded or raw).
@@ -84,12 +96,14 @@ async fn sets_of(
     grpc: SocketAddr,
     model: &str,
     frames: Vec<pb::Frame>,
+    options: Option<pb::Options>,
     clients: usize,
     phase: Duration,
 ) -> Result<Load, String> {
     let request = Arc::new(pb::DetectFramesRequest {
         model: model.into(),
         frames,
+        options,
         ..Default::default()
     });
     let client = pb::detector_client::DetectorClient::new(channel(grpc).await?);

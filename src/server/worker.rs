@@ -17,7 +17,7 @@ use tokio::sync::{OwnedSemaphorePermit, Semaphore, oneshot};
 
 use crate::engine::detection::Detection;
 use crate::engine::options::DetectOptions;
-use crate::engine::pipeline::{Pipeline, PreparedFrame, Timings, ms};
+use crate::engine::pipeline::{Pipeline, PreparedFrame, Timings, first_slots, ms};
 use crate::server::batcher::{Downstream, Pending};
 use crate::server::error::{ApiError, ErrorKind};
 use crate::server::metrics::{Metrics, RejectReason};
@@ -43,6 +43,9 @@ impl Pending for Job {
     }
     fn deadline(&self) -> Option<tokio::time::Instant> {
         self.deadline
+    }
+    fn slots(&self) -> usize {
+        self.frame.slots()
     }
 }
 
@@ -270,7 +273,9 @@ impl Worker {
         if jobs.is_empty() {
             return;
         }
-        let (n, label) = (jobs.len(), [self.model.as_str()]);
+        // Model inputs in the batch (a tiled frame has one per window).
+        let n: usize = jobs.iter().map(|j| j.frame.slots()).sum();
+        let label = [self.model.as_str()];
         #[cfg(feature = "fault-injection")]
         for j in &jobs {
             fault::hit(j.frame.width);
@@ -303,7 +308,8 @@ impl Worker {
                 return;
             }
         };
-        for (i, j) in jobs.into_iter().enumerate() {
+        let slots = first_slots(jobs.iter().map(|j| &j.frame));
+        for (i, j) in slots.into_iter().zip(jobs) {
             let _enter = j.span.enter();
             let t1 = Instant::now();
             let (detections, raw) = if j.raw {

@@ -257,3 +257,31 @@ pub async fn grpc_client(
         .await
         .unwrap()
 }
+
+/// One encoded fixture image through `graph` with default options and tiled detection
+/// (`tiles`, e.g. "2x2"), by the library's own path.
+pub fn library_tiled(
+    graph: &str,
+    image: &str,
+    tiles: &str,
+) -> Vec<fisheyedet::engine::detection::Detection> {
+    use fisheyedet::engine::model::{Model, SessionOptions};
+    use fisheyedet::engine::options::DetectOptions;
+    use fisheyedet::engine::pipeline::Pipeline;
+    use fisheyedet::engine::preprocess::DEFAULT_LIMITS;
+    let opts = SessionOptions {
+        intra_threads: 1,
+        ..Default::default()
+    };
+    let model = Model::load(fixture(graph), &opts).unwrap();
+    let bytes = read(&fixture(image));
+    let (mut res, _) = Pipeline::new(model)
+        .detect_tiled_encoded(
+            &[&bytes],
+            DEFAULT_LIMITS,
+            tiles.parse().unwrap(),
+            &DetectOptions::default(),
+        )
+        .unwrap();
+    res.remove(0).detections
+}

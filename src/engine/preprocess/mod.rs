@@ -12,6 +12,7 @@ use image::RgbImage;
 
 use crate::engine::contract::{InputSpec, ResizeMode};
 use crate::engine::error::{Error, Result};
+use crate::engine::tiles::{self, Window};
 use crate::geometry::shape::Transform;
 
 mod decode;
@@ -34,20 +35,26 @@ pub struct Placement {
 }
 
 pub fn placement(input: &InputSpec, width: u32, height: u32) -> Placement {
+    placement_of(input, width as f64, height as f64)
+}
+
+/// [`placement`] for a region of `width`×`height` pixels that need not be whole (a window of
+/// tiled detection, [`crate::engine::tiles`]).
+pub fn placement_of(input: &InputSpec, width: f64, height: f64) -> Placement {
     let (mw, mh) = (input.width, input.height);
     let (sw, sh) = match input.resize {
         ResizeMode::Stretch => (mw, mh),
         ResizeMode::Letterbox => {
-            let k = (mw as f64 / width as f64).min(mh as f64 / height as f64);
+            let k = (mw as f64 / width).min(mh as f64 / height);
             (
-                ((width as f64 * k).round() as u32).clamp(1, mw),
-                ((height as f64 * k).round() as u32).clamp(1, mh),
+                ((width * k).round() as u32).clamp(1, mw),
+                ((height * k).round() as u32).clamp(1, mh),
             )
         }
     };
     let (left, top) = ((mw - sw) / 2, (mh - sh) / 2);
-    let sx = width as f64 / sw as f64;
-    let sy = height as f64 / sh as f64;
+    let sx = width / sw as f64;
+    let sy = height / sh as f64;
     Placement {
         scaled_width: sw,
         scaled_height: sh,
@@ -128,6 +135,20 @@ impl Preprocessor {
         height: u32,
         out: &mut [f32],
     ) -> Result<Placement> {
+        self.run_window(img, width, height, &Window::whole(width, height), out)
+    }
+
+    /// [`Preprocessor::run_as`] for one window of the `width`×`height` original (in its
+    /// pixels): only that part of `img` is resized into `out`, and the placement maps model
+    /// pixels to the original's.
+    pub fn run_window(
+        &mut self,
+        img: &RgbImage,
+        width: u32,
+        height: u32,
+        window: &Window,
+        out: &mut [f32],
+    ) -> Result<Placement> {
         let (mw, mh) = (self.input.width as usize, self.input.height as usize);
         if out.len() != 3 * mw * mh {
             return Err(Error::Inference(format!(
@@ -136,11 +157,26 @@ impl Preprocessor {
                 3 * mw * mh
             )));
         }
-        let p = placement(&self.input, width, height);
+        let mut p = placement_of(&self.input, window.width, window.height);
+        p.to_original = tiles::to_frame(&p.to_original, window);
         let src = ImageRef::new(img.width(), img.height(), img.as_raw(), PixelType::U8x3)
             .map_err(|e| Error::InvalidImage(format!("image buffer: {e}")))?;
         let mut dst = Image::new(p.scaled_width, p.scaled_height, PixelType::U8x3);
-        let opts = ResizeOptions::new().resize_alg(ResizeAlg::Convolution(FilterType::Bilinear));
+        let mut opts =
+            ResizeOptions::new().resize_alg(ResizeAlg::Convolution(FilterType::Bilinear));
+        if *window != Window::whole(width, height) {
+            // The window in `img`'s pixels (it may be decoded at a reduced scale).
+            let (kx, ky) = (
+                img.width() as f64 / width as f64,
+                img.height() as f64 / height as f64,
+            );
+            opts = opts.crop(
+                window.x * kx,
+                window.y * ky,
+                window.width * kx,
+                window.height * ky,
+            );
+        }
         self.resizer
             .resize(&src, &mut dst, &opts)
             .map_err(|e| Error::InvalidImage(format!("resize failed: {e}")))?;
@@ -214,6 +250,54 @@ mod tests {
             mean: [0.5, 0.5, 0.5],
             std: [0.25, 0.5, 1.0],
             pad_value: 0.5,
+        }
+    }
+
+    #[test]
+    fn a_window_is_resized_as_its_crop_would_be_and_maps_back_into_the_frame() {
+        let img = RgbImage::from_fn(400, 300, |x, y| {
+            image::Rgb([
+                (x * 7 % 251) as u8,
+                (y * 13 % 251) as u8,
+                ((x + y) % 256) as u8,
+            ])
+        });
+        let (x, y, w, h) = (120u32, 60u32, 192u32, 128u32);
+        let crop = image::imageops::crop_imm(&img, x, y, w, h).to_image();
+        for resize in [ResizeMode::Stretch, ResizeMode::Letterbox] {
+            let mut pre = Preprocessor::new(&input(resize));
+            let mut a = vec![0.0; pre.slot_len()];
+            let mut b = vec![0.0; pre.slot_len()];
+            let window = Window {
+                x: x as f64,
+                y: y as f64,
+                width: w as f64,
+                height: h as f64,
+                inner: [true; 4],
+            };
+            let p = pre.run_window(&img, 400, 300, &window, &mut a).unwrap();
+            let q = pre.run(&crop, &mut b).unwrap();
+            // The same pixels but at the window's border, where the resize filter of the window
+            // also reads the frame just outside it (the crop's resize cannot).
+            let (mw, mh) = (96, 64);
+            for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+                let (col, row) = (i % mw, (i / mw) % mh);
+                if col == 0 || row == 0 || col == mw - 1 || row == mh - 1 {
+                    assert!((x - y).abs() < 0.1, "{resize:?} border {i}: {x} vs {y}");
+                } else {
+                    assert_eq!(x, y, "{resize:?} {i}");
+                }
+            }
+            // Model pixel (0, 0) is the window's corner in the frame; the far corner its other.
+            let t = p.to_original;
+            let far = [
+                (p.left + p.scaled_width) as f64,
+                (p.top + p.scaled_height) as f64,
+            ];
+            let near = [p.left as f64, p.top as f64];
+            assert_eq!(t.apply(near), [x as f64, y as f64]);
+            assert_eq!(t.apply(far), [(x + w) as f64, (y + h) as f64]);
+            assert_eq!(t.sx, q.to_original.sx);
         }
     }
 

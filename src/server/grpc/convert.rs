@@ -40,12 +40,15 @@ pub fn options(o: Option<pb::Options>) -> Result<DetectOptions, ApiError> {
             ));
         }
     };
-    Ok(DetectOptions::with_overrides(
-        o.score_threshold,
-        o.iou_threshold,
-        o.max_detections.map(|m| m as usize),
-        masks,
-    ))
+    crate::server::service::with_tiles(
+        DetectOptions::with_overrides(
+            o.score_threshold,
+            o.iou_threshold,
+            o.max_detections.map(|m| m as usize),
+            masks,
+        ),
+        o.tiles.as_deref(),
+    )
 }
 
 /// The gRPC deadline from the `grpc-timeout` header ("<digits><H|M|S|m|u|n>").

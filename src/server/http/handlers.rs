@@ -13,7 +13,6 @@ use serde::Serialize;
 
 use crate::engine::contract::Representation;
 use crate::engine::detection::Detection;
-use crate::engine::options::DetectOptions;
 use crate::engine::pipeline::Timings;
 use crate::server::error::{ApiError, ErrorKind};
 use crate::server::http::error::{ErrorBody, body_error, status_of};
@@ -228,7 +227,7 @@ pub async fn detect(
     };
     let r = async {
         let q = query(q)?;
-        let opts = q.options();
+        let opts = q.options()?;
         let deadline = deadline(&headers)?;
         let limit = svc.config.max_body_bytes;
         let raw_body = headers
@@ -333,12 +332,7 @@ pub async fn frames(
     };
     let r = async {
         let q = query(q)?;
-        let opts = DetectOptions::with_overrides(
-            q.score_threshold,
-            q.iou_threshold,
-            q.max_detections,
-            q.masks,
-        );
+        let opts = q.options()?;
         let deadline = deadline(&headers)?;
         if !is_multipart(&headers) {
             return Err(ApiError::new(

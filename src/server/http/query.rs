@@ -26,6 +26,10 @@ pub struct DetectQuery {
     pub max_detections: Option<usize>,
     /// Instance masks: none (default), rle (COCO compressed RLE), polygon.
     pub masks: Option<MaskFormat>,
+    /// Tiled detection, for small objects: each frame also runs as a COLSxROWS grid of
+    /// overlapping windows (e.g. 2x1 or 2x2; each side 1..4), at 1 + COLS*ROWS model inputs
+    /// per frame (docs/tiles.md). JPEG/PNG frames only.
+    pub tiles: Option<String>,
     /// For an application/octet-stream body (a raw frame): its pixel format.
     pub format: Option<RawFormat>,
     /// The raw frame's width in pixels.
@@ -84,6 +88,10 @@ pub struct FramesQuery {
     pub max_detections: Option<usize>,
     /// Instance masks: none (default), rle (COCO compressed RLE), polygon.
     pub masks: Option<MaskFormat>,
+    /// Tiled detection, for small objects: each frame also runs as a COLSxROWS grid of
+    /// overlapping windows (e.g. 2x1 or 2x2; each side 1..4), at 1 + COLS*ROWS model inputs
+    /// per frame (docs/tiles.md). JPEG/PNG frames only.
+    pub tiles: Option<String>,
     /// Add each detection's ground footprint and the `world` map around the car (objects
     /// from all cameras, occupancy grid), placing the cameras with `rig`.
     pub world: Option<bool>,
@@ -103,13 +111,31 @@ pub enum Render {
 }
 
 impl DetectQuery {
-    pub(crate) fn options(&self) -> DetectOptions {
-        DetectOptions::with_overrides(
-            self.score_threshold,
-            self.iou_threshold,
-            self.max_detections,
-            self.masks,
+    pub(crate) fn options(&self) -> Result<DetectOptions, ApiError> {
+        crate::server::service::with_tiles(
+            DetectOptions::with_overrides(
+                self.score_threshold,
+                self.iou_threshold,
+                self.max_detections,
+                self.masks,
+            ),
+            self.tiles.as_deref(),
         )
+    }
+}
+
+impl FramesQuery {
+    /// The detect options of this query: those `detect` takes.
+    pub(crate) fn options(&self) -> Result<DetectOptions, ApiError> {
+        let detect = DetectQuery {
+            score_threshold: self.score_threshold,
+            iou_threshold: self.iou_threshold,
+            max_detections: self.max_detections,
+            masks: self.masks,
+            tiles: self.tiles.clone(),
+            ..DetectQuery::default()
+        };
+        detect.options()
     }
 }
 

@@ -22,11 +22,17 @@ impl Service {
         let entry = &*entry;
         opts.max_mask_columns = self.config.max_mask_columns;
         check_cameras(&frames)?;
+        if opts.tiles.is_some() && frames.iter().any(|f| f.raw.is_some()) {
+            return Err(ApiError::new(
+                ErrorKind::InvalidParameter,
+                "tiles works on JPEG and PNG frames, not on raw frames",
+            ));
+        }
         let admitted = self.admit(entry, frames.len(), &opts)?;
         let cameras: Vec<String> = frames.iter().map(|f| f.camera.clone()).collect();
         let t0 = Instant::now();
         let prepared = self
-            .preprocess(&admitted.spec.input, frames, &admitted.permit)
+            .preprocess(&admitted.spec.input, frames, &admitted.permit, &opts)
             .await?;
         let preprocess = t0.elapsed();
         self.metrics
@@ -170,6 +176,7 @@ impl Service {
                 placement,
                 width: spec.input.width,
                 height: spec.input.height,
+                windows: Vec::new(),
             })
             .collect();
         let answers = self
@@ -202,6 +209,21 @@ impl Service {
             ));
         }
         opts.validate()?;
+        // A tiled frame takes a model input per window: in a batch, and in the queue's room.
+        let per = opts.inputs_per_frame();
+        let inputs = frames * per;
+        if let Some(tiles) = opts
+            .tiles
+            .filter(|_| per > self.config.max_batch || inputs > self.config.max_queue)
+        {
+            return Err(ApiError::new(
+                ErrorKind::InvalidParameter,
+                format!(
+                    "tiles {tiles} takes {per} model inputs per frame, {inputs} for these {frames} frames; this server runs at most {} per batch and admits {} per model (--max-batch, --max-queue): ask for fewer tiles",
+                    self.config.max_batch, self.config.max_queue
+                ),
+            ));
+        }
         let serving = match (entry.state(), entry.serving()) {
             (ModelState::Ready, Some(serving)) => serving,
             (ModelState::Failed(why), _) => {
@@ -220,13 +242,13 @@ impl Service {
         let permit = entry
             .admitted
             .clone()
-            .try_acquire_many_owned(frames as u32)
+            .try_acquire_many_owned(inputs as u32)
             .map_err(|_| {
                 self.metrics.reject(&entry.name, RejectReason::QueueFull, 1);
                 ApiError::new(
                     ErrorKind::QueueFull,
                     format!(
-                        "model {:?} has {} frames in flight (limit {}); retry later",
+                        "model {:?} has {} model inputs in flight (limit {}; a tiled frame takes one per window); retry later",
                         entry.name,
                         self.config.max_queue - entry.admitted.available_permits(),
                         self.config.max_queue
@@ -250,8 +272,10 @@ impl Service {
         input: &InputSpec,
         frames: Vec<FrameInput>,
         admitted: &Arc<OwnedSemaphorePermit>,
+        opts: &DetectOptions,
     ) -> Result<Vec<PreparedFrame>, ApiError> {
         let (limits, dct_scaling) = (self.config.image_limits(), self.config.jpeg_dct_scaling);
+        let tiles = opts.tiles;
         let prepared = futures::future::join_all(frames.into_iter().map(|f| {
             let (input, pool) = (input.clone(), self.preprocess.clone());
             let (admitted, metrics) = (admitted.clone(), self.metrics.clone());
@@ -272,9 +296,10 @@ impl Service {
                             &read
                         }
                     };
-                    with_preprocessor(&input, |pre| match &f.raw {
-                        Some(layout) => prepare_raw(pre, layout, bytes, limits, dct_scaling),
-                        None => prepare_encoded(pre, bytes, limits, dct_scaling),
+                    with_preprocessor(&input, |pre| match (&f.raw, tiles) {
+                        (Some(layout), _) => prepare_raw(pre, layout, bytes, limits, dct_scaling),
+                        (None, Some(t)) => prepare_tiled(pre, bytes, limits, t),
+                        (None, None) => prepare_encoded(pre, bytes, limits, dct_scaling),
                     })
                     .map_err(ApiError::from)
                 })

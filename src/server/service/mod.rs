@@ -19,9 +19,12 @@ use tokio::sync::{OwnedSemaphorePermit, Semaphore, mpsc};
 use crate::engine::contract::{InputSpec, ModelSpec, Representation};
 use crate::engine::detection::Detection;
 use crate::engine::options::DetectOptions;
-use crate::engine::pipeline::{PreparedFrame, Timings, ms, prepare_encoded, prepare_raw};
+use crate::engine::pipeline::{
+    PreparedFrame, Timings, ms, prepare_encoded, prepare_raw, prepare_tiled,
+};
 use crate::engine::preprocess::Preprocessor;
 use crate::engine::preprocess::RawLayout;
+use crate::engine::tiles::Tiling;
 use crate::server::config::ServeConfig;
 use crate::server::error::{ApiError, ErrorKind, StartError};
 use crate::server::metrics::{GaugeGuard, Metrics, RejectReason};
@@ -380,4 +383,12 @@ fn load_rigs(
         rig.warm();
     }
     Ok(rigs)
+}
+
+/// `opts` with the `tiles` of a query or a gRPC request ("COLSxROWS"; absent or empty: none).
+pub fn with_tiles(mut opts: DetectOptions, tiles: Option<&str>) -> Result<DetectOptions, ApiError> {
+    if let Some(t) = tiles.filter(|t| !t.is_empty()) {
+        opts.tiles = Some(t.parse::<Tiling>().map_err(ApiError::from)?);
+    }
+    Ok(opts)
 }
