@@ -78,10 +78,13 @@ async fn schemathesis_finds_nothing_but_random_bytes_that_are_not_images() {
             let camera_not_in_rig = l.starts_with("[400]") && body.contains("has no camera");
             // Nor tie the raw-frame query (format, width, height) to an octet-stream body.
             let raw_layout = l.starts_with("[400]") && body.contains("raw frame");
+            // Nor state the operator's --max-side / --max-pixels (a raw frame's width=76934).
+            let over_limit = l.starts_with("[413]") && body.contains("\"image_too_large\"");
             assert!(
                 (l.starts_with("[422]") && body.contains("\"invalid_image\""))
                     || camera_not_in_rig
-                    || raw_layout,
+                    || raw_layout
+                    || over_limit,
                 "a schema-valid request was refused for another reason than its image bytes:\n{l}\n{body}\n\n{text}"
             );
         }
