@@ -16,7 +16,9 @@ use crate::engine::error::{Error, Result};
 use crate::engine::model::{HeadOutput, Model};
 use crate::engine::nms::nms;
 use crate::engine::options::DetectOptions;
-use crate::engine::preprocess::{ImageLimits, Placement, Preprocessor, RawLayout, decode_for};
+use crate::engine::preprocess::{
+    ImageLimits, Placement, Preprocessor, RawLayout, decode_for, placement,
+};
 use crate::engine::tiles::{self, Tiling, Window};
 use crate::geometry::shape::Transform;
 
@@ -72,7 +74,7 @@ pub fn prepare_tiled(
     }
     Ok(PreparedFrame {
         tensor,
-        placement: windows[0].1,
+        placement: placement(pre.input(), d.width, d.height),
         width: d.width,
         height: d.height,
         windows,

@@ -1,8 +1,9 @@
 //! Tiled detection (slicing, as SAHI does for small objects): a frame goes through the model
 //! whole and as a grid of overlapping windows, each resized to the model input, so that small
 //! objects (people on a pavement at the side of a front camera's frame) reach the network with
-//! up to 2.5× the pixels. Each window's candidates are mapped to the frame, and three rules,
-//! each measured on the held-out street sets (docs/tiles.md), decide what is kept:
+//! 1.75× (2x2) to 3.25× (4x4) the pixels. Each window's candidates are mapped to the frame,
+//! and three rules, each measured on the held-out street sets (docs/tiles.md), decide what is
+//! kept:
 //!
 //! - a candidate that touches an edge the window shares with the inside of the frame (an object
 //!   the window cuts) is dropped: the whole frame or a neighbouring window holds it whole;
