@@ -255,11 +255,14 @@ fn run_batch(args: &DetectArgs) -> Result<Batch> {
     for path in &args.images {
         let bytes =
             std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-        let frame = match opts.tiles {
-            Some(t) => detector.prepare_tiled(&bytes, args.run.limits(), t),
-            None => detector.prepare_encoded(&bytes, args.run.limits(), args.run.jpeg_dct_scaling),
-        }
-        .with_context(|| format!("{}", path.display()))?;
+        let frame = detector
+            .prepare_image(
+                &bytes,
+                args.run.limits(),
+                args.run.jpeg_dct_scaling,
+                opts.tiles,
+            )
+            .with_context(|| format!("{}", path.display()))?;
         frames.push(frame);
         files.push(bytes);
     }

@@ -30,9 +30,7 @@ use crate::drive::store::{self, Store};
 use crate::drive::table;
 use crate::drive::writer::Writer;
 use crate::engine::model::Model;
-use crate::engine::pipeline::{
-    Pipeline, PreparedFrame, prepare_encoded, prepare_raw, prepare_tiled,
-};
+use crate::engine::pipeline::{Pipeline, PreparedFrame, prepare_image, prepare_raw};
 use crate::engine::preprocess::Preprocessor;
 
 /// One recording's share of a shard's output.
@@ -360,11 +358,8 @@ fn prepare_batch(
             || Preprocessor::new(input),
             |pre, (key, payload)| {
                 let enc = |pre: &mut Preprocessor, b: &[u8]| {
-                    match opts.detect.tiles {
-                        Some(t) => prepare_tiled(pre, b, opts.limits, t),
-                        None => prepare_encoded(pre, b, opts.limits, opts.dct_scaling),
-                    }
-                    .map_err(|e| e.to_string())
+                    prepare_image(pre, b, opts.limits, opts.dct_scaling, opts.detect.tiles)
+                        .map_err(|e| e.to_string())
                 };
                 let r = match payload {
                     Payload::Bytes(b) => enc(pre, &b),

@@ -81,6 +81,21 @@ pub fn prepare_tiled(
     })
 }
 
+/// A JPEG or PNG prepared as `tiles` asks: whole ([`prepare_encoded`]) or tiled
+/// ([`prepare_tiled`]). The CLI, the server and `process` all choose here.
+pub fn prepare_image(
+    pre: &mut Preprocessor,
+    bytes: &[u8],
+    limits: ImageLimits,
+    dct_scaling: bool,
+    tiles: Option<Tiling>,
+) -> Result<PreparedFrame> {
+    match tiles {
+        Some(t) => prepare_tiled(pre, bytes, limits, t),
+        None => prepare_encoded(pre, bytes, limits, dct_scaling),
+    }
+}
+
 /// Resizes and normalises one decoded image for a model input.
 pub fn prepare(pre: &mut Preprocessor, img: &RgbImage) -> Result<PreparedFrame> {
     let mut tensor = vec![0.0f32; pre.slot_len()];
@@ -256,14 +271,15 @@ impl Pipeline {
         self.detect_each(images, opts, |pre, b| prepare_tiled(pre, b, limits, tiling))
     }
 
-    /// [`prepare_tiled`] with this pipeline's preprocessor.
-    pub fn prepare_tiled(
+    /// [`prepare_image`] with this pipeline's preprocessor.
+    pub fn prepare_image(
         &mut self,
         bytes: &[u8],
         limits: ImageLimits,
-        tiling: Tiling,
+        dct_scaling: bool,
+        tiles: Option<Tiling>,
     ) -> Result<PreparedFrame> {
-        prepare_tiled(&mut self.pre, bytes, limits, tiling)
+        prepare_image(&mut self.pre, bytes, limits, dct_scaling, tiles)
     }
 
     /// Prepares each of `items` (after checking `opts`), then runs them as one batch.
@@ -336,12 +352,25 @@ pub fn postprocess(
     let views: Vec<_> = heads.iter().map(|h| h.view(i)).collect();
     let cands = decode(spec, &views, opts.score_threshold);
     let kept = nms(cands, &opts.nms);
+    detections(spec, &kept, &placement.to_original, width, height, opts)
+}
+
+/// Kept candidates as detections in the `width`×`height` original, through `to_original`
+/// (after refusing RLE masks over the column limit).
+fn detections(
+    spec: &ModelSpec,
+    kept: &[Candidate],
+    to_original: &Transform,
+    width: u32,
+    height: u32,
+    opts: &DetectOptions,
+) -> Result<Vec<Detection>> {
     if opts.masks == MaskFormat::Rle {
-        check_mask_columns(&kept, &placement.to_original, width, opts.max_mask_columns)?;
+        check_mask_columns(kept, to_original, width, opts.max_mask_columns)?;
     }
     Ok(kept
         .iter()
-        .map(|c| to_detection(spec, c, &placement.to_original, width, height, opts.masks))
+        .map(|c| to_detection(spec, c, to_original, width, height, opts.masks))
         .collect())
 }
 
@@ -400,14 +429,9 @@ fn postprocess_tiled(
         }
     }
     let kept = tiles::drop_fragments(nms(all, &opts.nms));
+    // The candidates are in the frame's pixels already.
     let (width, height) = (frame.width, frame.height);
-    if opts.masks == MaskFormat::Rle {
-        check_mask_columns(&kept, &Transform::IDENTITY, width, opts.max_mask_columns)?;
-    }
-    Ok(kept
-        .iter()
-        .map(|c| to_detection(spec, c, &Transform::IDENTITY, width, height, opts.masks))
-        .collect())
+    detections(spec, &kept, &Transform::IDENTITY, width, height, opts)
 }
 
 /// Refuses an image whose RLE masks would cover more than `limit` columns in all, before any

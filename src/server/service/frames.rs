@@ -296,10 +296,9 @@ impl Service {
                             &read
                         }
                     };
-                    with_preprocessor(&input, |pre| match (&f.raw, tiles) {
-                        (Some(layout), _) => prepare_raw(pre, layout, bytes, limits, dct_scaling),
-                        (None, Some(t)) => prepare_tiled(pre, bytes, limits, t),
-                        (None, None) => prepare_encoded(pre, bytes, limits, dct_scaling),
+                    with_preprocessor(&input, |pre| match &f.raw {
+                        Some(layout) => prepare_raw(pre, layout, bytes, limits, dct_scaling),
+                        None => prepare_image(pre, bytes, limits, dct_scaling, tiles),
                     })
                     .map_err(ApiError::from)
                 })

@@ -4,7 +4,7 @@
 //! 1. [`Service::admit`]: the model is ready, the request is well formed, and a permit for each
 //!    frame is free (bounded: fails fast with `queue_full`);
 //! 2. [`Service::preprocess`]: decode + resize every camera in the bounded CPU pool, off the
-//!    async runtime ([`crate::engine::pipeline::prepare_encoded`]);
+//!    async runtime ([`crate::engine::pipeline::prepare_image`]);
 //! 3. [`Service::submit`]: one [`Job`] per frame into the model's batcher, which hands whole
 //!    batches to a worker ([`crate::server::worker`]) that runs the engine's pipeline;
 //! 4. [`Service::gather`]: one oneshot answer per frame, back into one result.
@@ -19,9 +19,7 @@ use tokio::sync::{OwnedSemaphorePermit, Semaphore, mpsc};
 use crate::engine::contract::{InputSpec, ModelSpec, Representation};
 use crate::engine::detection::Detection;
 use crate::engine::options::DetectOptions;
-use crate::engine::pipeline::{
-    PreparedFrame, Timings, ms, prepare_encoded, prepare_raw, prepare_tiled,
-};
+use crate::engine::pipeline::{PreparedFrame, Timings, ms, prepare_image, prepare_raw};
 use crate::engine::preprocess::Preprocessor;
 use crate::engine::preprocess::RawLayout;
 use crate::engine::tiles::Tiling;
