@@ -442,6 +442,61 @@ class HardNegatives(unittest.TestCase):
                 mine(json.load(f), [], 0.5)
 
 
+class HardWindows(unittest.TestCase):
+    def test_windows_around_the_tiled_false_alarms_become_a_dataset(self):
+        sys.path.insert(0, HERE)
+        from data import Dataset
+
+        neg, preds, out = (os.path.join(TMP, n) for n in ("negw", "negw-preds.json", "hardwin"))
+        subprocess.run([BIN, "synth", "--out", neg, "--scenes", "3", "--seed", "13", "--width", "320", "--height", "241",
+                        "--scenario", "distractors", "--style", "sunny,random"], check=True, capture_output=True)
+        subprocess.run([BIN, "eval", "detections", "--data", neg, "--model", os.path.join(ROOT, "models", "polygon24.onnx"),
+                        "--tiles", "2x2", "--save-predictions", preds, "--json"], check=True, capture_output=True)
+        z, score = 1.75, 0.05
+        p = subprocess.run([PY, os.path.join(HERE, "mine_negatives.py"), "--data", neg, "--predictions", preds,
+                            "--score", str(score), "--windows", str(z), "--per-frame", "2", "--out", out],
+                           check=True, capture_output=True, text=True)
+        with open(preds) as f:
+            hot = [d for d in json.load(f) if d["score"] >= score]
+        with open(os.path.join(neg, "annotations.json")) as f:
+            src = {img["file_name"]: img for img in json.load(f)["images"]}
+        with open(os.path.join(out, "annotations.json")) as f:
+            mined = json.load(f)["images"]
+        self.assertTrue(hot, "the graph raised nothing at this score: the test needs a false alarm")
+        self.assertIn(f"{len(mined)} windows", p.stdout)
+        frames_hot = {d["image_id"] for d in hot}
+        self.assertEqual(len({m["window_of"] for m in mined}), len(frames_hot))
+        for m in mined:
+            img = src[m["window_of"]]
+            x0, y0, x1, y1 = m["window"]
+            # 1/z of the frame, its aspect, inside it
+            self.assertAlmostEqual(x1 - x0, img["width"] / z, places=2)
+            self.assertAlmostEqual(y1 - y0, img["height"] / z, places=2)
+            self.assertTrue(x0 >= 0 and y0 >= 0 and x1 <= img["width"] + 1e-3 and y1 <= img["height"] + 1e-3)
+            # around a false alarm of that frame
+            centres = [(d["bbox"][0] + d["bbox"][2] / 2, d["bbox"][1] + d["bbox"][3] / 2)
+                       for d in hot if d["image_id"] == img["id"]]
+            self.assertTrue(any(x0 <= cx <= x1 and y0 <= cy <= y1 for cx, cy in centres))
+            # its pixels are the source's there: shrunk back to the window's size, the written
+            # JPEG is the source cut at the window (to within JPEG and filter error), and not the
+            # source cut elsewhere
+            with Image.open(os.path.join(out, m["file_name"])) as im:
+                self.assertEqual(im.size, (img["width"], img["height"]))
+                a, b = int(round(x0)), int(round(y0))
+                w, h = int(img["width"] / z), int(img["height"] / z)
+                small = np.asarray(im.convert("RGB").resize((w, h), Image.BILINEAR), np.float32)
+            with Image.open(os.path.join(neg, img["file_name"])) as s:
+                whole = np.asarray(s.convert("RGB"), np.float32)
+            here = np.abs(small - whole[b:b + h, a:a + w]).mean()
+            a2 = (a + w // 2) % (img["width"] - w)
+            there = np.abs(small - whole[b:b + h, a2:a2 + w]).mean()
+            self.assertLess(here, 6.0)
+            self.assertGreater(there, 2 * here)
+        ds = Dataset(out, ["polygon24"], 272, 144)
+        self.assertEqual(len(ds), len(mined))
+        self.assertTrue(all(len(t) == 0 for t in ds.targets["polygon24"]))
+
+
 class Resume(unittest.TestCase):
     common = ["--epochs", "2", "--checkpoint-every", "2", "--augment"]
 
