@@ -22,6 +22,7 @@ All terms are summed over anchors and divided by the batch size.
 import torch
 import torch.nn.functional as F
 
+from data import PEDESTRIAN as PEDESTRIAN_CLASS
 from reps import rep_kind
 
 LAMBDA_COORD = 5.0
@@ -54,7 +55,7 @@ def ray_weights(rays, lower):
 
 
 def rep_loss(rep, heads, targets, anchors, strides, classes, size, lambda_poly=LAMBDA_POLY, lower_rays=0.0,
-             lambda_vertex=0.0, near_ignore=False):
+             lambda_vertex=0.0, near_ignore=False, pedestrian_weight=1.0):
     """heads: [N, A·cpa, Hg, Wg] ×3; targets: per image [G, 5 + K] rows (cls, cx, cy, w, h, extra);
     anchors: [[[w, h]] ×3] ×3 in input pixels; size: (W, H); lambda_poly: L_poly's weight;
     lower_rays: extra weight of the downward rays (`ray_weights`; 0 = the paper's plain mean);
@@ -64,6 +65,10 @@ def rep_loss(rep, heads, targets, anchors, strides, classes, size, lambda_poly=L
     positive; for a small object the centre cell and best anchor are a near toss-up). Written to
     test whether punishing the others made the network hedge on street pedestrians: it raised
     every objectness, false alarms too, and not the mAP (docs/training.md).
+    pedestrian_weight: the weight of a pedestrian's positive anchor in L_obj and L_cls (1 = as
+    every other term): written to test whether the small people the street graphs miss (found
+    about one time in five, scoring 0.00-0.18) are missed for want of weight beside the many
+    negatives around them.
     Returns (total, parts)."""
     kind, rays = rep_kind(rep)
     width, height = size
@@ -121,7 +126,8 @@ def rep_loss(rep, heads, targets, anchors, strides, classes, size, lambda_poly=L
             ii, aa, yy, xx = idx.unbind(1)
             rows = torch.stack([torch.as_tensor(targets[i][g], device=dev) for (i, _, _, _), g in pos[s].items()])
             obj_target[ii, aa, yy, xx] = 1.0
-            obj_weight[ii, aa, yy, xx] = 1.0
+            pw_ = torch.where(rows[:, 0] == PEDESTRIAN_CLASS, pedestrian_weight, 1.0).to(dev)
+            obj_weight[ii, aa, yy, xx] = pw_
             q = p[ii, aa, yy, xx]  # [P, cpa]
             tx = rows[:, 1] / stride - xx.float()
             ty = rows[:, 2] / stride - yy.float()
@@ -131,7 +137,7 @@ def rep_loss(rep, heads, targets, anchors, strides, classes, size, lambda_poly=L
             h_hat = ah * torch.exp(q[:, 3].clamp(max=6)) / height
             w_t, h_t = rows[:, 3].clamp(min=0) / width, rows[:, 4].clamp(min=0) / height
             parts["wh"] = parts["wh"] + LAMBDA_COORD * ((w_hat.sqrt() - w_t.sqrt()) ** 2 + (h_hat.sqrt() - h_t.sqrt()) ** 2).sum()
-            parts["cls"] = parts["cls"] + F.cross_entropy(q[:, 5:5 + classes], rows[:, 0].long(), reduction="sum")
+            parts["cls"] = parts["cls"] + (F.cross_entropy(q[:, 5:5 + classes], rows[:, 0].long(), reduction="none") * pw_).sum()
             if kind in ("oriented_box", "ellipse"):
                 parts["extra"] = parts["extra"] + ((torch.tanh(q[:, 5 + classes]) - rows[:, 5]) ** 2).sum()
             elif kind == "polygon":

@@ -330,6 +330,27 @@ class IgnoredTargets(unittest.TestCase):
         for k in ("xy", "wh", "cls", "extra"):
             self.assertEqual(float(plain[k]), float(near[k]), k)
 
+    def test_pedestrian_weight_weighs_a_pedestrians_positive_only(self):
+        # Zero heads: a positive's BCE is ln 2 in L_obj, its class CE ln 2 (two classes); with
+        # pedestrian_weight 3 a pedestrian's two terms count three times, a vehicle's once, and
+        # the negatives and the shape terms are unchanged.
+        import math
+
+        sys.path.insert(0, HERE)
+        from loss import rep_loss
+
+        anchors = [[[10, 13], [16, 30], [33, 23]], [[30, 61], [62, 45], [59, 119]], [[116, 90], [156, 198], [373, 326]]]
+        heads = [torch.zeros(1, 3 * (5 + 2 + 24), 128 // st, 256 // st) for st in (8, 16, 32)]
+        rest = (anchors, [8, 16, 32], 2, (256, 128))
+        for cls, factor in ((1.0, 3.0), (0.0, 1.0)):
+            t = [np.array([[cls, 101.0, 61.0, 10.0, 12.0] + [5.0] * 24], np.float32)]
+            _, plain = rep_loss("polygon24", heads, t, *rest)
+            _, heavy = rep_loss("polygon24", heads, t, *rest, pedestrian_weight=3.0)
+            self.assertAlmostEqual(float(heavy["obj"] - plain["obj"]), (factor - 1) * math.log(2), delta=1e-3)
+            self.assertAlmostEqual(float(heavy["cls"]), factor * math.log(2), delta=1e-5)
+            for k in ("xy", "wh", "extra"):
+                self.assertEqual(float(plain[k]), float(heavy[k]), k)
+
     def test_min_area_ignores_the_smallest_instances(self):
         sys.path.insert(0, HERE)
         from data import IGNORED, Dataset
