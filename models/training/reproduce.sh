@@ -160,9 +160,31 @@ MIX=$D/street-train,$D/street-train2,$D/classic-train,$D/street-neg,$D/street-ne
 for r in train-box-zoom:box train-zoom:polygon24; do
   .venv-train/bin/python models/training/export.py --checkpoint out/${r%%:*}/best.pt --out out/${r%%:*} --frames out/synth-test/images
 done
+# Stage 6 (2026-12-21, night; models/README.md): polygon24 from stage 5's graph, on 800 new
+# street scenes (seed 109), 500 new distractor-only scenes (seed 110) with the frames stage 5
+# fires on, and windows of 1/1.75 of a frame around what stage 5 fires on with --tiles 2x2
+# (mine_negatives.py --windows), twice; run 1 (a) 2 epochs at 5e-4, then run 2 from (a)'s export
+# with --pedestrian-weight 1.7, 2 epochs at 3e-4. (Run then from the fp16-stored stage-5 graph
+# as committed, models/polygon24.onnx, run 1 at --threads 1 beside a run with --pedestrian-weight 3
+# (docs/training.md); here from
+# stage 5's fp32 export, which differs from it by the fp16 rounding of its weights.)
+S="--width 640 --height 483"
+[ -f out/street-train3/annotations.json ] || $BIN synth --out out/street-train3 --scenes 800 --seed 109 --style sunny,overcast,random $S
+[ -f out/street-neg4/annotations.json ] || $BIN synth --out out/street-neg4 --scenes 500 --seed 110 --style sunny,overcast,random --scenario distractors $S
+.venv-train/bin/python models/training/export.py --checkpoint out/train-zoom/best.pt --out out/train-zoom --frames out/synth-test/images
+$BIN eval detections --data out/street-neg4 --model out/train-zoom/polygon24.onnx --save-predictions out/neg4-preds.json --json > /dev/null
+$BIN eval detections --data out/street-neg4 --model out/train-zoom/polygon24.onnx --tiles 2x2 --save-predictions out/neg4-preds-2x2.json --json > /dev/null
+.venv-train/bin/python models/training/mine_negatives.py --data out/street-neg4 --predictions out/neg4-preds.json --score 0.3 --out out/hardneg5
+.venv-train/bin/python models/training/mine_negatives.py --data out/street-neg4 --predictions out/neg4-preds-2x2.json --score 0.3 --windows 1.75 --per-frame 2 --out out/hardwin5
+MIX6=$D/street-train3,$D/classic-train,$D/street-neg4,$D/hardneg5,$D/hardwin5,$D/hardwin5
+C6="--reps polygon24 --input 352x256 --data $MIX6 --val $D/street-val --epochs 2 --batch 16 --warmup 0.1 --poly-weight 10 --lower-rays 2 --vertex-weight 1 --augment --zoom 0.5,1.8 --checkpoint-every 100"
+(cd models/training && ../../.venv-train/bin/python train.py $C6 --init-onnx $D/train-zoom/polygon24.onnx --lr 5e-4 --out $D/train6a --seed 2160)
+.venv-train/bin/python models/training/export.py --checkpoint out/train6a/best.pt --out out/train6a --frames out/synth-test/images
+(cd models/training && ../../.venv-train/bin/python train.py $C6 --init-onnx $D/train6a/polygon24.onnx --lr 3e-4 --pedestrian-weight 1.7 --out $D/train6c --seed 2161)
+.venv-train/bin/python models/training/export.py --checkpoint out/train6c/best.pt --out out/train6c --frames out/synth-test/images
 # The bundled graphs (models/README.md): each fp32 export stored as fp16, and its int8 form.
 mkdir -p out/bundle
-cp out/train-oriented_box-352/oriented_box.onnx out/train-ellipse-352/ellipse.onnx out/train-box-zoom/box.onnx out/train-zoom/polygon24.onnx out/bundle/
+cp out/train-oriented_box-352/oriented_box.onnx out/train-ellipse-352/ellipse.onnx out/train-box-zoom/box.onnx out/train6c/polygon24.onnx out/bundle/
 for m in box oriented_box ellipse polygon24; do
   .venv/bin/python scripts/compact-graph.py out/bundle/$m.onnx models/$m.onnx --check out/street-test/images
 done
