@@ -126,8 +126,8 @@ def rep_loss(rep, heads, targets, anchors, strides, classes, size, lambda_poly=L
             ii, aa, yy, xx = idx.unbind(1)
             rows = torch.stack([torch.as_tensor(targets[i][g], device=dev) for (i, _, _, _), g in pos[s].items()])
             obj_target[ii, aa, yy, xx] = 1.0
-            pw_ = torch.where(rows[:, 0] == PEDESTRIAN_CLASS, pedestrian_weight, 1.0).to(dev)
-            obj_weight[ii, aa, yy, xx] = pw_
+            pos_weight = torch.where(rows[:, 0] == PEDESTRIAN_CLASS, pedestrian_weight, 1.0)
+            obj_weight[ii, aa, yy, xx] = pos_weight
             q = p[ii, aa, yy, xx]  # [P, cpa]
             tx = rows[:, 1] / stride - xx.float()
             ty = rows[:, 2] / stride - yy.float()
@@ -137,7 +137,7 @@ def rep_loss(rep, heads, targets, anchors, strides, classes, size, lambda_poly=L
             h_hat = ah * torch.exp(q[:, 3].clamp(max=6)) / height
             w_t, h_t = rows[:, 3].clamp(min=0) / width, rows[:, 4].clamp(min=0) / height
             parts["wh"] = parts["wh"] + LAMBDA_COORD * ((w_hat.sqrt() - w_t.sqrt()) ** 2 + (h_hat.sqrt() - h_t.sqrt()) ** 2).sum()
-            parts["cls"] = parts["cls"] + (F.cross_entropy(q[:, 5:5 + classes], rows[:, 0].long(), reduction="none") * pw_).sum()
+            parts["cls"] = parts["cls"] + (F.cross_entropy(q[:, 5:5 + classes], rows[:, 0].long(), reduction="none") * pos_weight).sum()
             if kind in ("oriented_box", "ellipse"):
                 parts["extra"] = parts["extra"] + ((torch.tanh(q[:, 5 + classes]) - rows[:, 5]) ** 2).sum()
             elif kind == "polygon":

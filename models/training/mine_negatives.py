@@ -29,18 +29,21 @@ import os
 from PIL import Image
 
 
-def mine(coco, predictions, score):
-    """The frames with a detection at >= score, sorted by id."""
+def require_object_free(coco):
     if coco["annotations"]:
         raise ValueError(f"the source has {len(coco['annotations'])} objects: mine only object-free sets")
+
+
+def mine(coco, predictions, score):
+    """The frames with a detection at >= score, sorted by id."""
+    require_object_free(coco)
     hot = {p["image_id"] for p in predictions if p["score"] >= score}
     return sorted((img for img in coco["images"] if img["id"] in hot), key=lambda i: i["id"])
 
 
 def windows(coco, predictions, score, zoom, per_frame):
     """[(image, (x0, y0, x1, y1))]: the windows to cut, in source pixels, frame by frame."""
-    if coco["annotations"]:
-        raise ValueError(f"the source has {len(coco['annotations'])} objects: mine only object-free sets")
+    require_object_free(coco)
     if not zoom > 1.0:
         raise ValueError(f"--windows {zoom}: the zoom must be over 1")
     by_image = collections.defaultdict(list)
@@ -66,7 +69,7 @@ def windows(coco, predictions, score, zoom, per_frame):
     return out
 
 
-def write_windows(data, coco, cuts, out_dir, quality=92):
+def write_windows(data, cuts, out_dir, quality=92):
     """Writes each window scaled up to its frame's size as OUT/images/*.jpg; the COCO images."""
     os.makedirs(os.path.join(out_dir, "images"), exist_ok=True)
     images, seen = [], collections.Counter()
@@ -81,6 +84,13 @@ def write_windows(data, coco, cuts, out_dir, quality=92):
                        "camera": img.get("camera"), "scene": img.get("scene"),
                        "window_of": img["file_name"], "window": [round(v, 3) for v in box]})
     return images
+
+
+def write_annotations(out_dir, coco, images, **mined):
+    """OUT/annotations.json: the source's COCO with only `images`, no objects, and how it was mined."""
+    info = dict(coco.get("info", {}), **mined)
+    with open(os.path.join(out_dir, "annotations.json"), "w") as f:
+        json.dump(dict(coco, info=info, images=images, annotations=[]), f)
 
 
 def main(argv=None):
@@ -99,11 +109,9 @@ def main(argv=None):
         preds = json.load(f)
     if a.windows is not None:
         cuts = windows(coco, preds, a.score, a.windows, a.per_frame)
-        images = write_windows(a.data, coco, cuts, a.out)
-        info = dict(coco.get("info", {}), mined_from=os.path.abspath(a.data), mined_score=a.score,
-                    mined_windows=a.windows)
-        with open(os.path.join(a.out, "annotations.json"), "w") as f:
-            json.dump(dict(coco, info=info, images=images, annotations=[]), f)
+        images = write_windows(a.data, cuts, a.out)
+        write_annotations(a.out, coco, images, mined_from=os.path.abspath(a.data), mined_score=a.score,
+                          mined_windows=a.windows)
         frames = len({img["window_of"] for img in images})
         print(f"{len(images)} windows (1/{a.windows:g} of a frame) from {frames} of {len(coco['images'])} "
               f"frames with a detection at >= {a.score} -> {a.out}")
@@ -114,10 +122,7 @@ def main(argv=None):
         src, dst = os.path.abspath(os.path.join(a.data, sub)), os.path.join(a.out, sub)
         if os.path.isdir(src) and not os.path.lexists(dst):
             os.symlink(src, dst)
-    info = dict(coco.get("info", {}), mined_from=os.path.abspath(a.data), mined_score=a.score)
-    out = dict(coco, info=info, images=frames, annotations=[])
-    with open(os.path.join(a.out, "annotations.json"), "w") as f:
-        json.dump(out, f)
+    write_annotations(a.out, coco, frames, mined_from=os.path.abspath(a.data), mined_score=a.score)
     cams = collections.Counter(img.get("camera", "?") for img in frames)
     print(f"{len(frames)} of {len(coco['images'])} frames have a detection at >= {a.score} "
           f"(by camera: {dict(sorted(cams.items()))}) -> {a.out}")

@@ -433,6 +433,15 @@ class Zoom(unittest.TestCase):
         self.assertFalse(np.array_equal(a[0], c[0]))
 
 
+def distractors_and_predictions(neg, seed, preds, *eval_args):
+    """Renders 3 object-free street scenes (12 frames, 320×241) into `neg` and writes the bundled
+    polygon24's predictions on them to `preds` (`eval_args` go to `eval detections`)."""
+    subprocess.run([BIN, "synth", "--out", neg, "--scenes", "3", "--seed", str(seed), "--width", "320", "--height", "241",
+                    "--scenario", "distractors", "--style", "sunny,random"], check=True, capture_output=True)
+    subprocess.run([BIN, "eval", "detections", "--data", neg, "--model", os.path.join(ROOT, "models", "polygon24.onnx"),
+                    *eval_args, "--save-predictions", preds, "--json"], check=True, capture_output=True)
+
+
 class HardNegatives(unittest.TestCase):
     def test_the_frames_a_graph_fires_on_become_a_dataset(self):
         sys.path.insert(0, HERE)
@@ -440,11 +449,9 @@ class HardNegatives(unittest.TestCase):
         from mine_negatives import mine
 
         neg, preds, out = (os.path.join(TMP, n) for n in ("neg", "neg-preds.json", "hardneg"))
-        subprocess.run([BIN, "synth", "--out", neg, "--scenes", "3", "--seed", "12", "--width", "320", "--height", "241",
-                        "--scenario", "distractors", "--style", "sunny,random"], check=True, capture_output=True)
-        # The toy-world graph: on street furniture it fires several times a frame.
-        subprocess.run([BIN, "eval", "detections", "--data", neg, "--model", os.path.join(ROOT, "models", "polygon24.onnx"),
-                        "--save-predictions", preds, "--json"], check=True, capture_output=True)
+        # The bundled graph on street furniture: it fires at >= 0.5 on 2 of these 12 frames (seed
+        # 12, where the graph bundled before 2026-12-21 night fired, now has none).
+        distractors_and_predictions(neg, 14, preds)
         p = subprocess.run([PY, os.path.join(HERE, "mine_negatives.py"), "--data", neg, "--predictions", preds,
                             "--score", "0.5", "--out", out], check=True, capture_output=True, text=True)
         with open(preds) as f:
@@ -469,10 +476,7 @@ class HardWindows(unittest.TestCase):
         from data import Dataset
 
         neg, preds, out = (os.path.join(TMP, n) for n in ("negw", "negw-preds.json", "hardwin"))
-        subprocess.run([BIN, "synth", "--out", neg, "--scenes", "3", "--seed", "13", "--width", "320", "--height", "241",
-                        "--scenario", "distractors", "--style", "sunny,random"], check=True, capture_output=True)
-        subprocess.run([BIN, "eval", "detections", "--data", neg, "--model", os.path.join(ROOT, "models", "polygon24.onnx"),
-                        "--tiles", "2x2", "--save-predictions", preds, "--json"], check=True, capture_output=True)
+        distractors_and_predictions(neg, 13, preds, "--tiles", "2x2")
         z, score = 1.75, 0.05
         p = subprocess.run([PY, os.path.join(HERE, "mine_negatives.py"), "--data", neg, "--predictions", preds,
                             "--score", str(score), "--windows", str(z), "--per-frame", "2", "--out", out],
