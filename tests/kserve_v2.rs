@@ -268,3 +268,72 @@ async fn bad_v2_requests_get_the_protocols_error_and_nothing_is_allocated_for_th
     assert_eq!(r.send().await.unwrap().status(), 200);
     srv.shutdown().await;
 }
+
+/// The `tiles` request parameter on the frame-set path, and a server's `--tiles` default under
+/// it: DETECTIONS equal the library's tiled answer; `"none"` the untiled one.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_tiles_parameter_and_the_servers_default_tile_v2_frames() {
+    let png = read(&fixture("white.png"));
+    // Through the JSON text, as the server's answer comes (f32 scores as written).
+    let json = |d: Vec<fisheyedet::engine::detection::Detection>| -> Value {
+        serde_json::from_str(&serde_json::to_string(&d).unwrap()).unwrap()
+    };
+    let tiled = json(common::library_tiled("polygon.onnx", "white.png", "2x3"));
+    let untiled = json(common::library_detections("polygon.onnx", "white.png"));
+    assert_ne!(tiled, untiled, "tiles change the answer on this frame");
+    let infer = |url: String, params: Value| {
+        let png = png.clone();
+        async move {
+            let mut element = (png.len() as u32).to_le_bytes().to_vec();
+            element.extend_from_slice(&png);
+            let head = serde_json::json!({"parameters": params, "inputs": [{"name": "IMAGE",
+                "datatype": "BYTES", "shape": [1], "parameters": {"binary_data_size": element.len()}}]});
+            let mut body = serde_json::to_vec(&head).unwrap();
+            let len = body.len();
+            body.extend_from_slice(&element);
+            let r = reqwest::Client::new()
+                .post(url)
+                .header("inference-header-content-length", len.to_string())
+                .body(body)
+                .send()
+                .await
+                .unwrap();
+            let status = r.status().as_u16();
+            let v: Value = r.json().await.unwrap();
+            if status != 200 {
+                return (status, v);
+            }
+            let text = v["outputs"][0]["data"][0].as_str().unwrap().to_string();
+            let camera: Value = serde_json::from_str(&text).unwrap();
+            (status, camera["detections"].clone())
+        }
+    };
+    for default in [None, Some("2x3")] {
+        let (srv, _dir) = serve_fixtures(&["polygon.onnx"], |c| {
+            c.tiles = default.map(|t| t.parse().unwrap());
+        })
+        .await;
+        let url = format!("http://{}/v2/models/polygon/infer", srv.http);
+        let bare = if default.is_some() { &tiled } else { &untiled };
+        for (params, want) in [
+            (serde_json::json!({}), bare),
+            (serde_json::json!({"tiles": "2x3"}), &tiled),
+            (serde_json::json!({"tiles": "none"}), &untiled),
+        ] {
+            let (status, got) = infer(url.clone(), params.clone()).await;
+            assert_eq!((status, &got), (200, want), "{default:?} {params}");
+        }
+        for (params, needle) in [
+            (serde_json::json!({"tiles": 2}), "must be a string"),
+            (serde_json::json!({"tiles": "5x1"}), "each in 1..=4"),
+        ] {
+            let (status, e) = infer(url.clone(), params.clone()).await;
+            assert_eq!(status, 400, "{params}: {e}");
+            assert!(
+                e["error"].as_str().unwrap().contains(needle),
+                "{params}: {e}"
+            );
+        }
+        srv.shutdown().await;
+    }
+}

@@ -318,9 +318,11 @@ async fn tiled_detection_over_grpc_returns_what_the_library_finds() {
         .collect();
     assert_eq!(summary(&r.detections), want);
     assert_ne!(want, library("box.onnx", "white.png"));
-    // Empty: untiled.
-    let r = c.detect(req("")).await.unwrap().into_inner();
-    assert_eq!(summary(&r.detections), library("box.onnx", "white.png"));
+    // Empty, or "none": untiled.
+    for untiled in ["", "none"] {
+        let r = c.detect(req(untiled)).await.unwrap().into_inner();
+        assert_eq!(summary(&r.detections), library("box.onnx", "white.png"));
+    }
     for bad in ["0x2", "2x", "4x4"] {
         let e = c.detect(req(bad)).await.unwrap_err();
         assert_eq!(e.code(), Code::InvalidArgument, "{bad}: {e:?}");
@@ -328,6 +330,30 @@ async fn tiled_detection_over_grpc_returns_what_the_library_finds() {
             e.metadata().get("fisheyedet-error-code").unwrap(),
             "invalid_parameter"
         );
+    }
+    srv.shutdown().await;
+    // A server started with --tiles 2x1: a request without options, or with empty tiles, is
+    // tiled so; "none" is not.
+    let (srv, _dir) = serve_fixtures(&["box.onnx"], |c| {
+        c.tiles = Some("2x1".parse().unwrap());
+    })
+    .await;
+    let mut c = common::grpc_client(srv.grpc).await;
+    let tiled: Vec<_> = common::library_tiled("box.onnx", "white.png", "2x1")
+        .iter()
+        .map(|d| (d.class_id as u32, d.score, d.bbox.to_vec()))
+        .collect();
+    let bare = pb::DetectRequest {
+        options: None,
+        ..req("")
+    };
+    for (r, want) in [
+        (bare, &tiled),
+        (req(""), &tiled),
+        (req("none"), &library("box.onnx", "white.png")),
+    ] {
+        let got = c.detect(r).await.unwrap().into_inner();
+        assert_eq!(&summary(&got.detections), want);
     }
     srv.shutdown().await;
 }

@@ -650,6 +650,76 @@ async fn unknown_model_names_add_no_metric_series_and_are_echoed_only_in_part() 
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_server_started_with_tiles_tiles_every_frame_unless_a_request_says_none() {
+    // The bundled polygon24: the fixture graphs answer alike whatever a window shows.
+    let graph = common::root().join("models/polygon24.onnx");
+    let models = tempfile::tempdir().unwrap();
+    std::fs::copy(&graph, models.path().join("polygon24.onnx")).unwrap();
+    let (srv, _dir) = serve_fixtures(&[], |c| {
+        c.models = models.path().to_path_buf();
+        c.tiles = Some("2x1".parse().unwrap());
+        c.max_body_bytes = 32 << 20;
+    })
+    .await;
+    let base = format!("http://{}", srv.http);
+    let c = reqwest::Client::new();
+    // A frame with something in it, as PNG and as raw RGB8: the same pixels.
+    let rgb = image::load_from_memory(&read(&fixture("synth_fv_1280x966.jpg")))
+        .unwrap()
+        .to_rgb8();
+    let mut png = Vec::new();
+    rgb.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .unwrap();
+    // Through the JSON text, as the server's answer comes (f32 scores as written).
+    let json = |d: Vec<fisheyedet::engine::detection::Detection>| -> Value {
+        serde_json::from_str(&serde_json::to_string(&d).unwrap()).unwrap()
+    };
+    let untiled = json(common::detections_of(
+        fisheyedet::engine::model::Model::load(&graph, &Default::default()).unwrap(),
+        &png,
+    ));
+    let (t21, t22) = (
+        json(common::library_tiled_bytes(&graph, &png, "2x1")),
+        json(common::library_tiled_bytes(&graph, &png, "2x2")),
+    );
+    assert_ne!(t21, untiled, "tiles change the answer on this frame");
+    let detect = |query: &str, ctype: &str, body: Vec<u8>| {
+        common::send_json(
+            c.post(format!("{base}/v1/models/polygon24/detect{query}"))
+                .header("content-type", ctype)
+                .body(body),
+        )
+    };
+    for (query, want) in [("", &t21), ("?tiles=none", &untiled), ("?tiles=2x2", &t22)] {
+        let body = detect(query, "image/png", png.clone()).await;
+        assert_eq!(&body["detections"], want, "{query:?}");
+    }
+    // A raw frame is tiled as its PNG is.
+    let body = detect(
+        "?format=RGB8&width=1280&height=966",
+        "application/octet-stream",
+        rgb.as_raw().clone(),
+    )
+    .await;
+    assert_eq!(body["detections"], t21);
+    // Each frame took 3 model inputs: a frame set of 4 runs as 12 inputs.
+    let form = ["FV", "MVL", "MVR", "RV"]
+        .into_iter()
+        .fold(Form::new(), |f, cam| {
+            f.part(cam, Part::bytes(png.clone()).mime_str("image/png").unwrap())
+        });
+    let body = common::send_json(
+        c.post(format!("{base}/v1/models/polygon24/frames"))
+            .multipart(form),
+    )
+    .await;
+    for cam in body["cameras"].as_array().unwrap() {
+        assert_eq!(cam["detections"], t21, "{}", cam["camera"]);
+    }
+    srv.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn tiled_detection_returns_what_the_library_finds_and_refuses_what_cannot_run() {
     let (srv, _dir) = serve_fixtures(&["box.onnx"], |_| {}).await;
     let base = format!("http://{}", srv.http);
@@ -694,12 +764,6 @@ async fn tiled_detection_returns_what_the_library_finds_and_refuses_what_cannot_
         ("tiles=two", png(), "image/png", "COLSxROWS"),
         // 10 inputs per frame: more than a batch (--max-batch 8).
         ("tiles=3x3", png(), "image/png", "--max-batch"),
-        (
-            "tiles=2x2&format=RGB8&width=4&height=2",
-            vec![0u8; 24],
-            "application/octet-stream",
-            "not on raw frames",
-        ),
     ];
     for (q, body, ctype, says) in cases {
         let r = c

@@ -366,13 +366,15 @@ fn prepare_batch(
                     Payload::File(p) => std::fs::read(&p)
                         .map_err(|e| format!("{}: {e}", p.display()))
                         .and_then(|b| enc(pre, &b)),
-                    Payload::Raw { .. } if opts.detect.tiles.is_some() => {
-                        Err("tiles works on JPEG and PNG frames, not on raw frames".into())
-                    }
-                    Payload::Raw { layout, data } => {
-                        prepare_raw(pre, &layout, &data, opts.limits, opts.dct_scaling)
-                            .map_err(|e| e.to_string())
-                    }
+                    Payload::Raw { layout, data } => prepare_raw(
+                        pre,
+                        &layout,
+                        &data,
+                        opts.limits,
+                        opts.dct_scaling,
+                        opts.detect.tiles,
+                    )
+                    .map_err(|e| e.to_string()),
                     Payload::Bad(why) => Err(why),
                 };
                 (key, r)

@@ -64,19 +64,29 @@ pub fn prepare_tiled(
     tiling: Tiling,
 ) -> Result<PreparedFrame> {
     let d = decode_for(bytes, limits, pre.input(), false)?;
+    tile_image(pre, &d.image, (d.width, d.height), tiling)
+}
+
+/// An image of a `width`×`height` frame prepared whole and as `tiling`'s windows, a slot each.
+fn tile_image(
+    pre: &mut Preprocessor,
+    image: &RgbImage,
+    (width, height): (u32, u32),
+    tiling: Tiling,
+) -> Result<PreparedFrame> {
     let slot = pre.slot_len();
-    let ws = tiles::windows(d.width, d.height, tiling);
+    let ws = tiles::windows(width, height, tiling);
     let mut tensor = vec![0.0f32; slot * ws.len()];
     let mut windows = Vec::with_capacity(ws.len());
     for (w, out) in ws.into_iter().zip(tensor.chunks_exact_mut(slot)) {
-        let p = pre.run_window(&d.image, d.width, d.height, &w, out)?;
+        let p = pre.run_window(image, width, height, &w, out)?;
         windows.push((w, p));
     }
     Ok(PreparedFrame {
         tensor,
-        placement: placement(pre.input(), d.width, d.height),
-        width: d.width,
-        height: d.height,
+        placement: placement(pre.input(), width, height),
+        width,
+        height,
         windows,
     })
 }
@@ -132,14 +142,20 @@ pub fn prepare_encoded(
 /// Prepares a raw camera frame (NV12, YUYV, UYVY, RGB8, BGR8) laid out as `layout` says; the
 /// layout is checked against `bytes` and `limits` before anything is read. `reduce` (the
 /// server's `--jpeg-dct-scaling`): YUV frames are box-reduced before the resize, as JPEGs are
-/// decoded at a reduced DCT scale.
+/// decoded at a reduced DCT scale. With `tiles`, the frame is made a full-size RGB image and
+/// prepared as [`prepare_tiled`] prepares a decoded one.
 pub fn prepare_raw(
     pre: &mut Preprocessor,
     layout: &RawLayout,
     bytes: &[u8],
     limits: ImageLimits,
     reduce: bool,
+    tiles: Option<Tiling>,
 ) -> Result<PreparedFrame> {
+    if let Some(t) = tiles {
+        let image = pre.raw_image(layout, bytes, limits)?;
+        return tile_image(pre, &image, (layout.width, layout.height), t);
+    }
     let mut tensor = vec![0.0f32; pre.slot_len()];
     let placement = pre.run_raw(layout, bytes, limits, reduce, &mut tensor)?;
     Ok(PreparedFrame {

@@ -265,6 +265,15 @@ pub fn library_tiled(
     image: &str,
     tiles: &str,
 ) -> Vec<fisheyedet::engine::detection::Detection> {
+    library_tiled_bytes(&fixture(graph), &read(&fixture(image)), tiles)
+}
+
+/// [`library_tiled`] of an encoded image's bytes through the graph at `graph`.
+pub fn library_tiled_bytes(
+    graph: &std::path::Path,
+    bytes: &[u8],
+    tiles: &str,
+) -> Vec<fisheyedet::engine::detection::Detection> {
     use fisheyedet::engine::model::{Model, SessionOptions};
     use fisheyedet::engine::options::DetectOptions;
     use fisheyedet::engine::pipeline::Pipeline;
@@ -273,11 +282,10 @@ pub fn library_tiled(
         intra_threads: 1,
         ..Default::default()
     };
-    let model = Model::load(fixture(graph), &opts).unwrap();
-    let bytes = read(&fixture(image));
+    let model = Model::load(graph, &opts).unwrap();
     let (mut res, _) = Pipeline::new(model)
         .detect_tiled_encoded(
-            &[&bytes],
+            &[bytes],
             DEFAULT_LIMITS,
             tiles.parse().unwrap(),
             &DetectOptions::default(),

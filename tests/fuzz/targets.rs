@@ -212,7 +212,7 @@ fn check_grpc(b: &[u8]) {
             "the wire count and prost disagree on {} frames",
             m.frames.len()
         );
-        let _ = fisheyedet::server::grpc::convert::options(m.options);
+        let _ = fisheyedet::server::grpc::convert::options(m.options, None);
     }
     let _ = pb::DetectRequest::decode(b);
 }

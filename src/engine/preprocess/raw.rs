@@ -259,8 +259,30 @@ impl Preprocessor {
             self.write_slot_yuvx(&p, &self.resized, out);
             return Ok(p);
         }
-        // The resized pixels, RGB, sw·sh·3.
-        let rgb: Vec<u8> = match layout.format {
+        let rgb = self.raw_rgb(layout, data, sw, sh)?;
+        self.write_slot(&p, &rgb, out);
+        Ok(p)
+    }
+
+    /// A raw frame as a full-size RGB image (for tiled detection, whose windows are cut from
+    /// it as from a decoded JPEG); `limits` are checked first, before anything is allocated.
+    pub fn raw_image(
+        &mut self,
+        layout: &RawLayout,
+        data: &[u8],
+        limits: ImageLimits,
+    ) -> Result<image::RgbImage> {
+        layout.check(data.len(), limits)?;
+        let (w, h) = (layout.width, layout.height);
+        let rgb = self.raw_rgb(layout, data, w, h)?;
+        image::RgbImage::from_raw(w, h, rgb)
+            .ok_or_else(|| Error::Inference(format!("raw frame: no {w}x{h} RGB image")))
+    }
+
+    /// The frame's pixels resized to `sw`×`sh`, RGB, sw·sh·3 bytes (`layout` checked).
+    fn raw_rgb(&mut self, layout: &RawLayout, data: &[u8], sw: u32, sh: u32) -> Result<Vec<u8>> {
+        let (w, h, stride) = (layout.width, layout.height, layout.row_stride() as u32);
+        Ok(match layout.format {
             PixelFormat::Nv12 => {
                 let (y_plane, uv_plane) = data.split_at((stride * h) as usize);
                 let y = resize(
@@ -339,9 +361,7 @@ impl Preprocessor {
                 }
                 px
             }
-        };
-        self.write_slot(&p, &rgb, out);
-        Ok(p)
+        })
     }
 }
 
@@ -370,8 +390,10 @@ fn resize(
     Ok(out)
 }
 
-/// [`resize`] of `(data, row_pixels, height, width)` into `out`, whose memory is reused. A
-/// stride that is not a whole number of pixels (an RGB row padded to 64 bytes) is packed first.
+/// [`resize`] of `(data, row_pixels, height, width)` into `out`, whose memory is reused. Rows
+/// with padding (a stride wider than `width` pixels, or not a whole number of pixels: an RGB
+/// row padded to 64 bytes) are packed first: the resizer's filter reads the pixels next to a
+/// crop box where the image has them, so the padding would bleed into the right edge.
 fn resize_into(
     resizer: &mut Resizer,
     pixel: PixelType,
@@ -383,19 +405,18 @@ fn resize_into(
     let size = pixel.size() as u32;
     let bytes_per_row = (data.len() as u32).checked_div(height).unwrap_or(0);
     let packed;
-    let (src_bytes, src_row) =
-        if bytes_per_row.is_multiple_of(size) && row_pixels * size == bytes_per_row {
-            (&data[..(bytes_per_row * height) as usize], row_pixels)
-        } else {
-            let row = (width * size) as usize;
-            packed = data
-                .chunks(bytes_per_row as usize)
-                .take(height as usize)
-                .flat_map(|r| &r[..row])
-                .copied()
-                .collect::<Vec<u8>>();
-            (&packed[..], width)
-        };
+    let (src_bytes, src_row) = if row_pixels == width && row_pixels * size == bytes_per_row {
+        (&data[..(bytes_per_row * height) as usize], row_pixels)
+    } else {
+        let row = (width * size) as usize;
+        packed = data
+            .chunks(bytes_per_row as usize)
+            .take(height as usize)
+            .flat_map(|r| &r[..row])
+            .copied()
+            .collect::<Vec<u8>>();
+        (&packed[..], width)
+    };
     let src = ImageRef::new(src_row, height, src_bytes, pixel)
         .map_err(|e| Error::InvalidImage(format!("raw frame buffer: {e}")))?;
     let mut buf = std::mem::take(out);
@@ -591,5 +612,23 @@ mod tests {
                 "{name} (reduced: {reduce}): max difference {max} grey levels"
             );
         }
+        // At full size (tiled detection's image of a raw frame): the picture itself, RGB8
+        // exactly, the YUV formats within the rounding of their conversion.
+        let mut full = |l: &RawLayout, data: &[u8]| pre.raw_image(l, data, DEFAULT_LIMITS).unwrap();
+        let exact = full(&layout(PixelFormat::Rgb8, w, h, 3 * w + 7), &rgb_padded);
+        assert_eq!((exact.dimensions(), exact.as_raw()), ((w, h), &rgb));
+        for (name, l, data) in &cases {
+            let img = full(l, data);
+            assert_eq!(img.dimensions(), (w, h), "{name}");
+            let max = img
+                .as_raw()
+                .iter()
+                .zip(&rgb)
+                .map(|(a, b)| a.abs_diff(*b))
+                .max();
+            assert!(max <= Some(3), "{name}: max difference {max:?} grey levels");
+        }
+        let short = layout(PixelFormat::Nv12, w, h, 70);
+        assert!(pre.raw_image(&short, &nv12[..100], DEFAULT_LIMITS).is_err());
     }
 }

@@ -9,6 +9,7 @@ use clap::{Args, ValueEnum};
 
 use crate::engine::options::DEFAULT_MAX_MASK_COLUMNS;
 use crate::engine::preprocess::{DEFAULT_MAX_PIXELS, DEFAULT_MAX_SIDE, ImageLimits};
+use crate::engine::tiles::Tiling;
 use crate::server::error::StartError;
 
 mod conn;
@@ -103,6 +104,12 @@ pub struct ServeArgs {
     pub conn: ConnArgs,
     #[command(flatten)]
     pub ops: OpsArgs,
+    /// Tiled detection for every image frame whose request does not choose (docs/tiles.md):
+    /// COLSxROWS (e.g. 2x1), as the request option `tiles`, which overrides it (`tiles=none`:
+    /// the whole frame only). Each frame then takes 1 + COLS·ROWS model inputs of a batch and
+    /// of --max-queue. Default: none (one input per frame).
+    #[arg(long, env = "FISHEYEDET_TILES")]
+    pub tiles: Option<Tiling>,
     /// Log format.
     #[arg(long, env = "FISHEYEDET_LOG_FORMAT", value_enum, default_value_t = LogFormat::Pretty)]
     pub log_format: LogFormat,
@@ -188,6 +195,8 @@ pub struct ServeConfig {
     pub stuck_worker: Duration,
     pub model_memory_mb: u64,
     pub stream_set_timeout: Duration,
+    /// The tiling of frames whose request does not choose one (`--tiles`).
+    pub tiles: Option<Tiling>,
     /// Where the graphs run.
     pub providers: crate::engine::providers::Providers,
     pub conn: ConnConfig,
@@ -250,6 +259,13 @@ impl ServeArgs {
             return bad(format!(
                 "--max-queue ({}) must be at least --max-batch ({}), or no batch could fill",
                 self.max_queue, self.max_batch
+            ));
+        }
+        if let Some(t) = self.tiles.filter(|t| t.inputs() > self.max_batch) {
+            return bad(format!(
+                "--tiles {t} takes {} model inputs per frame, more than --max-batch ({}): no frame could run",
+                t.inputs(),
+                self.max_batch
             ));
         }
         let providers = self.exec.validate()?;
@@ -325,6 +341,7 @@ impl ServeArgs {
             stuck_worker: Duration::from_secs_f64(self.stuck_worker_s),
             stream_set_timeout: Duration::from_secs_f64(self.stream_set_timeout_s),
             model_memory_mb: self.model_memory_mb,
+            tiles: self.tiles,
             providers,
             conn: self.conn.validate(self.max_body_bytes)?,
             ops: self.ops.validate()?,
@@ -362,6 +379,11 @@ mod tests {
         assert_eq!(c.grpc.port(), 50051);
         assert_eq!(c.max_queue_delay, Duration::ZERO);
         assert_eq!(c.sessions_per_model, cores());
+        assert_eq!(c.tiles, None);
+        assert_eq!(
+            parse(&["--tiles", "2x1"]).unwrap().tiles,
+            Some(Tiling::new(2, 1).unwrap())
+        );
         assert_eq!(
             c.providers.order(),
             [crate::engine::providers::Provider::Cpu]
@@ -388,6 +410,8 @@ mod tests {
         for (args, needle) in [
             (vec!["--max-batch", "0"], "--max-batch"),
             (vec!["--max-queue", "4"], "--max-queue (4)"),
+            (vec!["--tiles", "3x3"], "--tiles 3x3 takes 10"),
+            (vec!["--tiles", "1x1"], "at least two windows"),
             (vec!["--max-queue-delay-ms=-1"], "--max-queue-delay-ms"),
             (vec!["--sessions-per-model", "0"], "--sessions-per-model"),
             (

@@ -8,6 +8,7 @@ use crate::engine::detection::{Detection, MaskFormat, Segmentation};
 use crate::engine::options::DetectOptions;
 use crate::engine::pipeline::Timings;
 use crate::engine::preprocess::PixelFormat;
+use crate::engine::tiles::Tiling;
 use crate::server::error::{ApiError, ErrorKind};
 use crate::server::grpc::pb;
 use crate::server::registry::ModelInfo;
@@ -24,9 +25,12 @@ pub fn status(e: ApiError) -> Status {
     s
 }
 
-pub fn options(o: Option<pb::Options>) -> Result<DetectOptions, ApiError> {
+pub fn options(o: Option<pb::Options>, tiles: Option<Tiling>) -> Result<DetectOptions, ApiError> {
     let Some(o) = o else {
-        return Ok(DetectOptions::default());
+        return Ok(DetectOptions {
+            tiles,
+            ..DetectOptions::default()
+        });
     };
     let masks = match pb::MaskFormat::try_from(o.masks) {
         Ok(pb::MaskFormat::Unspecified) => None,
@@ -48,6 +52,7 @@ pub fn options(o: Option<pb::Options>) -> Result<DetectOptions, ApiError> {
             masks,
         ),
         o.tiles.as_deref(),
+        tiles,
     )
 }
 

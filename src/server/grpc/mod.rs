@@ -92,7 +92,7 @@ async fn run_frames(
     req: pb::DetectFramesRequest,
     deadline: Option<tokio::time::Instant>,
 ) -> Result<FrameSetResult, ApiError> {
-    let opts = options(req.options)?;
+    let opts = options(req.options, svc.config.tiles)?;
     let frames = req
         .frames
         .into_iter()
@@ -132,7 +132,7 @@ impl Detector for GrpcDetector {
         let req = req.into_inner();
         let model = req.model.clone();
         let r = async {
-            let opts = options(req.options)?;
+            let opts = options(req.options, self.svc.config.tiles)?;
             let frames = vec![frame_input("image".into(), req.image, req.raw)?];
             let mut r = self
                 .svc

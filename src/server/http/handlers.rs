@@ -227,7 +227,7 @@ pub async fn detect(
     };
     let r = async {
         let q = query(q)?;
-        let opts = q.options()?;
+        let opts = q.options(svc.config.tiles)?;
         let deadline = deadline(&headers)?;
         let limit = svc.config.max_body_bytes;
         let raw_body = headers
@@ -332,7 +332,7 @@ pub async fn frames(
     };
     let r = async {
         let q = query(q)?;
-        let opts = q.options()?;
+        let opts = q.options(svc.config.tiles)?;
         let deadline = deadline(&headers)?;
         if !is_multipart(&headers) {
             return Err(ApiError::new(

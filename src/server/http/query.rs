@@ -8,6 +8,7 @@ use serde::Deserialize;
 use crate::engine::detection::MaskFormat;
 use crate::engine::options::DetectOptions;
 use crate::engine::preprocess::PixelFormat;
+use crate::engine::tiles::Tiling;
 use crate::server::error::{ApiError, ErrorKind};
 
 /// Query options of `detect` and `frames`.
@@ -28,7 +29,8 @@ pub struct DetectQuery {
     pub masks: Option<MaskFormat>,
     /// Tiled detection, for small objects: each frame also runs as a COLSxROWS grid of
     /// overlapping windows (e.g. 2x1 or 2x2; each side 1..4), at 1 + COLS*ROWS model inputs
-    /// per frame (docs/tiles.md). JPEG/PNG frames only.
+    /// per frame (docs/tiles.md); `none`: the whole frame only. Absent: the server's
+    /// `--tiles` (none unless set).
     pub tiles: Option<String>,
     /// For an application/octet-stream body (a raw frame): its pixel format.
     pub format: Option<RawFormat>,
@@ -90,7 +92,8 @@ pub struct FramesQuery {
     pub masks: Option<MaskFormat>,
     /// Tiled detection, for small objects: each frame also runs as a COLSxROWS grid of
     /// overlapping windows (e.g. 2x1 or 2x2; each side 1..4), at 1 + COLS*ROWS model inputs
-    /// per frame (docs/tiles.md). JPEG/PNG frames only.
+    /// per frame (docs/tiles.md); `none`: the whole frame only. Absent: the server's
+    /// `--tiles` (none unless set).
     pub tiles: Option<String>,
     /// Add each detection's ground footprint and the `world` map around the car (objects
     /// from all cameras, occupancy grid), placing the cameras with `rig`.
@@ -111,7 +114,8 @@ pub enum Render {
 }
 
 impl DetectQuery {
-    pub(crate) fn options(&self) -> Result<DetectOptions, ApiError> {
+    /// The detect options of this query; `tiles`: the server's `--tiles`, for a query without.
+    pub(crate) fn options(&self, tiles: Option<Tiling>) -> Result<DetectOptions, ApiError> {
         crate::server::service::with_tiles(
             DetectOptions::with_overrides(
                 self.score_threshold,
@@ -120,13 +124,14 @@ impl DetectQuery {
                 self.masks,
             ),
             self.tiles.as_deref(),
+            tiles,
         )
     }
 }
 
 impl FramesQuery {
     /// The detect options of this query: those `detect` takes.
-    pub(crate) fn options(&self) -> Result<DetectOptions, ApiError> {
+    pub(crate) fn options(&self, tiles: Option<Tiling>) -> Result<DetectOptions, ApiError> {
         let detect = DetectQuery {
             score_threshold: self.score_threshold,
             iou_threshold: self.iou_threshold,
@@ -135,7 +140,7 @@ impl FramesQuery {
             tiles: self.tiles.clone(),
             ..DetectQuery::default()
         };
-        detect.options()
+        detect.options(tiles)
     }
 }
 

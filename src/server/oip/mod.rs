@@ -25,7 +25,9 @@ use crate::engine::contract::ModelSpec;
 use crate::engine::detection::MaskFormat;
 use crate::engine::options::DetectOptions;
 use crate::engine::preprocess::{PixelFormat, RawLayout};
+use crate::engine::tiles::Tiling;
 use crate::server::error::{ApiError, ErrorKind};
+use crate::server::service::with_tiles;
 use std::sync::Arc;
 
 use crate::server::registry::ModelEntry;
@@ -163,12 +165,18 @@ fn metadata(entry: &ModelEntry, spec: &ModelSpec) -> ModelMetadata {
     }
 }
 
+/// The detect options of a request's parameters; `tiles`: the server's `--tiles`, for a
+/// request without the parameter.
 fn options(
     params: &[(String, Param)],
     masks_asked: bool,
     raw: bool,
+    tiles: Option<Tiling>,
 ) -> Result<DetectOptions, ApiError> {
-    let mut o = DetectOptions::default();
+    let mut o = DetectOptions {
+        tiles,
+        ..DetectOptions::default()
+    };
     let num = |k: &str, p: &Param| match p {
         Param::Float(v) => Ok(*v),
         Param::Int(v) => Ok(*v as f64),
@@ -205,13 +213,22 @@ fn options(
                     }
                 }
             }
+            "tiles" => match p {
+                Param::Str(t) => o = with_tiles(o, Some(t), tiles)?,
+                _ => {
+                    return Err(ApiError::new(
+                        ErrorKind::InvalidParameter,
+                        "parameter tiles must be a string, COLSxROWS or none",
+                    ));
+                }
+            },
             k if CLIENT_PARAMS.contains(&k) => {}
             k if raw && RAW_PARAMS.contains(&k) => {}
             other => {
                 return Err(ApiError::new(
                     ErrorKind::InvalidParameter,
                     format!(
-                        "unknown parameter {:?} (score_threshold, iou_threshold, max_detections, masks)",
+                        "unknown parameter {:?} (score_threshold, iou_threshold, max_detections, masks, tiles)",
                         other.chars().take(64).collect::<String>()
                     ),
                 ));
@@ -491,7 +508,7 @@ impl Call<'_> {
             }
         }
         let masks_asked = req.outputs.iter().any(|o| o == MASKS);
-        let opts = options(&req.parameters, masks_asked, raw)?;
+        let opts = options(&req.parameters, masks_asked, raw, svc.config.tiles)?;
         let result = svc
             .detect_frames(&entry.name, frames, opts, deadline)
             .await?;

@@ -22,12 +22,6 @@ impl Service {
         let entry = &*entry;
         opts.max_mask_columns = self.config.max_mask_columns;
         check_cameras(&frames)?;
-        if opts.tiles.is_some() && frames.iter().any(|f| f.raw.is_some()) {
-            return Err(ApiError::new(
-                ErrorKind::InvalidParameter,
-                "tiles works on JPEG and PNG frames, not on raw frames",
-            ));
-        }
         let admitted = self.admit(entry, frames.len(), &opts)?;
         let cameras: Vec<String> = frames.iter().map(|f| f.camera.clone()).collect();
         let t0 = Instant::now();
@@ -297,7 +291,7 @@ impl Service {
                         }
                     };
                     with_preprocessor(&input, |pre| match &f.raw {
-                        Some(layout) => prepare_raw(pre, layout, bytes, limits, dct_scaling),
+                        Some(layout) => prepare_raw(pre, layout, bytes, limits, dct_scaling, tiles),
                         None => prepare_image(pre, bytes, limits, dct_scaling, tiles),
                     })
                     .map_err(ApiError::from)

@@ -383,10 +383,17 @@ fn load_rigs(
     Ok(rigs)
 }
 
-/// `opts` with the `tiles` of a query or a gRPC request ("COLSxROWS"; absent or empty: none).
-pub fn with_tiles(mut opts: DetectOptions, tiles: Option<&str>) -> Result<DetectOptions, ApiError> {
-    if let Some(t) = tiles.filter(|t| !t.is_empty()) {
-        opts.tiles = Some(t.parse::<Tiling>().map_err(ApiError::from)?);
-    }
+/// `opts` with the `tiles` of a query or a gRPC request: "COLSxROWS", "none" (the whole frame
+/// only), or absent or empty: the server's `--tiles` (`default`).
+pub fn with_tiles(
+    mut opts: DetectOptions,
+    tiles: Option<&str>,
+    default: Option<Tiling>,
+) -> Result<DetectOptions, ApiError> {
+    opts.tiles = match tiles.map(str::trim).filter(|t| !t.is_empty()) {
+        None => default,
+        Some(t) if t.eq_ignore_ascii_case("none") => None,
+        Some(t) => Some(t.parse::<Tiling>().map_err(ApiError::from)?),
+    };
     Ok(opts)
 }
