@@ -55,7 +55,7 @@ def ray_weights(rays, lower):
 
 
 def rep_loss(rep, heads, targets, anchors, strides, classes, size, lambda_poly=LAMBDA_POLY, lower_rays=0.0,
-             lambda_vertex=0.0, near_ignore=False, pedestrian_weight=1.0):
+             lambda_vertex=0.0, near_ignore=False, pedestrian_weight=1.0, multi_anchor=0.0):
     """heads: [N, A·cpa, Hg, Wg] ×3; targets: per image [G, 5 + K] rows (cls, cx, cy, w, h, extra);
     anchors: [[[w, h]] ×3] ×3 in input pixels; size: (W, H); lambda_poly: L_poly's weight;
     lower_rays: extra weight of the downward rays (`ray_weights`; 0 = the paper's plain mean);
@@ -69,6 +69,13 @@ def rep_loss(rep, heads, targets, anchors, strides, classes, size, lambda_poly=L
     every other term): written to test whether the small people the street graphs miss (found
     about one time in five, scoring 0.00-0.18) are missed for want of weight beside the many
     negatives around them.
+    multi_anchor: besides its best anchor, every other anchor (of all nine) whose shape overlaps
+    a ground truth's (w, h) by IoU > multi_anchor is a positive for it too, at the cell of its
+    scale holding the centre, unless that anchor is another object's best (0 = off, YOLOv3's
+    one positive). YOLOv4's "iou_thresh" assignment: a small pedestrian sits between the shapes
+    of two anchors and scales, so with one positive the other, as good a fit, is taught to say
+    "no object" for it. (YOLOv5's neighbour cells need a centre decoding of 2σ − 0.5, which
+    the served contract, σ + cell, does not have.)
     Returns (total, parts)."""
     kind, rays = rep_kind(rep)
     width, height = size
@@ -85,15 +92,25 @@ def rep_loss(rep, heads, targets, anchors, strides, classes, size, lambda_poly=L
         if len(rows) == 0:
             continue
         rows_t = torch.as_tensor(rows, device=dev)
-        best = wh_iou(rows_t[:, 3:5].clamp(min=1e-3), all_anchors).argmax(1)
-        for g in range(len(rows)):
-            if rows[g][0] < 0:
-                continue
-            s, a = divmod(int(best[g]), na)
+        fit = wh_iou(rows_t[:, 3:5].clamp(min=1e-3), all_anchors)
+        best = fit.argmax(1)
+
+        def cell(g, k):
+            s, a = divmod(k, na)
             hg, wg = heads[s].shape[-2:]
             gx = min(max(int(rows[g][1] // strides[s]), 0), wg - 1)
             gy = min(max(int(rows[g][2] // strides[s]), 0), hg - 1)
-            pos[s][(i, a, gy, gx)] = g
+            return s, (i, a, gy, gx)
+
+        for g in range(len(rows)):
+            if rows[g][0] >= 0:
+                s, key = cell(g, int(best[g]))
+                pos[s][key] = g
+        if multi_anchor > 0:
+            for g, k in (fit > multi_anchor).nonzero().tolist():
+                if rows[g][0] >= 0 and k != int(best[g]):
+                    s, key = cell(g, k)
+                    pos[s].setdefault(key, g)
     for s, head in enumerate(heads):
         hg, wg = head.shape[-2:]
         p = head.view(n, na, -1, hg, wg).permute(0, 1, 3, 4, 2)  # [N, A, Hg, Wg, cpa]

@@ -351,6 +351,43 @@ class IgnoredTargets(unittest.TestCase):
             for k in ("xy", "wh", "extra"):
                 self.assertEqual(float(plain[k]), float(heavy[k]), k)
 
+    def test_multi_anchor_adds_the_anchors_that_fit_as_positives(self):
+        # A 10×12 pedestrian, zero heads: its shape overlaps the 10×13 anchor by IoU 0.92 (its
+        # best), the 16×30 by 0.25 and no other above 0.16; multi_anchor 0.2 makes the 16×30 at
+        # its stride-8 cell a second positive (class CE ln 2 each, so L_cls doubles), 0.3 adds
+        # none. An anchor that is another object's best stays that object's.
+        import math
+
+        sys.path.insert(0, HERE)
+        from loss import rep_loss
+
+        anchors = [[[10, 13], [16, 30], [33, 23]], [[30, 61], [62, 45], [59, 119]], [[116, 90], [156, 198], [373, 326]]]
+        heads = [torch.zeros(1, 3 * (5 + 2 + 24), 128 // st, 256 // st) for st in (8, 16, 32)]
+        rest = (anchors, [8, 16, 32], 2, (256, 128))
+        t = [np.array([[1.0, 101.0, 61.0, 10.0, 12.0] + [5.0] * 24], np.float32)]
+        _, one = rep_loss("polygon24", heads, t, *rest)
+        _, two = rep_loss("polygon24", heads, t, *rest, multi_anchor=0.2)
+        _, same = rep_loss("polygon24", heads, t, *rest, multi_anchor=0.3)
+        self.assertAlmostEqual(float(one["cls"]), math.log(2), delta=1e-5)
+        self.assertAlmostEqual(float(two["cls"]), 2 * math.log(2), delta=1e-5)
+        self.assertGreater(float(two["wh"]), float(one["wh"]))
+        for k in one:
+            self.assertEqual(float(one[k]), float(same[k]), k)
+        # A vehicle of 16×30 in the same cell has the 16×30 anchor as its best: it stays the
+        # vehicle's (whose shape it decodes exactly from zero heads, so it adds no L_wh), and
+        # L_wh grows by just the vehicle's own extra positives, 33×23 (stride 8, IoU 0.42) and
+        # 30×61 (stride 16, 0.26); had the pedestrian taken it, L_wh would grow by 0.17 more.
+        both = [np.array([[1.0, 101.0, 61.0, 10.0, 12.0] + [5.0] * 24, [0.0, 102.0, 62.0, 16.0, 30.0] + [9.0] * 24], np.float32)]
+        _, plain = rep_loss("polygon24", heads, both, *rest)
+        _, multi = rep_loss("polygon24", heads, both, *rest, multi_anchor=0.2)
+
+        def wh_term(aw, ah, w, h):
+            return 5.0 * ((math.sqrt(aw / 256) - math.sqrt(w / 256)) ** 2 + (math.sqrt(ah / 128) - math.sqrt(h / 128)) ** 2)
+
+        extra = wh_term(33, 23, 16, 30) + wh_term(30, 61, 16, 30)
+        self.assertAlmostEqual(float(multi["wh"] - plain["wh"]), extra, delta=1e-5)
+        self.assertAlmostEqual(float(multi["cls"]), 4 * math.log(2), delta=1e-5)
+
     def test_min_area_ignores_the_smallest_instances(self):
         sys.path.insert(0, HERE)
         from data import IGNORED, Dataset
