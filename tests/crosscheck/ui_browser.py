@@ -10,7 +10,8 @@ Checks, each against the public API called directly with the same options:
   - a four-camera set draws four canvases with as many detections as /frames returns, and
     the bird's-eye map; the drawing is not empty: the class colours cover pixels the image
     did not have;
-  - one image goes through /detect with the same count;
+  - one image goes through /detect with the same count, and with tiles 2x2 chosen, as
+    /detect?tiles=2x2 (which finds another count on that frame);
   - a file that is not an image shows the server's 422 message.
 """
 
@@ -24,7 +25,7 @@ from PIL import Image
 from selenium import webdriver
 from selenium.webdriver.chrome.service import Service
 from selenium.webdriver.common.by import By
-from selenium.webdriver.support.ui import WebDriverWait
+from selenium.webdriver.support.ui import Select, WebDriverWait
 
 base, key = sys.argv[1], sys.argv[2]
 frames = dict(zip(["FV", "MVL", "MVR", "RV"], sys.argv[3:7]))
@@ -119,8 +120,21 @@ try:
     assert len(canvases) == 1
     r = httpx.post(f"{base}/v1/models/{model}/detect?score_threshold=0.25", content=open(frames["FV"], "rb").read(),
                    headers=dict(auth, **{"content-type": "image/jpeg"}), timeout=60)
-    assert int(canvases[0].get_attribute("data-detections")) == len(r.json()["detections"])
+    untiled = r.json()["detections"]
+    assert int(canvases[0].get_attribute("data-detections")) == len(untiled)
     print("one image:", canvases[0].get_attribute("data-detections"), "detections, as /detect")
+
+    # The same image tiled 2x2: the page asks for what it shows.
+    Select(by_id("tiles")).select_by_value("2x2")
+    assert run_and_wait() == "done", by_id("error").text
+    canvases = driver.find_elements(By.CSS_SELECTOR, "canvas.camera")
+    r = httpx.post(f"{base}/v1/models/{model}/detect?score_threshold=0.25&tiles=2x2", content=open(frames["FV"], "rb").read(),
+                   headers=dict(auth, **{"content-type": "image/jpeg"}), timeout=60)
+    tiled = len(r.json()["detections"])
+    assert int(canvases[0].get_attribute("data-detections")) == tiled
+    assert tiled != len(untiled), (tiled, len(untiled))
+    print("one image, tiles 2x2:", tiled, "detections, as /detect?tiles=2x2 (untiled:", len(untiled), ")")
+    Select(by_id("tiles")).select_by_value("")
 
     # A file that is not an image: the server's message.
     choose(not_image)

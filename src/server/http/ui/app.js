@@ -88,6 +88,7 @@ function choose(files) {
 function query(extra) {
   const q = new URLSearchParams({ score_threshold: $("score").value || "0.25" });
   if ($("masks").checked) q.set("masks", "rle");
+  if ($("tiles").value) q.set("tiles", $("tiles").value);
   for (const [k, v] of Object.entries(extra)) q.set(k, v);
   return q.toString();
 }
