@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # The run command (README): installs ONNX Runtime if needed, builds the release binary and
-# serves every graph bundled in models/ (HTTP on 0.0.0.0:8080, gRPC on 0.0.0.0:50051).
+# serves every graph bundled in models/ (HTTP on 0.0.0.0:8080, gRPC on 0.0.0.0:50051), with
+# tiled detection 2x1 for requests that do not choose (FISHEYEDET_TILES=none: untiled, about
+# 2.8 times the frames/s; docs/tiles.md).
 # Arguments go to `fisheyedet` instead, e.g. ./scripts/run.sh serve --http 127.0.0.1:9000
 # or ./scripts/run.sh detect --model models/ellipse.onnx tests/fixtures/sample_1280x966.jpg
 set -euo pipefail
@@ -10,6 +12,8 @@ cd "$root"
 ./scripts/install-ort.sh >&2
 cargo build --release --locked --bin fisheyedet >&2
 if [ "$#" -eq 0 ]; then
-  set -- serve --models "$root/models"
+  # The bundled graphs see a frame at 352x256: small people are found about a third more often
+  # when each frame also runs as two windows across the horizon (docs/tiles.md).
+  set -- serve --models "$root/models" --tiles "${FISHEYEDET_TILES:-2x1}"
 fi
 exec "$root/target/release/fisheyedet" "$@"

@@ -226,7 +226,8 @@ async fn the_shell_examples_of_readme_and_docs_run_against_a_real_server() {
         .iter()
         .map(|m| root().join("models").join(format!("{m}.onnx")))
         .collect();
-    let plain = Server::start_from(&bundled, &["--max-batch", "4"], &[]);
+    // Tiled 2x1 by default, as `./scripts/run.sh` serves (the examples' server).
+    let plain = Server::start_from(&bundled, &["--max-batch", "4", "--tiles", "2x1"], &[]);
 
     let fleet_dir = tempfile::tempdir().unwrap();
     certificates(fleet_dir.path());

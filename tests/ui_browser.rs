@@ -2,7 +2,7 @@
 //! by Selenium through chromedriver; `scripts/install-system-deps.sh` installs both), on the
 //! bundled polygon24 graph behind an API key. The checks are in
 //! `tests/crosscheck/ui_browser.py`; `FISHEYEDET_UI_SCREENSHOT=PATH` also writes the page's
-//! picture (docs/ui.png was made so).
+//! picture (docs/ui.jpg is that PNG as a JPEG).
 
 #![allow(clippy::unwrap_used)] // test code: a panic is a failed test
 

@@ -107,9 +107,9 @@ pub struct ServeArgs {
     /// Tiled detection for every image frame whose request does not choose (docs/tiles.md):
     /// COLSxROWS (e.g. 2x1), as the request option `tiles`, which overrides it (`tiles=none`:
     /// the whole frame only). Each frame then takes 1 + COLS·ROWS model inputs of a batch and
-    /// of --max-queue. Default: none (one input per frame).
+    /// of --max-queue. Default (or `none`): one input per frame.
     #[arg(long, env = "FISHEYEDET_TILES")]
-    pub tiles: Option<Tiling>,
+    pub tiles: Option<String>,
     /// Log format.
     #[arg(long, env = "FISHEYEDET_LOG_FORMAT", value_enum, default_value_t = LogFormat::Pretty)]
     pub log_format: LogFormat,
@@ -261,7 +261,14 @@ impl ServeArgs {
                 self.max_queue, self.max_batch
             ));
         }
-        if let Some(t) = self.tiles.filter(|t| t.inputs() > self.max_batch) {
+        let tiles = match self.tiles.as_deref().map(str::trim) {
+            None | Some("" | "none") => None,
+            Some(t) => match t.parse::<Tiling>() {
+                Ok(t) => Some(t),
+                Err(e) => return bad(format!("--tiles: {e}")),
+            },
+        };
+        if let Some(t) = tiles.filter(|t| t.inputs() > self.max_batch) {
             return bad(format!(
                 "--tiles {t} takes {} model inputs per frame, more than --max-batch ({}): no frame could run",
                 t.inputs(),
@@ -341,7 +348,7 @@ impl ServeArgs {
             stuck_worker: Duration::from_secs_f64(self.stuck_worker_s),
             stream_set_timeout: Duration::from_secs_f64(self.stream_set_timeout_s),
             model_memory_mb: self.model_memory_mb,
-            tiles: self.tiles,
+            tiles,
             providers,
             conn: self.conn.validate(self.max_body_bytes)?,
             ops: self.ops.validate()?,
@@ -380,6 +387,7 @@ mod tests {
         assert_eq!(c.max_queue_delay, Duration::ZERO);
         assert_eq!(c.sessions_per_model, cores());
         assert_eq!(c.tiles, None);
+        assert_eq!(parse(&["--tiles", "none"]).unwrap().tiles, None);
         assert_eq!(
             parse(&["--tiles", "2x1"]).unwrap().tiles,
             Some(Tiling::new(2, 1).unwrap())
@@ -412,6 +420,7 @@ mod tests {
             (vec!["--max-queue", "4"], "--max-queue (4)"),
             (vec!["--tiles", "3x3"], "--tiles 3x3 takes 10"),
             (vec!["--tiles", "1x1"], "at least two windows"),
+            (vec!["--tiles", "big"], "--tiles: tiles must be COLSxROWS"),
             (vec!["--max-queue-delay-ms=-1"], "--max-queue-delay-ms"),
             (vec!["--sessions-per-model", "0"], "--sessions-per-model"),
             (
