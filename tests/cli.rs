@@ -196,6 +196,8 @@ fn serve_stops_cleanly_on_sigterm() {
             "127.0.0.1:0",
             "--log-format",
             "json",
+            "--tiles",
+            "2x1",
             "--models",
         ])
         .arg(dir.path())
@@ -203,7 +205,7 @@ fn serve_stops_cleanly_on_sigterm() {
         .spawn()
         .unwrap();
     let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    // The JSON log line that says where it listens.
+    // The JSON log line that says where it listens (and how it tiles frames by default).
     let http = loop {
         let line = lines
             .next()
@@ -212,6 +214,7 @@ fn serve_stops_cleanly_on_sigterm() {
         let v: Value =
             serde_json::from_str(&line).unwrap_or_else(|e| panic!("not JSON ({e}): {line}"));
         if v["fields"]["message"] == "listening" {
+            assert_eq!(v["fields"]["tiles"], "2x1", "{line}");
             break v["fields"]["http"].as_str().unwrap().to_string();
         }
     };

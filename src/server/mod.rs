@@ -125,7 +125,11 @@ impl Running {
             svc.close();
         });
         let admin_shown = admin_addr.map(|a| a.to_string()).unwrap_or_default();
-        tracing::info!(http = %http_addr, grpc = %grpc_addr, admin = %admin_shown, tls = tls.is_some(), "listening");
+        let tiles = service
+            .config
+            .tiles
+            .map_or_else(|| "none".to_string(), |t| t.to_string());
+        tracing::info!(http = %http_addr, grpc = %grpc_addr, admin = %admin_shown, tls = tls.is_some(), tiles = %tiles, "listening");
         Ok(Running {
             http: http_addr,
             grpc: grpc_addr,
