@@ -23,17 +23,17 @@ use bytes::Bytes;
 
 use crate::engine::contract::ModelSpec;
 use crate::engine::detection::MaskFormat;
-use crate::engine::options::DetectOptions;
 use crate::engine::preprocess::{PixelFormat, RawLayout};
-use crate::engine::tiles::Tiling;
 use crate::server::error::{ApiError, ErrorKind};
-use crate::server::service::with_tiles;
 use std::sync::Arc;
 
 use crate::server::registry::ModelEntry;
 use crate::server::service::{FrameBytes, FrameInput, MAX_CAMERAS, Service};
 
+mod params;
 mod tensor;
+
+use params::{CLIENT_PARAMS, options};
 
 pub use tensor::{Data, Param, Tensor, elements, raw_data, region_of, write_raw};
 
@@ -43,20 +43,6 @@ pub const DETECTIONS: &str = "DETECTIONS";
 pub const MASKS: &str = "MASKS";
 pub const IMAGES: &str = "images";
 pub const RAW_IMAGE: &str = "RAW_IMAGE";
-
-/// Request parameters of the `RAW_IMAGE` path: the frames' layout.
-const RAW_PARAMS: &[&str] = &["pixel_format", "width", "height", "stride"];
-
-/// Request parameters that are clients' own bookkeeping (tritonclient sends them): accepted
-/// on both paths and not used.
-const CLIENT_PARAMS: &[&str] = &[
-    "binary_data_output",
-    "priority",
-    "timeout",
-    "sequence_id",
-    "sequence_start",
-    "sequence_end",
-];
 
 #[derive(Debug, Clone, Default)]
 pub struct InferRequest {
@@ -163,83 +149,6 @@ fn metadata(entry: &ModelEntry, spec: &ModelSpec) -> ModelMetadata {
         ],
         outputs,
     }
-}
-
-/// The detect options of a request's parameters; `tiles`: the server's `--tiles`, for a
-/// request without the parameter.
-fn options(
-    params: &[(String, Param)],
-    masks_asked: bool,
-    raw: bool,
-    tiles: Option<Tiling>,
-) -> Result<DetectOptions, ApiError> {
-    let mut o = DetectOptions {
-        tiles,
-        ..DetectOptions::default()
-    };
-    let num = |k: &str, p: &Param| match p {
-        Param::Float(v) => Ok(*v),
-        Param::Int(v) => Ok(*v as f64),
-        _ => Err(ApiError::new(
-            ErrorKind::InvalidParameter,
-            format!("parameter {k} must be a number"),
-        )),
-    };
-    for (k, p) in params {
-        match k.as_str() {
-            "score_threshold" => o.score_threshold = num(k, p)? as f32,
-            "iou_threshold" => o.nms.iou_threshold = num(k, p)?,
-            "max_detections" => match p {
-                Param::Int(v) if *v > 0 => {
-                    o.nms.max_detections = (*v).min(i64::from(u32::MAX)) as usize
-                }
-                _ => {
-                    return Err(ApiError::new(
-                        ErrorKind::InvalidParameter,
-                        "parameter max_detections must be a positive integer",
-                    ));
-                }
-            },
-            "masks" => {
-                o.masks = match p {
-                    Param::Str(s) if s == "none" => MaskFormat::None,
-                    Param::Str(s) if s == "rle" => MaskFormat::Rle,
-                    Param::Str(s) if s == "polygon" => MaskFormat::Polygon,
-                    _ => {
-                        return Err(ApiError::new(
-                            ErrorKind::InvalidParameter,
-                            "parameter masks must be none, rle or polygon",
-                        ));
-                    }
-                }
-            }
-            "tiles" => match p {
-                Param::Str(t) => o = with_tiles(o, Some(t), tiles)?,
-                _ => {
-                    return Err(ApiError::new(
-                        ErrorKind::InvalidParameter,
-                        "parameter tiles must be a string, COLSxROWS or none",
-                    ));
-                }
-            },
-            k if CLIENT_PARAMS.contains(&k) => {}
-            k if raw && RAW_PARAMS.contains(&k) => {}
-            other => {
-                return Err(ApiError::new(
-                    ErrorKind::InvalidParameter,
-                    format!(
-                        "unknown parameter {:?} (score_threshold, iou_threshold, max_detections, masks, tiles)",
-                        other.chars().take(64).collect::<String>()
-                    ),
-                ));
-            }
-        }
-    }
-    if masks_asked && o.masks == MaskFormat::None {
-        o.masks = MaskFormat::Rle;
-    }
-    o.validate()?;
-    Ok(o)
 }
 
 fn find<'a>(req: &'a InferRequest, name: &str) -> Option<&'a Tensor> {
