@@ -274,12 +274,8 @@ async fn bad_v2_requests_get_the_protocols_error_and_nothing_is_allocated_for_th
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_tiles_parameter_and_the_servers_default_tile_v2_frames() {
     let png = read(&fixture("white.png"));
-    // Through the JSON text, as the server's answer comes (f32 scores as written).
-    let json = |d: Vec<fisheyedet::engine::detection::Detection>| -> Value {
-        serde_json::from_str(&serde_json::to_string(&d).unwrap()).unwrap()
-    };
-    let tiled = json(common::library_tiled("polygon.onnx", "white.png", "2x3"));
-    let untiled = json(common::library_detections("polygon.onnx", "white.png"));
+    let tiled = common::as_served(&common::library_tiled("polygon.onnx", "white.png", "2x3"));
+    let untiled = common::as_served(&common::library_detections("polygon.onnx", "white.png"));
     assert_ne!(tiled, untiled, "tiles change the answer on this frame");
     let infer = |url: String, params: Value| {
         let png = png.clone();

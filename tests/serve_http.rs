@@ -670,17 +670,13 @@ async fn a_server_started_with_tiles_tiles_every_frame_unless_a_request_says_non
     let mut png = Vec::new();
     rgb.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
         .unwrap();
-    // Through the JSON text, as the server's answer comes (f32 scores as written).
-    let json = |d: Vec<fisheyedet::engine::detection::Detection>| -> Value {
-        serde_json::from_str(&serde_json::to_string(&d).unwrap()).unwrap()
-    };
-    let untiled = json(common::detections_of(
+    let untiled = common::as_served(&common::detections_of(
         fisheyedet::engine::model::Model::load(&graph, &Default::default()).unwrap(),
         &png,
     ));
     let (t21, t22) = (
-        json(common::library_tiled_bytes(&graph, &png, "2x1")),
-        json(common::library_tiled_bytes(&graph, &png, "2x2")),
+        common::as_served(&common::library_tiled_bytes(&graph, &png, "2x1")),
+        common::as_served(&common::library_tiled_bytes(&graph, &png, "2x2")),
     );
     assert_ne!(t21, untiled, "tiles change the answer on this frame");
     let detect = |query: &str, ctype: &str, body: Vec<u8>| {
@@ -725,8 +721,7 @@ async fn tiled_detection_returns_what_the_library_finds_and_refuses_what_cannot_
     let base = format!("http://{}", srv.http);
     let c = reqwest::Client::new();
     let tiled = |image: &str, t: &str| -> Value {
-        let d = common::library_tiled("box.onnx", image, t);
-        serde_json::from_str(&serde_json::to_string(&d).unwrap()).unwrap()
+        common::as_served(&common::library_tiled("box.onnx", image, t))
     };
     let (w23, b21) = (tiled("white.png", "2x3"), tiled("black.png", "2x1"));
     assert_ne!(

@@ -293,3 +293,9 @@ pub fn library_tiled_bytes(
         .unwrap();
     res.remove(0).detections
 }
+
+/// Detections as the server's JSON answer holds them: through the JSON text (f32 scores as
+/// written), so a library answer compares equal to a served one.
+pub fn as_served(d: &[fisheyedet::engine::detection::Detection]) -> serde_json::Value {
+    serde_json::from_str(&serde_json::to_string(d).unwrap()).unwrap()
+}
