@@ -63,6 +63,18 @@ impl fmt::Display for Tiling {
     }
 }
 
+impl Tiling {
+    /// A grid, or no tiling: "none" (any case) or empty. The one reading of `tiles` that the
+    /// server's flag and every request share.
+    pub fn parse_or_none(s: &str) -> Result<Option<Tiling>> {
+        let s = s.trim();
+        if s.is_empty() || s.eq_ignore_ascii_case("none") {
+            return Ok(None);
+        }
+        s.parse().map(Some)
+    }
+}
+
 impl FromStr for Tiling {
     type Err = Error;
 

@@ -261,12 +261,9 @@ impl ServeArgs {
                 self.max_queue, self.max_batch
             ));
         }
-        let tiles = match self.tiles.as_deref().map(str::trim) {
-            None | Some("" | "none") => None,
-            Some(t) => match t.parse::<Tiling>() {
-                Ok(t) => Some(t),
-                Err(e) => return bad(format!("--tiles: {e}")),
-            },
+        let tiles = match Tiling::parse_or_none(self.tiles.as_deref().unwrap_or("")) {
+            Ok(t) => t,
+            Err(e) => return bad(format!("--tiles: {e}")),
         };
         if let Some(t) = tiles.filter(|t| t.inputs() > self.max_batch) {
             return bad(format!(

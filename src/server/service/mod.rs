@@ -392,8 +392,7 @@ pub fn with_tiles(
 ) -> Result<DetectOptions, ApiError> {
     opts.tiles = match tiles.map(str::trim).filter(|t| !t.is_empty()) {
         None => default,
-        Some(t) if t.eq_ignore_ascii_case("none") => None,
-        Some(t) => Some(t.parse::<Tiling>().map_err(ApiError::from)?),
+        Some(t) => Tiling::parse_or_none(t).map_err(ApiError::from)?,
     };
     Ok(opts)
 }
