@@ -197,7 +197,7 @@ fn serve_stops_cleanly_on_sigterm() {
             "--log-format",
             "json",
             "--tiles",
-            "2x1",
+            "2x1,bxo=none",
             "--models",
         ])
         .arg(dir.path())
@@ -205,7 +205,9 @@ fn serve_stops_cleanly_on_sigterm() {
         .spawn()
         .unwrap();
     let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    // The JSON log line that says where it listens (and how it tiles frames by default).
+    // The JSON log line that says where it listens (and how it tiles frames by default),
+    // after a warning that a --tiles entry names no served model (a typo of box).
+    let mut warned = false;
     let http = loop {
         let line = lines
             .next()
@@ -213,8 +215,12 @@ fn serve_stops_cleanly_on_sigterm() {
             .unwrap();
         let v: Value =
             serde_json::from_str(&line).unwrap_or_else(|e| panic!("not JSON ({e}): {line}"));
+        if v["level"] == "WARN" && v["fields"]["model"] == "bxo" {
+            warned = true;
+        }
         if v["fields"]["message"] == "listening" {
-            assert_eq!(v["fields"]["tiles"], "2x1", "{line}");
+            assert_eq!(v["fields"]["tiles"], "2x1,bxo=none", "{line}");
+            assert!(warned, "no warning for --tiles bxo=none before {line}");
             break v["fields"]["http"].as_str().unwrap().to_string();
         }
     };

@@ -226,8 +226,14 @@ async fn the_shell_examples_of_readme_and_docs_run_against_a_real_server() {
         .iter()
         .map(|m| root().join("models").join(format!("{m}.onnx")))
         .collect();
-    // Tiled 2x1 by default, as `./scripts/run.sh` serves (the examples' server).
-    let plain = Server::start_from(&bundled, &["--max-batch", "4", "--tiles", "2x1"], &[]);
+    // Tiled as `./scripts/run.sh` serves (the examples' server): its default, read from it.
+    let run_sh = std::fs::read_to_string(root().join("scripts/run.sh")).unwrap();
+    let tiles = run_sh
+        .split_once("${FISHEYEDET_TILES:-")
+        .and_then(|(_, rest)| rest.split_once('}'))
+        .map(|(t, _)| t.to_string())
+        .expect("scripts/run.sh serves --tiles \"${FISHEYEDET_TILES:-GRID}\"");
+    let plain = Server::start_from(&bundled, &["--max-batch", "4", "--tiles", &tiles], &[]);
 
     let fleet_dir = tempfile::tempdir().unwrap();
     certificates(fleet_dir.path());

@@ -9,6 +9,7 @@
 mod common;
 
 use common::{fixture, read, run_python, serve_fixtures};
+use fisheyedet::server::config::TileDefaults;
 use reqwest::multipart::{Form, Part};
 use serde_json::Value;
 
@@ -304,9 +305,10 @@ async fn the_tiles_parameter_and_the_servers_default_tile_v2_frames() {
             (status, camera["detections"].clone())
         }
     };
-    for default in [None, Some("2x3")] {
+    // No default, one for every model, and one for this model by name.
+    for default in [None, Some("2x3"), Some("box=none,polygon=2x3")] {
         let (srv, _dir) = serve_fixtures(&["polygon.onnx"], |c| {
-            c.tiles = default.map(|t| t.parse().unwrap());
+            c.tiles = TileDefaults::parse(default.unwrap_or("")).unwrap();
         })
         .await;
         let url = format!("http://{}/v2/models/polygon/infer", srv.http);

@@ -6,6 +6,7 @@
 mod common;
 
 use common::{fixture, read, serve_fixtures};
+use fisheyedet::server::config::TileDefaults;
 use fisheyedet::server::grpc::pb;
 use tonic::Code;
 use tonic_health::pb::health_check_response::ServingStatus;
@@ -33,6 +34,16 @@ fn frame(camera: &str, image: &str) -> pb::Frame {
     }
 }
 
+async fn list_models(
+    c: &mut pb::detector_client::DetectorClient<tonic::transport::Channel>,
+) -> Vec<pb::Model> {
+    c.list_models(pb::ListModelsRequest {})
+        .await
+        .unwrap()
+        .into_inner()
+        .models
+}
+
 async fn channel(addr: std::net::SocketAddr) -> tonic::transport::Channel {
     tonic::transport::Channel::from_shared(format!("http://{addr}"))
         .unwrap()
@@ -45,12 +56,7 @@ async fn channel(addr: std::net::SocketAddr) -> tonic::transport::Channel {
 async fn unary_calls_return_what_the_library_finds() {
     let (srv, _dir) = serve_fixtures(&["polygon.onnx", "ellipse.onnx"], |_| {}).await;
     let mut c = common::grpc_client(srv.grpc).await;
-    let models = c
-        .list_models(pb::ListModelsRequest {})
-        .await
-        .unwrap()
-        .into_inner()
-        .models;
+    let models = list_models(&mut c).await;
     let names: Vec<&str> = models.iter().map(|m| m.name.as_str()).collect();
     assert_eq!(names, ["ellipse", "polygon"]);
     assert!(models.iter().all(|m| m.ready));
@@ -332,10 +338,10 @@ async fn tiled_detection_over_grpc_returns_what_the_library_finds() {
         );
     }
     srv.shutdown().await;
-    // A server started with --tiles 2x1: a request without options, or with empty tiles, is
-    // tiled so; "none" is not.
+    // A server started with --tiles box=2x1: a request without options, or with empty tiles,
+    // is tiled so; "none" is not.
     let (srv, _dir) = serve_fixtures(&["box.onnx"], |c| {
-        c.tiles = Some("2x1".parse().unwrap());
+        c.tiles = TileDefaults::parse("box=2x1,other=none").unwrap();
     })
     .await;
     let mut c = common::grpc_client(srv.grpc).await;
@@ -355,5 +361,9 @@ async fn tiled_detection_over_grpc_returns_what_the_library_finds() {
         let got = c.detect(r).await.unwrap().into_inner();
         assert_eq!(&summary(&got.detections), want);
     }
+    // The model listing says which default applies.
+    let models = list_models(&mut c).await;
+    assert_eq!(models[0].name, "box");
+    assert_eq!(models[0].tiles, "2x1");
     srv.shutdown().await;
 }

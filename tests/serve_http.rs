@@ -8,6 +8,7 @@ mod common;
 use std::collections::BTreeMap;
 
 use common::{fixture, read, serve_fixtures};
+use fisheyedet::server::config::TileDefaults;
 use reqwest::multipart::{Form, Part};
 use serde_json::Value;
 
@@ -655,9 +656,11 @@ async fn a_server_started_with_tiles_tiles_every_frame_unless_a_request_says_non
     let graph = common::root().join("models/polygon24.onnx");
     let models = tempfile::tempdir().unwrap();
     std::fs::copy(&graph, models.path().join("polygon24.onnx")).unwrap();
+    // The same graph under a second name, untiled by its own --tiles entry.
+    std::fs::copy(&graph, models.path().join("untiled.onnx")).unwrap();
     let (srv, _dir) = serve_fixtures(&[], |c| {
         c.models = models.path().to_path_buf();
-        c.tiles = Some("2x1".parse().unwrap());
+        c.tiles = TileDefaults::parse("2x1,untiled=none").unwrap();
         c.max_body_bytes = 32 << 20;
     })
     .await;
@@ -689,6 +692,21 @@ async fn a_server_started_with_tiles_tiles_every_frame_unless_a_request_says_non
     for (query, want) in [("", &t21), ("?tiles=none", &untiled), ("?tiles=2x2", &t22)] {
         let body = detect(query, "image/png", png.clone()).await;
         assert_eq!(&body["detections"], want, "{query:?}");
+    }
+    // Per model: the second name's own entry (none) wins over the default for every model,
+    // and a request still overrides it.
+    for (query, want) in [("", &untiled), ("?tiles=2x1", &t21)] {
+        let body = common::send_json(
+            c.post(format!("{base}/v1/models/untiled/detect{query}"))
+                .header("content-type", "image/png")
+                .body(png.clone()),
+        )
+        .await;
+        assert_eq!(&body["detections"], want, "untiled{query:?}");
+    }
+    for (model, tiles) in [("polygon24", "2x1"), ("untiled", "none")] {
+        let info = common::send_json(c.get(format!("{base}/v1/models/{model}"))).await;
+        assert_eq!(info["tiles"], tiles, "{model}");
     }
     // A raw frame is tiled as its PNG is.
     let body = detect(

@@ -18,7 +18,13 @@ async fn the_page_draws_detections_and_the_map_in_chromium() {
     std::fs::write(keys.path(), format!("{KEY}\n")).unwrap();
     let srv = Server::start_from(
         &[common::root().join("models").join("polygon24.onnx")],
-        &["--api-keys-file", keys.path().to_str().unwrap()],
+        // Every model tiled 2x1 but polygon24, the one the page runs: its own default wins.
+        &[
+            "--api-keys-file",
+            keys.path().to_str().unwrap(),
+            "--tiles",
+            "2x1,polygon24=none",
+        ],
         &[],
     );
     srv.wait_ready().await;

@@ -125,10 +125,15 @@ impl Running {
             svc.close();
         });
         let admin_shown = admin_addr.map(|a| a.to_string()).unwrap_or_default();
-        let tiles = service
-            .config
-            .tiles
-            .map_or_else(|| "none".to_string(), |t| t.to_string());
+        let tiles = service.config.tiles.to_string();
+        for name in service.config.tiles.named() {
+            if service.model(name).is_err() {
+                tracing::warn!(
+                    model = name,
+                    "--tiles names a model this server does not serve (yet): its entry applies once a reload adds it"
+                );
+            }
+        }
         tracing::info!(http = %http_addr, grpc = %grpc_addr, admin = %admin_shown, tls = tls.is_some(), tiles = %tiles, "listening");
         Ok(Running {
             http: http_addr,

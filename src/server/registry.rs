@@ -17,7 +17,7 @@ use crate::engine::model::{Model, SessionOptions};
 use crate::engine::pipeline::Pipeline;
 use crate::engine::providers::{Provider, Providers};
 use crate::server::batcher;
-use crate::server::config::ServeConfig;
+use crate::server::config::{ServeConfig, TileDefaults};
 use crate::server::error::StartError;
 use crate::server::metrics::Metrics;
 use crate::server::worker::{Job, WorkerHealth, Workers};
@@ -91,6 +91,10 @@ pub struct ModelInfo {
     /// The GPU it runs on, when a GPU provider is in use.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub gpu_device: Option<u32>,
+    /// The tiling of this model's frames whose request does not choose (`serve --tiles`):
+    /// COLSxROWS, or `none` (the whole frame only).
+    #[schema(example = "2x1")]
+    pub tiles: String,
 }
 
 /// A replacement graph that failed to load or warm; the version before it still serves.
@@ -393,7 +397,7 @@ impl ModelEntry {
         read(&self.rejected).clone()
     }
 
-    pub fn info(&self) -> ModelInfo {
+    pub fn info(&self, tiles: &TileDefaults) -> ModelInfo {
         let v = self.current();
         let spec = read(&v.spec).clone();
         let providers = read(&v.providers).clone();
@@ -420,6 +424,9 @@ impl ModelEntry {
                 .map(Providers::effective)
                 .unwrap_or_default(),
             gpu_device: providers.filter(Providers::uses_gpu).map(|p| p.device_id),
+            tiles: tiles
+                .for_model(&self.name)
+                .map_or_else(|| "none".to_string(), |t| t.to_string()),
         }
     }
 

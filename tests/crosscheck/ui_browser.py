@@ -12,6 +12,7 @@ Checks, each against the public API called directly with the same options:
     did not have;
   - one image goes through /detect with the same count, and with tiles 2x2 chosen, as
     /detect?tiles=2x2 (which finds another count on that frame);
+  - the Tiles choice "server default" names the model's own default, as /v1/models/NAME says;
   - a file that is not an image shows the server's 422 message.
 """
 
@@ -123,6 +124,12 @@ try:
     untiled = r.json()["detections"]
     assert int(canvases[0].get_attribute("data-detections")) == len(untiled)
     print("one image:", canvases[0].get_attribute("data-detections"), "detections, as /detect")
+
+    # The server's default for this model, as its listing says, is what the page names.
+    listed = httpx.get(f"{base}/v1/models/{model}", headers=auth, timeout=10).json()["tiles"]
+    label = Select(by_id("tiles")).options[0].text
+    assert label == f"server default ({listed})", (label, listed)
+    print("tiles choice:", label, "as /v1/models says")
 
     # The same image tiled 2x2: the page asks for what it shows.
     Select(by_id("tiles")).select_by_value("2x2")

@@ -9,11 +9,13 @@ use clap::{Args, ValueEnum};
 
 use crate::engine::options::DEFAULT_MAX_MASK_COLUMNS;
 use crate::engine::preprocess::{DEFAULT_MAX_PIXELS, DEFAULT_MAX_SIDE, ImageLimits};
-use crate::engine::tiles::Tiling;
 use crate::server::error::StartError;
 
 mod conn;
 mod ops;
+mod tiles;
+
+pub use tiles::TileDefaults;
 
 pub use conn::{ConnArgs, ConnConfig};
 pub use ops::{OpsArgs, OpsConfig, TlsFiles};
@@ -106,8 +108,9 @@ pub struct ServeArgs {
     pub ops: OpsArgs,
     /// Tiled detection for every image frame whose request does not choose (docs/tiles.md):
     /// COLSxROWS (e.g. 2x1), as the request option `tiles`, which overrides it (`tiles=none`:
-    /// the whole frame only). Each frame then takes 1 + COLS·ROWS model inputs of a batch and
-    /// of --max-queue. Default (or `none`): one input per frame.
+    /// the whole frame only); per model with NAME=GRID entries, comma-separated
+    /// (`2x1,ellipse=none`, `polygon24=2x1,box=2x1`). Each tiled frame takes 1 + COLS·ROWS
+    /// model inputs of a batch and of --max-queue. Default (or `none`): one input per frame.
     #[arg(long, env = "FISHEYEDET_TILES")]
     pub tiles: Option<String>,
     /// Log format.
@@ -195,8 +198,8 @@ pub struct ServeConfig {
     pub stuck_worker: Duration,
     pub model_memory_mb: u64,
     pub stream_set_timeout: Duration,
-    /// The tiling of frames whose request does not choose one (`--tiles`).
-    pub tiles: Option<Tiling>,
+    /// The tiling of frames whose request does not choose one (`--tiles`), per model.
+    pub tiles: TileDefaults,
     /// Where the graphs run.
     pub providers: crate::engine::providers::Providers,
     pub conn: ConnConfig,
@@ -261,13 +264,13 @@ impl ServeArgs {
                 self.max_queue, self.max_batch
             ));
         }
-        let tiles = match Tiling::parse_or_none(self.tiles.as_deref().unwrap_or("")) {
+        let tiles = match TileDefaults::parse(self.tiles.as_deref().unwrap_or("")) {
             Ok(t) => t,
             Err(e) => return bad(format!("--tiles: {e}")),
         };
-        if let Some(t) = tiles.filter(|t| t.inputs() > self.max_batch) {
+        if let Some((whose, t)) = tiles.grids().find(|(_, t)| t.inputs() > self.max_batch) {
             return bad(format!(
-                "--tiles {t} takes {} model inputs per frame, more than --max-batch ({}): no frame could run",
+                "--tiles {t} ({whose}) takes {} model inputs per frame, more than --max-batch ({}): no frame could run",
                 t.inputs(),
                 self.max_batch
             ));
@@ -383,11 +386,20 @@ mod tests {
         assert_eq!(c.grpc.port(), 50051);
         assert_eq!(c.max_queue_delay, Duration::ZERO);
         assert_eq!(c.sessions_per_model, cores());
-        assert_eq!(c.tiles, None);
-        assert_eq!(parse(&["--tiles", "none"]).unwrap().tiles, None);
+        assert_eq!(c.tiles, TileDefaults::default());
+        assert_eq!(
+            parse(&["--tiles", "none"]).unwrap().tiles,
+            TileDefaults::default()
+        );
+        let two = Some(crate::engine::tiles::Tiling::new(2, 1).unwrap());
         assert_eq!(
             parse(&["--tiles", "2x1"]).unwrap().tiles,
-            Some(Tiling::new(2, 1).unwrap())
+            TileDefaults::all(two)
+        );
+        let per = parse(&["--tiles", "2x1,ellipse=none"]).unwrap().tiles;
+        assert_eq!(
+            (per.for_model("box"), per.for_model("ellipse")),
+            (two, None)
         );
         assert_eq!(
             c.providers.order(),
@@ -415,7 +427,12 @@ mod tests {
         for (args, needle) in [
             (vec!["--max-batch", "0"], "--max-batch"),
             (vec!["--max-queue", "4"], "--max-queue (4)"),
-            (vec!["--tiles", "3x3"], "--tiles 3x3 takes 10"),
+            (vec!["--tiles", "3x3"], "--tiles 3x3 (every model) takes 10"),
+            (vec!["--tiles", "2x1,box=3x3"], "--tiles 3x3 (box) takes 10"),
+            (
+                vec!["--tiles", "box=2x1,box=2x2"],
+                "--tiles: model box named twice",
+            ),
             (vec!["--tiles", "1x1"], "at least two windows"),
             (vec!["--tiles", "big"], "--tiles: tiles must be COLSxROWS"),
             (vec!["--max-queue-delay-ms=-1"], "--max-queue-delay-ms"),

@@ -234,6 +234,7 @@ pub fn model(i: ModelInfo) -> pb::Model {
             .map(|p| p.as_str().to_string())
             .collect(),
         gpu_device: i.gpu_device,
+        tiles: i.tiles,
     }
 }
 

@@ -92,7 +92,7 @@ async fn run_frames(
     req: pb::DetectFramesRequest,
     deadline: Option<tokio::time::Instant>,
 ) -> Result<FrameSetResult, ApiError> {
-    let opts = options(req.options, svc.config.tiles)?;
+    let opts = options(req.options, svc.config.tiles.for_model(&req.model))?;
     let frames = req
         .frames
         .into_iter()
@@ -119,7 +119,12 @@ impl Detector for GrpcDetector {
         &self,
         _req: Request<pb::ListModelsRequest>,
     ) -> Result<Response<pb::ListModelsResponse>, Status> {
-        let models = self.svc.models().iter().map(|m| model(m.info())).collect();
+        let models = self
+            .svc
+            .models()
+            .iter()
+            .map(|m| model(m.info(&self.svc.config.tiles)))
+            .collect();
         Ok(Response::new(pb::ListModelsResponse { models }))
     }
 
@@ -132,7 +137,7 @@ impl Detector for GrpcDetector {
         let req = req.into_inner();
         let model = req.model.clone();
         let r = async {
-            let opts = options(req.options, self.svc.config.tiles)?;
+            let opts = options(req.options, self.svc.config.tiles.for_model(&model))?;
             let frames = vec![frame_input("image".into(), req.image, req.raw)?];
             let mut r = self
                 .svc

@@ -34,7 +34,7 @@ async fn models(State(svc): State<Arc<Service>>) -> Json<Vec<AdminModel>> {
         svc.models()
             .iter()
             .map(|m| AdminModel {
-                info: m.info(),
+                info: m.info(&svc.config.tiles),
                 path: m.current().path.display().to_string(),
                 in_flight: svc.in_flight(&m.name),
             })

@@ -71,7 +71,11 @@ pub struct ModelList {
 #[utoipa::path(get, tag = "fisheyedet", path = "/v1/models", responses((status = 200, body = ModelList)))]
 pub async fn list_models(State(svc): State<Arc<Service>>) -> Json<ModelList> {
     Json(ModelList {
-        models: svc.models().iter().map(|m| m.info()).collect(),
+        models: svc
+            .models()
+            .iter()
+            .map(|m| m.info(&svc.config.tiles))
+            .collect(),
     })
 }
 
@@ -82,7 +86,7 @@ pub async fn get_model(
     State(svc): State<Arc<Service>>,
     Path(name): Path<String>,
 ) -> Result<Json<ModelInfo>, ApiError> {
-    Ok(Json(svc.model(&name)?.info()))
+    Ok(Json(svc.model(&name)?.info(&svc.config.tiles)))
 }
 
 /// Detections for one image.
@@ -227,7 +231,7 @@ pub async fn detect(
     };
     let r = async {
         let q = query(q)?;
-        let opts = q.options(svc.config.tiles)?;
+        let opts = q.options(svc.config.tiles.for_model(&name))?;
         let deadline = deadline(&headers)?;
         let limit = svc.config.max_body_bytes;
         let raw_body = headers
@@ -332,7 +336,7 @@ pub async fn frames(
     };
     let r = async {
         let q = query(q)?;
-        let opts = q.options(svc.config.tiles)?;
+        let opts = q.options(svc.config.tiles.for_model(&name))?;
         let deadline = deadline(&headers)?;
         if !is_multipart(&headers) {
             return Err(ApiError::new(
@@ -478,7 +482,11 @@ pub async fn live(State(svc): State<Arc<Service>>) -> (StatusCode, Json<Health>)
             seconds = busy.as_secs_f64(),
             "an inference worker is stuck"
         );
-        let models = svc.models().iter().map(|m| m.info()).collect();
+        let models = svc
+            .models()
+            .iter()
+            .map(|m| m.info(&svc.config.tiles))
+            .collect();
         return (
             StatusCode::SERVICE_UNAVAILABLE,
             Json(Health {
@@ -499,7 +507,11 @@ pub async fn live(State(svc): State<Arc<Service>>) -> (StatusCode, Json<Health>)
 /// Readiness: 200 once every loaded model is warm; 503 before, and while shutting down.
 #[utoipa::path(get, tag = "fisheyedet", path = "/health/ready", responses((status = 200, body = Health), (status = 503, body = Health)))]
 pub async fn ready(State(svc): State<Arc<Service>>) -> (StatusCode, Json<Health>) {
-    let models = svc.models().iter().map(|m| m.info()).collect();
+    let models = svc
+        .models()
+        .iter()
+        .map(|m| m.info(&svc.config.tiles))
+        .collect();
     let (code, status) = if svc.is_shutting_down() {
         (StatusCode::SERVICE_UNAVAILABLE, "shutting_down")
     } else if svc.ready() {

@@ -417,7 +417,12 @@ impl Call<'_> {
             }
         }
         let masks_asked = req.outputs.iter().any(|o| o == MASKS);
-        let opts = options(&req.parameters, masks_asked, raw, svc.config.tiles)?;
+        let opts = options(
+            &req.parameters,
+            masks_asked,
+            raw,
+            svc.config.tiles.for_model(&entry.name),
+        )?;
         let result = svc
             .detect_frames(&entry.name, frames, opts, deadline)
             .await?;

@@ -53,6 +53,7 @@ async function loadModels() {
     o.value = m.name;
     o.textContent = m.ready ? `${m.name} (${m.representation})` : `${m.name} (${m.state})`;
     o.disabled = !m.ready;
+    o.dataset.tiles = m.tiles || "none";
     select.append(o);
   }
   const ready = models.filter((m) => m.ready).map((m) => m.name);
@@ -63,6 +64,9 @@ async function loadModels() {
 
 function updateRun() {
   $("run").disabled = !$("model").value || chosen.length === 0;
+  // The first Tiles choice names what the server does for this model when none is asked.
+  const o = $("model").selectedOptions[0];
+  $("tiles").options[0].textContent = `server default (${o ? o.dataset.tiles : "none"})`;
 }
 
 // Camera names for the chosen files: from their names, else FV, MVL, MVR, RV in order.
