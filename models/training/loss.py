@@ -55,7 +55,7 @@ def ray_weights(rays, lower):
 
 
 def rep_loss(rep, heads, targets, anchors, strides, classes, size, lambda_poly=LAMBDA_POLY, lower_rays=0.0,
-             lambda_vertex=0.0, near_ignore=False, pedestrian_weight=1.0, multi_anchor=0.0):
+             lambda_vertex=0.0, near_ignore=False, pedestrian_weight=1.0, multi_anchor=0.0, obj_focal=0.0):
     """heads: [N, A·cpa, Hg, Wg] ×3; targets: per image [G, 5 + K] rows (cls, cx, cy, w, h, extra);
     anchors: [[[w, h]] ×3] ×3 in input pixels; size: (W, H); lambda_poly: L_poly's weight;
     lower_rays: extra weight of the downward rays (`ray_weights`; 0 = the paper's plain mean);
@@ -76,6 +76,11 @@ def rep_loss(rep, heads, targets, anchors, strides, classes, size, lambda_poly=L
     of two anchors and scales, so with one positive the other, as good a fit, is taught to say
     "no object" for it. (YOLOv5's neighbour cells need a centre decoding of 2σ − 0.5, which
     the served contract, σ + cell, does not have.)
+    obj_focal: γ of a focal L_obj (Lin et al. 2017, without α; YOLOv5's fl_gamma): each anchor's
+    BCE times (1 − p_t)^γ, p_t the probability it gives its own target (0 = plain BCE). Written
+    to test whether the street graphs miss small people (scoring 0.1-0.25) and fire on lamp posts
+    because the many easy negatives dominate L_obj: focal weights shift it to the hard ones, the
+    small people and the lamp posts both, where the pedestrian weight raised every pedestrian.
     Returns (total, parts)."""
     kind, rays = rep_kind(rep)
     width, height = size
@@ -177,7 +182,11 @@ def rep_loss(rep, heads, targets, anchors, strides, classes, size, lambda_poly=L
                     ey = cy[:, None] + r * dy - (rows[:, 2:3] + rt * dy)
                     d = torch.sqrt(ex ** 2 + ey ** 2 + 1e-9)
                     parts["vertex"] = parts["vertex"] + lambda_vertex * (F.smooth_l1_loss(d, torch.zeros_like(d), reduction="none", beta=1.0) * wr).mean(1).sum()
-        parts["obj"] = parts["obj"] + (F.binary_cross_entropy_with_logits(p[..., 4], obj_target, reduction="none") * obj_weight).sum()
+        obj_bce = F.binary_cross_entropy_with_logits(p[..., 4], obj_target, reduction="none")
+        if obj_focal > 0:
+            p_t = torch.exp(-obj_bce)  # the probability given to the target, for a 0/1 target
+            obj_bce = obj_bce * (1.0 - p_t) ** obj_focal
+        parts["obj"] = parts["obj"] + (obj_bce * obj_weight).sum()
     parts = {k: v / n for k, v in parts.items()}
     return sum(parts.values()), parts
 

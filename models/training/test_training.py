@@ -283,6 +283,22 @@ class Dequantized(unittest.TestCase):
             self.assertGreater(float(np.corrcoef(a.ravel(), b.ravel())[0, 1]), 0.995)
 
 
+# YOLOv3's anchors at 416 px, and all-zero polygon24 heads (2 classes) at 256×128, for the loss tests.
+YOLOV3_ANCHORS = [[[10, 13], [16, 30], [33, 23]], [[30, 61], [62, 45], [59, 119]], [[116, 90], [156, 198], [373, 326]]]
+
+
+LOSS_REST = (YOLOV3_ANCHORS, [8, 16, 32], 2, (256, 128))  # anchors, strides, classes, size
+
+
+def zero_heads():
+    return [torch.zeros(1, 3 * (5 + 2 + 24), 128 // st, 256 // st) for st in (8, 16, 32)]
+
+
+def one_pedestrian():
+    """One image's targets: a 10×12 pedestrian centred at (101, 61), every ray 5 px."""
+    return [np.array([[1.0, 101.0, 61.0, 10.0, 12.0] + [5.0] * 24], np.float32)]
+
+
 class IgnoredTargets(unittest.TestCase):
     def test_an_ignored_target_is_no_positive_and_no_negative(self):
         # Zero heads (every objectness 0.5, BCE ln 2 each) at 256×128: one ignored 3×3 target
@@ -294,8 +310,8 @@ class IgnoredTargets(unittest.TestCase):
         from data import IGNORED
         from loss import rep_loss
 
-        anchors = [[[10, 13], [16, 30], [33, 23]], [[30, 61], [62, 45], [59, 119]], [[116, 90], [156, 198], [373, 326]]]
-        heads = [torch.zeros(1, 3 * (5 + 2 + 24), 128 // st, 256 // st) for st in (8, 16, 32)]
+        anchors = YOLOV3_ANCHORS
+        heads = zero_heads()
         row = [101.0, 61.0, 3.0, 3.0] + [1.5] * 24
         args = ("polygon24", heads)
         rest = (anchors, [8, 16, 32], 2, (256, 128))
@@ -318,8 +334,8 @@ class IgnoredTargets(unittest.TestCase):
         sys.path.insert(0, HERE)
         from loss import rep_loss
 
-        anchors = [[[10, 13], [16, 30], [33, 23]], [[30, 61], [62, 45], [59, 119]], [[116, 90], [156, 198], [373, 326]]]
-        heads = [torch.zeros(1, 3 * (5 + 2 + 24), 128 // st, 256 // st) for st in (8, 16, 32)]
+        anchors = YOLOV3_ANCHORS
+        heads = zero_heads()
         t = [np.array([[1.0, 101.0, 61.0, 10.0, 12.0] + [5.0] * 24], np.float32)]
         rest = (anchors, [8, 16, 32], 2, (256, 128))
         _, plain = rep_loss("polygon24", heads, t, *rest)
@@ -339,8 +355,8 @@ class IgnoredTargets(unittest.TestCase):
         sys.path.insert(0, HERE)
         from loss import rep_loss
 
-        anchors = [[[10, 13], [16, 30], [33, 23]], [[30, 61], [62, 45], [59, 119]], [[116, 90], [156, 198], [373, 326]]]
-        heads = [torch.zeros(1, 3 * (5 + 2 + 24), 128 // st, 256 // st) for st in (8, 16, 32)]
+        anchors = YOLOV3_ANCHORS
+        heads = zero_heads()
         rest = (anchors, [8, 16, 32], 2, (256, 128))
         for cls, factor in ((1.0, 3.0), (0.0, 1.0)):
             t = [np.array([[cls, 101.0, 61.0, 10.0, 12.0] + [5.0] * 24], np.float32)]
@@ -350,6 +366,29 @@ class IgnoredTargets(unittest.TestCase):
             self.assertAlmostEqual(float(heavy["cls"]), factor * math.log(2), delta=1e-5)
             for k in ("xy", "wh", "extra"):
                 self.assertEqual(float(plain[k]), float(heavy[k]), k)
+
+    def test_obj_focal_weighs_each_anchor_by_its_error(self):
+        # Zero heads give every anchor p = 0.5, so focal γ = 2 multiplies each BCE by 0.25;
+        # an anchor that says a confident "no object" (logit −6, p_t 0.9975) keeps 6e-6 of its
+        # term, a confident wrong one (logit +6 with no object) 0.995. Nothing but L_obj moves.
+        sys.path.insert(0, HERE)
+        from loss import rep_loss
+
+        heads, rest, t = zero_heads(), LOSS_REST, one_pedestrian()
+        _, plain = rep_loss("polygon24", heads, t, *rest)
+        _, focal = rep_loss("polygon24", heads, t, *rest, obj_focal=2.0)
+        self.assertAlmostEqual(float(focal["obj"]), 0.25 * float(plain["obj"]), delta=1e-4 * float(plain["obj"]))
+        for k in plain:
+            if k != "obj":
+                self.assertEqual(float(plain[k]), float(focal[k]), k)
+        empty = [np.zeros((0, 29), np.float32)]
+        for logit, share in [(-6.0, 6.1e-6), (6.0, 0.9951)]:
+            h = [x.clone() for x in heads]
+            for x in h:
+                x.view(1, 3, 31, *x.shape[-2:])[:, :, 4] = logit
+            _, b = rep_loss("polygon24", h, empty, *rest)
+            _, f = rep_loss("polygon24", h, empty, *rest, obj_focal=2.0)
+            self.assertAlmostEqual(float(f["obj"]) / float(b["obj"]), share, delta=share * 0.02, msg=str(logit))
 
     def test_multi_anchor_adds_the_anchors_that_fit_as_positives(self):
         # A 10×12 pedestrian, zero heads: its shape overlaps the 10×13 anchor by IoU 0.92 (its
@@ -361,10 +400,7 @@ class IgnoredTargets(unittest.TestCase):
         sys.path.insert(0, HERE)
         from loss import rep_loss
 
-        anchors = [[[10, 13], [16, 30], [33, 23]], [[30, 61], [62, 45], [59, 119]], [[116, 90], [156, 198], [373, 326]]]
-        heads = [torch.zeros(1, 3 * (5 + 2 + 24), 128 // st, 256 // st) for st in (8, 16, 32)]
-        rest = (anchors, [8, 16, 32], 2, (256, 128))
-        t = [np.array([[1.0, 101.0, 61.0, 10.0, 12.0] + [5.0] * 24], np.float32)]
+        heads, rest, t = zero_heads(), LOSS_REST, one_pedestrian()
         _, one = rep_loss("polygon24", heads, t, *rest)
         _, two = rep_loss("polygon24", heads, t, *rest, multi_anchor=0.2)
         _, same = rep_loss("polygon24", heads, t, *rest, multi_anchor=0.3)

@@ -184,6 +184,8 @@ def arguments():
                     help="weight of a pedestrian's positive anchor in L_obj and L_cls (loss.rep_loss)")
     ap.add_argument("--multi-anchor", type=float, default=0.0,
                     help="every anchor fitting an object's shape by IoU above this is a positive too (loss.rep_loss; 0 = one)")
+    ap.add_argument("--obj-focal", type=float, default=0.0,
+                    help="focal L_obj with this γ (loss.rep_loss obj_focal; 0: plain BCE, 1.5: YOLOv5's fl_gamma)")
     ap.add_argument("--min-area", type=float, default=0.0,
                     help="instances with fewer mask pixels than this at the input size are ignored (data.Dataset)")
     ap.add_argument("--max-minutes", type=float, default=0, help="stop cleanly (last.pt written) after the step that passes this wall time")
@@ -250,7 +252,7 @@ def main():
     net = net.to(rt.device, memory_format=fmt)
     loss_args = {"lambda_poly": args.poly_weight, "lower_rays": args.lower_rays, "lambda_vertex": args.vertex_weight,
                  "near_ignore": args.near_ignore, "pedestrian_weight": args.pedestrian_weight,
-                 "multi_anchor": args.multi_anchor}
+                 "multi_anchor": args.multi_anchor, "obj_focal": args.obj_focal}
     params, decay = net.parameters(), 1e-4
     if args.train_only == "shape":
         # No weight decay: it would shrink the frozen detection rows of the same tensors.
