@@ -299,3 +299,22 @@ pub fn library_tiled_bytes(
 pub fn as_served(d: &[fisheyedet::engine::detection::Detection]) -> serde_json::Value {
     serde_json::from_str(&serde_json::to_string(d).unwrap()).unwrap()
 }
+
+/// A multipart part holding a fixture image, named by its file.
+pub fn part(image: &str) -> reqwest::multipart::Part {
+    reqwest::multipart::Part::bytes(read(&fixture(image))).file_name(image.to_string())
+}
+
+/// An error answer's HTTP status, `error.code` and `error.message`.
+pub async fn error_code(resp: reqwest::Response) -> (u16, String, String) {
+    let status = resp.status().as_u16();
+    let body: serde_json::Value = resp.json().await.unwrap();
+    (
+        status,
+        body["error"]["code"]
+            .as_str()
+            .unwrap_or("<no code>")
+            .to_string(),
+        body["error"]["message"].as_str().unwrap_or("").to_string(),
+    )
+}
