@@ -424,9 +424,7 @@ impl ModelEntry {
                 .map(Providers::effective)
                 .unwrap_or_default(),
             gpu_device: providers.filter(Providers::uses_gpu).map(|p| p.device_id),
-            tiles: tiles
-                .for_model(&self.name)
-                .map_or_else(|| "none".to_string(), |t| t.to_string()),
+            tiles: tiles.shown_for(&self.name),
         }
     }
 

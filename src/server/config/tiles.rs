@@ -74,6 +74,11 @@ impl TileDefaults {
         self.models.get(model).copied().unwrap_or(self.all)
     }
 
+    /// `model`'s default as a request would write it: COLSxROWS or `none`.
+    pub fn shown_for(&self, model: &str) -> String {
+        shown(self.for_model(model))
+    }
+
     /// Every grid named, with what it is for (`every model` or a model's name).
     pub fn grids(&self) -> impl Iterator<Item = (&str, Tiling)> {
         self.all.map(|t| ("every model", t)).into_iter().chain(
@@ -89,26 +94,22 @@ impl TileDefaults {
     }
 }
 
+/// A grid or `none`, as `tiles` is written.
+fn shown(t: Option<Tiling>) -> String {
+    t.map_or_else(|| "none".to_string(), |t| t.to_string())
+}
+
 impl fmt::Display for TileDefaults {
-    /// As `--tiles` reads it back: `none`, `2x1`, `2x1,ellipse=none`.
+    /// As `--tiles` reads it back: `none`, `2x1`, `2x1,ellipse=none`, `polygon24=2x1`.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let grid = |t: Option<Tiling>| t.map_or_else(|| "none".to_string(), |t| t.to_string());
-        if self.models.is_empty() || self.all.is_some() {
-            write!(f, "{}", grid(self.all))?;
-            for (n, t) in &self.models {
-                write!(f, ",{n}={}", grid(*t))?;
-            }
-            return Ok(());
-        }
-        let mut first = true;
-        for (n, t) in &self.models {
-            if !first {
-                f.write_str(",")?;
-            }
-            first = false;
-            write!(f, "{n}={}", grid(*t))?;
-        }
-        Ok(())
+        // The grid for every model is written unless it is `none` beside named entries.
+        let all = (self.all.is_some() || self.models.is_empty()).then(|| shown(self.all));
+        let named = self
+            .models
+            .iter()
+            .map(|(n, t)| format!("{n}={}", shown(*t)));
+        let parts: Vec<String> = all.into_iter().chain(named).collect();
+        f.write_str(&parts.join(","))
     }
 }
 

@@ -119,12 +119,7 @@ impl Detector for GrpcDetector {
         &self,
         _req: Request<pb::ListModelsRequest>,
     ) -> Result<Response<pb::ListModelsResponse>, Status> {
-        let models = self
-            .svc
-            .models()
-            .iter()
-            .map(|m| model(m.info(&self.svc.config.tiles)))
-            .collect();
+        let models = self.svc.model_infos().into_iter().map(model).collect();
         Ok(Response::new(pb::ListModelsResponse { models }))
     }
 

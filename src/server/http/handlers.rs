@@ -71,11 +71,7 @@ pub struct ModelList {
 #[utoipa::path(get, tag = "fisheyedet", path = "/v1/models", responses((status = 200, body = ModelList)))]
 pub async fn list_models(State(svc): State<Arc<Service>>) -> Json<ModelList> {
     Json(ModelList {
-        models: svc
-            .models()
-            .iter()
-            .map(|m| m.info(&svc.config.tiles))
-            .collect(),
+        models: svc.model_infos(),
     })
 }
 
@@ -482,11 +478,7 @@ pub async fn live(State(svc): State<Arc<Service>>) -> (StatusCode, Json<Health>)
             seconds = busy.as_secs_f64(),
             "an inference worker is stuck"
         );
-        let models = svc
-            .models()
-            .iter()
-            .map(|m| m.info(&svc.config.tiles))
-            .collect();
+        let models = svc.model_infos();
         return (
             StatusCode::SERVICE_UNAVAILABLE,
             Json(Health {
@@ -507,11 +499,7 @@ pub async fn live(State(svc): State<Arc<Service>>) -> (StatusCode, Json<Health>)
 /// Readiness: 200 once every loaded model is warm; 503 before, and while shutting down.
 #[utoipa::path(get, tag = "fisheyedet", path = "/health/ready", responses((status = 200, body = Health), (status = 503, body = Health)))]
 pub async fn ready(State(svc): State<Arc<Service>>) -> (StatusCode, Json<Health>) {
-    let models = svc
-        .models()
-        .iter()
-        .map(|m| m.info(&svc.config.tiles))
-        .collect();
+    let models = svc.model_infos();
     let (code, status) = if svc.is_shutting_down() {
         (StatusCode::SERVICE_UNAVAILABLE, "shutting_down")
     } else if svc.ready() {

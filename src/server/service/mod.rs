@@ -242,6 +242,14 @@ impl Service {
         read(&self.models).values().cloned().collect()
     }
 
+    /// Every served model's listing, with its tiling default (`--tiles`).
+    pub fn model_infos(&self) -> Vec<crate::server::registry::ModelInfo> {
+        self.models()
+            .iter()
+            .map(|m| m.info(&self.config.tiles))
+            .collect()
+    }
+
     pub fn model(&self, name: &str) -> Result<Arc<ModelEntry>, ApiError> {
         let models = read(&self.models);
         models.get(name).cloned().ok_or_else(|| {
