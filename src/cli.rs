@@ -288,6 +288,27 @@ pub struct SynthArgs {
     /// training is a held-out set.
     #[arg(long, value_delimiter = ',', default_value = "classic")]
     pub style: Vec<String>,
+    /// The street styles' people: simple (capsule torso and limbs, what the bundled graphs
+    /// learned; the held-out sets of their cards) or detailed (jointed figures: shoulders wider
+    /// than hips, knees, elbows, hands, hair, hats, skirts, coats, backpacks).
+    #[arg(long, value_enum, default_value_t = PeopleArg::Simple)]
+    pub people: PeopleArg,
+}
+
+/// `synth --people`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PeopleArg {
+    Simple,
+    Detailed,
+}
+
+impl From<PeopleArg> for fisheyedet::data::synth::People {
+    fn from(p: PeopleArg) -> Self {
+        match p {
+            PeopleArg::Simple => fisheyedet::data::synth::People::Simple,
+            PeopleArg::Detailed => fisheyedet::data::synth::People::Detailed,
+        }
+    }
 }
 
 /// `synth --scenario`.

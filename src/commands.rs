@@ -33,6 +33,7 @@ pub fn synth(a: &SynthArgs) -> Result<()> {
         width: a.width,
         height: a.height,
         format: a.format.into(),
+        people: a.people.into(),
         progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
     };
     let rate = fisheyedet::data::synth::synthesize(&opts)?;

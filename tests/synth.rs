@@ -231,6 +231,55 @@ fn street_styles_are_deterministic_exact_and_distractors_are_never_annotated() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("classic"));
 }
 
+/// `--people detailed`: the jointed figures are drawn deterministically and annotated exactly,
+/// the set says so in its info, the vehicles and props of the same seed are unchanged (only
+/// the people differ), and the classic world refuses it.
+#[test]
+fn detailed_people_are_deterministic_exact_and_only_change_the_people() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b, s) = (
+        dir.path().join("a"),
+        dir.path().join("b"),
+        dir.path().join("s"),
+    );
+    let small = ["320", "241"];
+    let detailed = ["--style", "sunny,overcast", "--people", "detailed"];
+    synth_with(&a, "12", small, &detailed);
+    synth_with(&b, "12", small, &detailed);
+    synth_with(&s, "12", small, &detailed[..2]);
+    let read = |p: &std::path::Path| std::fs::read(p).unwrap();
+    assert_eq!(
+        read(&a.join("annotations.json")),
+        read(&b.join("annotations.json"))
+    );
+    let coco = annotations_are_the_masks(&a);
+    let simple = annotations_are_the_masks(&s);
+    assert_eq!(coco["info"]["people"], "detailed");
+    assert!(simple["info"].get("people").is_none());
+    // The same vehicles (by their 3D poses), different people.
+    let poses = |c: &Value, cat: u64| -> BTreeSet<String> {
+        c["annotations"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|x| x["category_id"] == cat)
+            .map(|x| x["pose"].to_string())
+            .collect()
+    };
+    assert!(!poses(&coco, 1).is_empty());
+    assert_eq!(poses(&coco, 1), poses(&simple, 1));
+    let people = poses(&coco, 2);
+    assert!(!people.is_empty());
+    assert_ne!(people, poses(&simple, 2));
+    let o = Command::new(env!("CARGO_BIN_EXE_fisheyedet"))
+        .args(["synth", "--scenes", "1", "--people", "detailed", "--out"])
+        .arg(dir.path().join("x"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("street styles only"));
+}
+
 /// The parking scenario in the street styles (a car park's aisle): annotated exactly, the
 /// slot recorded per scene with a vehicle parked on each side of it and no annotated object
 /// on it (by the 3D poses), and `eval ground` over the instance masks scores every slot.

@@ -36,6 +36,9 @@ pub struct CocoInfo {
     pub slots: Option<Vec<CocoSlot>>,
     /// `synth --style`: the looks the scenes were drawn from (absent: classic).
     pub styles: Option<Vec<String>>,
+    /// `synth --people detailed` (absent: the simple figures).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub people: Option<String>,
     /// `synth --scenario sequence`: each sequence's frames and the ego car's motion.
     pub sequences: Option<Vec<CocoSequence>>,
 }

@@ -26,4 +26,5 @@ pub use look::Style;
 pub use parking::{ParkingSlot, parking_scene};
 pub use render::{rays, render, rig};
 pub use scene::{Category, Object, scene_objects};
+pub use street::People;
 pub use write::{OutFormat, Scenario, SynthOptions, synthesize};

@@ -10,7 +10,7 @@ use crate::data::synth::look::{Sensor, Style};
 use crate::data::synth::render::{rays, render, render_moved, render_street, rig, thetas};
 use crate::data::synth::scene::{Object, Rng, hash, scene_objects};
 use crate::data::synth::sequence::Sequence;
-use crate::data::synth::street::{street_parking_scene, street_scene};
+use crate::data::synth::street::{People, street_parking_scene, street_scene};
 use crate::geometry::camera::{Calibration, Vec3};
 use crate::geometry::mask::Rle;
 
@@ -33,6 +33,8 @@ pub struct SynthOptions {
     pub format: OutFormat,
     /// The looks, one drawn per scene (seeded); `[Classic]` is the original world.
     pub styles: Vec<Style>,
+    /// The street styles' figure for people ([`People::Simple`] by default).
+    pub people: People,
     pub progress: bool,
 }
 
@@ -104,6 +106,13 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
                 .into(),
         );
     }
+    if opts.people != People::Simple && opts.styles.contains(&Style::Classic) {
+        return Err(
+            "--people detailed is drawn in the street styles only: not with --style classic"
+                .to_string()
+                .into(),
+        );
+    }
     if opts.scenario == Scenario::Sequence && opts.styles != [Style::Classic] {
         return Err("--scenario sequence is drawn in the classic style only"
             .to_string()
@@ -151,7 +160,7 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
             let pick = (hash(opts.seed, scene, 0x5717) * opts.styles.len() as f64) as usize;
             let style = opts.styles[pick.min(opts.styles.len() - 1)];
             let street = if opts.scenario == Scenario::Parking {
-                let (street, slot) = street_parking_scene(opts.seed, scene, style);
+                let (street, slot) = street_parking_scene(opts.seed, scene, style, opts.people);
                 slots.push(coco_slot(scene, slot));
                 street
             } else {
@@ -160,6 +169,7 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
                     scene,
                     style,
                     opts.scenario == Scenario::Distractors,
+                    opts.people,
                 )
             };
             let mut rng = Rng::new(opts.seed ^ 0xE60, scene);
@@ -220,6 +230,7 @@ pub fn synthesize(opts: &SynthOptions) -> Result<f64, DataError> {
             slots: (opts.scenario == Scenario::Parking).then_some(slots),
             styles: (opts.styles != [Style::Classic])
                 .then(|| opts.styles.iter().map(|s| s.name().to_string()).collect()),
+            people: (opts.people == People::Detailed).then(|| "detailed".into()),
             sequences: (opts.scenario == Scenario::Sequence).then_some(sequences),
         }),
         images: coco.images,

@@ -16,6 +16,7 @@ pub struct Street {
 }
 
 mod builder;
+mod figure;
 mod people;
 mod props;
 mod vehicles;
@@ -44,15 +45,26 @@ pub(super) fn colour_or_any(rng: &mut Rng, items: &[([f64; 3], u32)], any: u32) 
     weighted(rng, &all)
 }
 
+/// Which figure draws the people (`synth --people`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum People {
+    /// Capsule torso and limbs ([`people::person`]): what the bundled graphs learned and the
+    /// held-out sets of their cards were drawn with.
+    #[default]
+    Simple,
+    /// Jointed figures with a real silhouette ([`figure::person`]).
+    Detailed,
+}
+
 /// Scene `index` of `seed` in `style`; `empty`: props only (nothing to detect).
-pub fn street_scene(seed: u64, index: u64, style: Style, empty: bool) -> Street {
+pub fn street_scene(seed: u64, index: u64, style: Style, empty: bool, people: People) -> Street {
     let mut rng = Rng::new(seed ^ 0x57EE_7000, index);
     let look = Look::new(style, &mut rng, seed.wrapping_mul(31).wrapping_add(index));
     let (props, mut taken) = props(&look, &mut rng, style);
     taken.push(footprint(EGO_CENTRE, [4.7, 1.8, 1.5], 0.0));
     let mut objects = Vec::new();
     if !empty {
-        place_traffic(&look, &mut rng, style, &mut objects, &mut taken);
+        place_traffic(&look, &mut rng, style, people, &mut objects, &mut taken);
     }
     Street {
         objects,
@@ -65,7 +77,12 @@ pub fn street_scene(seed: u64, index: u64, style: Style, empty: bool) -> Street 
 /// enough for a row of perpendicular bays (a car park's aisle), and the slot of
 /// [`SlotPlace::draw`] lies free between two parked cars (no bus or truck: they would reach
 /// the buildings); the street's props and traffic around it, none in the slot.
-pub fn street_parking_scene(seed: u64, index: u64, style: Style) -> (Street, ParkingSlot) {
+pub fn street_parking_scene(
+    seed: u64,
+    index: u64,
+    style: Style,
+    people: People,
+) -> (Street, ParkingSlot) {
     let mut rng = Rng::new(seed ^ 0x57EE_7A4C, index);
     let mut look = Look::new(style, &mut rng, seed.wrapping_mul(31).wrapping_add(index));
     let place = SlotPlace::draw(&mut rng, index);
@@ -104,7 +121,7 @@ pub fn street_parking_scene(seed: u64, index: u64, style: Style) -> (Street, Par
         })
         .collect();
     taken.extend(bays);
-    place_traffic(&look, &mut rng, style, &mut objects, &mut taken);
+    place_traffic(&look, &mut rng, style, people, &mut objects, &mut taken);
     (
         Street {
             objects,
@@ -140,6 +157,7 @@ fn place_traffic(
     look: &Look,
     rng: &mut Rng,
     style: Style,
+    people: People,
     out: &mut Vec<Object>,
     taken: &mut Vec<Footprint>,
 ) {
@@ -243,7 +261,11 @@ fn place_traffic(
                 a + g as f64 * rng.uniform(0.55, 0.9),
                 v + rng.uniform(-0.4, 0.4),
             );
-            let o = person(id, at, heading + rng.uniform(-0.4, 0.4), style, rng);
+            let yaw = heading + rng.uniform(-0.4, 0.4);
+            let o = match people {
+                People::Simple => person(id, at, yaw, style, rng),
+                People::Detailed => figure::person(id, at, yaw, style, rng),
+            };
             add(o, taken, out);
         }
     }
@@ -265,7 +287,8 @@ mod tests {
             .into_iter()
             .enumerate()
         {
-            let s = street_scene(3, k as u64, style, false);
+            let people = [People::Simple, People::Detailed][k % 2];
+            let s = street_scene(3, k as u64, style, false, people);
             assert!(!s.objects.is_empty());
             for o in s.objects.iter().chain(&s.props) {
                 let (c, r) = o.bound;

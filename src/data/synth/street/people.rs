@@ -9,14 +9,8 @@ use crate::data::synth::scene::{Category, Object, Rng};
 /// A person: head, torso, arms and legs in a walking or standing pose; sometimes a bag, a
 /// pram or a bicycle (a cyclist), all one instance.
 pub(super) fn person(id: u16, at: [f64; 2], yaw: f64, style: Style, rng: &mut Rng) -> Object {
-    let child = rng.next().is_multiple_of(7);
-    let height = if child {
-        rng.uniform(0.95, 1.4)
-    } else {
-        rng.uniform(1.5, 1.95)
-    };
+    let (child, height, build) = stature(rng);
     let s = height / 1.75;
-    let build = rng.uniform(0.85, 1.25);
     let top = colour_or_any(
         rng,
         &[
@@ -51,23 +45,7 @@ pub(super) fn person(id: u16, at: [f64; 2], yaw: f64, style: Style, rng: &mut Rn
         b: bottom,
         scale: 0.0,
     };
-    let skin = weighted(
-        rng,
-        &[
-            ([0.85, 0.67, 0.55], 3),
-            ([0.6, 0.43, 0.32], 2),
-            ([0.35, 0.24, 0.17], 2),
-        ],
-    );
-    let hair = weighted(
-        rng,
-        &[
-            ([0.05, 0.04, 0.03], 4),
-            ([0.35, 0.22, 0.1], 2),
-            ([0.7, 0.6, 0.4], 1),
-            ([0.5, 0.5, 0.5], 1),
-        ],
-    );
+    let (skin, hair) = skin_and_hair(rng);
     let cyclist = !child && rng.next().is_multiple_of(8);
     let mut b = Builder::new(at, yaw, style, rng);
     let head_r = 0.11 * s;
@@ -153,6 +131,40 @@ pub(super) fn person(id: u16, at: [f64; 2], yaw: f64, style: Style, rng: &mut Rn
         size = [1.7, 0.6, height];
     }
     b.finish(id, Category::Pedestrian, size)
+}
+
+/// A person's draws that both figures share: a child one time in seven, the standing height
+/// (m), and a build (width factor).
+pub(super) fn stature(rng: &mut Rng) -> (bool, f64, f64) {
+    let child = rng.next().is_multiple_of(7);
+    let height = if child {
+        rng.uniform(0.95, 1.4)
+    } else {
+        rng.uniform(1.5, 1.95)
+    };
+    (child, height, rng.uniform(0.85, 1.25))
+}
+
+/// Skin and hair colours.
+pub(super) fn skin_and_hair(rng: &mut Rng) -> ([f64; 3], [f64; 3]) {
+    let skin = weighted(
+        rng,
+        &[
+            ([0.85, 0.67, 0.55], 3),
+            ([0.6, 0.43, 0.32], 2),
+            ([0.35, 0.24, 0.17], 2),
+        ],
+    );
+    let hair = weighted(
+        rng,
+        &[
+            ([0.05, 0.04, 0.03], 4),
+            ([0.35, 0.22, 0.1], 2),
+            ([0.7, 0.6, 0.4], 1),
+            ([0.5, 0.5, 0.5], 1),
+        ],
+    );
+    (skin, hair)
 }
 
 /// A bicycle along local x, its middle at `x0`.
