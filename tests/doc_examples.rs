@@ -233,8 +233,7 @@ async fn the_shell_examples_of_readme_and_docs_run_against_a_real_server() {
         .and_then(|(_, rest)| rest.split_once('}'))
         .map(|(t, _)| t.to_string())
         .expect("scripts/run.sh serves --tiles \"${FISHEYEDET_TILES:-GRID}\"");
-    // --max-batch 8 (the server's default): a 2x2 frame takes 5 inputs.
-    let plain = Server::start_from(&bundled, &["--max-batch", "8", "--tiles", &tiles], &[]);
+    let plain = Server::start_from(&bundled, &["--max-batch", "4", "--tiles", &tiles], &[]);
 
     let fleet_dir = tempfile::tempdir().unwrap();
     certificates(fleet_dir.path());
