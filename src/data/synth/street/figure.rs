@@ -1,7 +1,7 @@
 //! Detailed people (`synth --people detailed`): a figure with a real silhouette. Shoulders
 //! wider than hips and the torso wider than deep, a neck, jointed arms and legs (knees and
 //! elbows solved so the feet stand on the ground and a cyclist's hands hold the bars), hands,
-//! hair short or long, hats, skirts, shorts, long coats, backpacks and shoulder bags.
+//! hair short or long, hats, skirts, shorts, long coats, backpacks and bags carried.
 //! [`super::people::person`] is the simpler figure the bundled graphs first learned; it stays
 //! the default so that the held-out sets drawn with it keep their numbers.
 
@@ -129,8 +129,8 @@ pub(super) fn person(id: u16, at: [f64; 2], yaw: f64, style: Style, rng: &mut Rn
     let lean = if cyclist { 0.35 } else { 0.0 };
     let sh_x = lean * torso;
 
-    // The torso: two upright capsules side by side (wider than deep), a pelvis across the
-    // hips, a shoulder line; a long coat hangs from the waist to the knees.
+    // The torso: two capsules side by side (wider than deep), spreading from the hips to the
+    // shoulders, and a pelvis across the hips; a long coat hangs from the waist to the knees.
     let tr = 0.058 * height * build;
     for side in [-1.0, 1.0] {
         b.capsule(
