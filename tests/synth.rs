@@ -232,8 +232,8 @@ fn street_styles_are_deterministic_exact_and_distractors_are_never_annotated() {
 }
 
 /// `--people detailed`: the jointed figures are drawn deterministically and annotated exactly,
-/// the set says so in its info, the vehicles and props of the same seed are unchanged (only
-/// the people differ), and the classic world refuses it.
+/// the set says so in its info, the vehicles of the same seed are unchanged (by their 3D
+/// poses; only the people differ), and the classic world refuses it.
 #[test]
 fn detailed_people_are_deterministic_exact_and_only_change_the_people() {
     let dir = tempfile::tempdir().unwrap();

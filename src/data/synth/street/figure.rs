@@ -7,9 +7,9 @@
 
 use super::builder::Builder;
 use super::colour_or_any;
-use super::people::{bicycle, skin_and_hair, stature};
+use super::people::{bicycle, hand_bag, pram, skin_and_hair, stature};
 use crate::data::synth::look::{Mat, Style, mix, rand_colour};
-use crate::data::synth::scene::{Category, Object, Rng};
+use crate::data::synth::scene::{Category, Object, Rng, dot, sub};
 use crate::geometry::camera::Vec3;
 
 fn add(a: Vec3, b: Vec3, t: f64) -> Vec3 {
@@ -17,20 +17,20 @@ fn add(a: Vec3, b: Vec3, t: f64) -> Vec3 {
 }
 
 fn norm(v: Vec3) -> f64 {
-    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+    dot(v, v).sqrt()
 }
 
 /// The middle joint (knee, elbow) of a limb from `a` to `c` with segment lengths `l1`, `l2`,
 /// bent towards `hint`. A target out of reach leaves the limb reaching towards it, all but
 /// straight (bent as for 0.999 of its length).
 pub(super) fn joint(a: Vec3, c: Vec3, l1: f64, l2: f64, hint: Vec3) -> Vec3 {
-    let d = [0, 1, 2].map(|k| c[k] - a[k]);
+    let d = sub(c, a);
     let len = norm(d).max(1e-6);
     let u = d.map(|x| x / len);
     let reach = len.min((l1 + l2) * 0.999).max((l1 - l2).abs() + 1e-6);
     let along = (l1 * l1 - l2 * l2 + reach * reach) / (2.0 * reach);
     let up = (l1 * l1 - along * along).max(0.0).sqrt();
-    let h = hint[0] * u[0] + hint[1] * u[1] + hint[2] * u[2];
+    let h = dot(hint, u);
     let w = [0, 1, 2].map(|k| hint[k] - h * u[k]);
     let wn = norm(w);
     if wn < 1e-9 {
@@ -231,18 +231,12 @@ pub(super) fn person(id: u16, at: [f64; 2], yaw: f64, style: Style, rng: &mut Rn
         } else {
             legs
         };
-        b.capsule(
-            hj,
-            knee,
-            0.068 * s * build,
-            if lower == Lower::Shorts || lower == Lower::Trousers {
-                legs
-            } else if lower == Lower::Skirt {
-                skin
-            } else {
-                shirt
-            },
-        );
+        let thigh_mat = match lower {
+            Lower::Trousers | Lower::Shorts => legs,
+            Lower::Skirt => skin,
+            Lower::Coat => shirt,
+        };
+        b.capsule(hj, knee, 0.068 * s * build, thigh_mat);
         b.capsule(knee, foot, 0.05 * s * build, shin_mat);
         b.cuboid(
             [foot[0] - 0.04 * s, hj[1] - 0.045 * s, foot[2] - ankle],
@@ -278,12 +272,7 @@ pub(super) fn person(id: u16, at: [f64; 2], yaw: f64, style: Style, rng: &mut Rn
         );
         b.sphere(hand, 0.045 * s, skin);
         if side > 0.0 && !cyclist && !phone && rng.next().is_multiple_of(6) {
-            let bag = rand_colour(rng).map(|c| c * 0.6);
-            b.cuboid(
-                [hand[0] - 0.1, hand[1], hand[2] - 0.3],
-                [hand[0] + 0.12, hand[1] + 0.1, hand[2] - 0.02],
-                Mat::Matte(bag),
-            );
+            hand_bag(&mut b, hand, rng);
         }
     }
     if !child && rng.next().is_multiple_of(6) {
@@ -301,32 +290,7 @@ pub(super) fn person(id: u16, at: [f64; 2], yaw: f64, style: Style, rng: &mut Rn
         bicycle(&mut b, 0.15);
         size = [1.8, 0.6, size[2]];
     } else if !child && rng.next().is_multiple_of(25) {
-        // A pram pushed ahead.
-        let c = rand_colour(rng).map(|c| c * 0.5);
-        b.cuboid([0.55, -0.28, 0.35], [1.2, 0.28, 0.85], Mat::Matte(c));
-        b.capsule(
-            [0.55, -0.25, 0.85],
-            [0.3, -0.25, 1.0],
-            0.015,
-            Mat::Matte([0.1; 3]),
-        );
-        b.capsule(
-            [0.55, 0.25, 0.85],
-            [0.3, 0.25, 1.0],
-            0.015,
-            Mat::Matte([0.1; 3]),
-        );
-        for x in [0.62, 1.12] {
-            for y in [-0.26, 0.26] {
-                b.disc(
-                    [x, y, 0.12],
-                    [0.0, 1.0, 0.0],
-                    0.12,
-                    0.02,
-                    Mat::Matte([0.05; 3]),
-                );
-            }
-        }
+        pram(&mut b, rng, true);
         size = [1.7, 0.6, size[2]];
     }
     b.finish(id, Category::Pedestrian, size)
@@ -340,7 +304,7 @@ mod tests {
     fn joints_keep_the_segment_lengths_and_bend_towards_the_hint() {
         let (a, c) = ([0.0, 0.0, 1.0], [0.2, 0.0, 0.1]);
         let k = joint(a, c, 0.5, 0.45, [1.0, 0.0, 0.0]);
-        let d = |p: Vec3, q: Vec3| norm([p[0] - q[0], p[1] - q[1], p[2] - q[2]]);
+        let d = |p: Vec3, q: Vec3| norm(sub(p, q));
         assert!((d(a, k) - 0.5).abs() < 1e-9, "{k:?}");
         assert!((d(k, c) - 0.45).abs() < 1e-9, "{k:?}");
         // The knee lies forward of the line from hip to ankle.

@@ -5,6 +5,7 @@ use super::builder::Builder;
 use super::{colour_or_any, weighted};
 use crate::data::synth::look::{Mat, Style, mix, rand_colour};
 use crate::data::synth::scene::{Category, Object, Rng};
+use crate::geometry::camera::Vec3;
 
 /// A person: head, torso, arms and legs in a walking or standing pose; sometimes a bag, a
 /// pram or a bicycle (a cyclist), all one instance.
@@ -101,12 +102,7 @@ pub(super) fn person(id: u16, at: [f64; 2], yaw: f64, style: Style, rng: &mut Rn
         };
         b.capsule(sh, hand, 0.045 * s * build, shirt);
         if side > 0.0 && !cyclist && rng.next().is_multiple_of(5) {
-            let bag = rand_colour(rng).map(|c| c * 0.6);
-            b.cuboid(
-                [hand[0] - 0.1, hand[1], hand[2] - 0.3],
-                [hand[0] + 0.12, hand[1] + 0.1, hand[2] - 0.02],
-                Mat::Matte(bag),
-            );
+            hand_bag(&mut b, hand, rng);
         }
     }
     let mut size = [0.5 * s * build, 0.55 * s * build, height];
@@ -114,20 +110,7 @@ pub(super) fn person(id: u16, at: [f64; 2], yaw: f64, style: Style, rng: &mut Rn
         bicycle(&mut b, 0.15);
         size = [1.8, 0.6, height];
     } else if !child && rng.next().is_multiple_of(25) {
-        // A pram pushed ahead.
-        let c = rand_colour(rng).map(|c| c * 0.5);
-        b.cuboid([0.55, -0.28, 0.35], [1.2, 0.28, 0.85], Mat::Matte(c));
-        for x in [0.62, 1.12] {
-            for y in [-0.26, 0.26] {
-                b.disc(
-                    [x, y, 0.12],
-                    [0.0, 1.0, 0.0],
-                    0.12,
-                    0.02,
-                    Mat::Matte([0.05; 3]),
-                );
-            }
-        }
+        pram(&mut b, rng, false);
         size = [1.7, 0.6, height];
     }
     b.finish(id, Category::Pedestrian, size)
@@ -165,6 +148,40 @@ pub(super) fn skin_and_hair(rng: &mut Rng) -> ([f64; 3], [f64; 3]) {
         ],
     );
     (skin, hair)
+}
+
+/// A bag held in the hand at `hand` (local frame).
+pub(super) fn hand_bag(b: &mut Builder, hand: Vec3, rng: &mut Rng) {
+    let bag = rand_colour(rng).map(|c| c * 0.6);
+    b.cuboid(
+        [hand[0] - 0.1, hand[1], hand[2] - 0.3],
+        [hand[0] + 0.12, hand[1] + 0.1, hand[2] - 0.02],
+        Mat::Matte(bag),
+    );
+}
+
+/// A pram pushed ahead of a person at the origin: its body, with `handles` its two handles
+/// in the hands' reach, and four wheels (the person's box becomes 1.7 × 0.6 m with it). The
+/// parts go in this order: under domain randomisation each part draws its colour in turn.
+pub(super) fn pram(b: &mut Builder, rng: &mut Rng, handles: bool) {
+    let c = rand_colour(rng).map(|c| c * 0.5);
+    b.cuboid([0.55, -0.28, 0.35], [1.2, 0.28, 0.85], Mat::Matte(c));
+    if handles {
+        for y in [-0.25, 0.25] {
+            b.capsule([0.55, y, 0.85], [0.3, y, 1.0], 0.015, Mat::Matte([0.1; 3]));
+        }
+    }
+    for x in [0.62, 1.12] {
+        for y in [-0.26, 0.26] {
+            b.disc(
+                [x, y, 0.12],
+                [0.0, 1.0, 0.0],
+                0.12,
+                0.02,
+                Mat::Matte([0.05; 3]),
+            );
+        }
+    }
 }
 
 /// A bicycle along local x, its middle at `x0`.
