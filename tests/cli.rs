@@ -40,7 +40,7 @@ fn inspect_prints_the_metadata_and_graph_io() {
     assert_eq!(doc["inputs"][0]["name"], "images");
     assert_eq!(
         doc["inputs"][0]["shape"],
-        serde_json::json!([-1, 3, 256, 352])
+        serde_json::json!([-1, 3, 320, 416])
     );
     assert_eq!(doc["outputs"].as_array().unwrap().len(), 3);
 }

@@ -321,11 +321,11 @@ fn outputs_whose_runtime_shape_breaks_the_contract_fail_the_run_not_the_process(
 fn bundled_models_load_and_run() {
     // A held-out synthetic frame (synth seed 4242, scene 3, FV), never seen in training.
     let img = decode_image(&read(&fixture("synth_fv_1280x966.jpg")), DEFAULT_LIMITS).unwrap();
-    for (file, rep) in [
-        ("box.onnx", Representation::Box),
-        ("oriented_box.onnx", Representation::OrientedBox),
-        ("ellipse.onnx", Representation::Ellipse),
-        ("polygon24.onnx", Representation::Polygon),
+    for (file, rep, input) in [
+        ("box.onnx", Representation::Box, (352, 256)),
+        ("oriented_box.onnx", Representation::OrientedBox, (352, 256)),
+        ("ellipse.onnx", Representation::Ellipse, (352, 256)),
+        ("polygon24.onnx", Representation::Polygon, (416, 320)),
     ] {
         let model = Model::load(
             common::root().join("models").join(file),
@@ -333,10 +333,7 @@ fn bundled_models_load_and_run() {
         )
         .unwrap();
         assert_eq!(model.spec.representation, rep);
-        assert_eq!(
-            (model.spec.input.width, model.spec.input.height),
-            (352, 256)
-        );
+        assert_eq!((model.spec.input.width, model.spec.input.height), input);
         let mut det = Pipeline::new(model);
         let (res, _) = det
             .detect(&[img.clone(), img.clone()], &DetectOptions::default())

@@ -189,3 +189,22 @@ for m in box oriented_box ellipse polygon24; do
   .venv/bin/python scripts/compact-graph.py out/bundle/$m.onnx models/$m.onnx --check out/street-test/images
 done
 .venv/bin/python models/training/quantize.py --calib out/calib-mix --frames 64 --out models/int8 out/bundle/*.onnx
+# Stage 7 (2026-12-22; models/README.md): polygon24 at 416x320, from stage 6's graph as bundled
+# above, on street scenes with detailed people and hard negatives mined again from that graph
+# (docs/training.md, runs 9a and 10a). It replaces models/polygon24.onnx and its int8 form.
+$BIN synth --out out/street-train4 --scenes 800 --seed 111 --style sunny,overcast,random --people detailed $S
+$BIN synth --out out/people-val --scenes 60 --seed 112 --style sunny,overcast,random --people detailed $S
+$BIN synth --out out/people-test --scenes 60 --seed 4243 --style sunny,overcast,random --people detailed
+$BIN synth --out out/people-dusk --scenes 60 --seed 4244 --style dusk --people detailed
+$BIN eval detections --data out/street-neg4 --model models/polygon24.onnx --save-predictions out/neg4-b.json --json > /dev/null
+$BIN eval detections --data out/street-neg4 --model models/polygon24.onnx --tiles 2x2 --save-predictions out/neg4-b2x2.json --json > /dev/null
+.venv-train/bin/python models/training/mine_negatives.py --data out/street-neg4 --predictions out/neg4-b.json --score 0.3 --out out/hardneg8
+.venv-train/bin/python models/training/mine_negatives.py --data out/street-neg4 --predictions out/neg4-b2x2.json --score 0.3 --windows 1.75 --per-frame 2 --out out/hardwin8
+MIX7=$D/street-train4,$D/classic-train,$D/street-neg4,$D/hardneg8,$D/hardwin8,$D/hardwin8
+(cd models/training && ../../.venv-train/bin/python train.py --reps polygon24 --input 416x320 --data $MIX7 --val $D/people-val \
+    --epochs 2 --batch 16 --warmup 0.1 --poly-weight 10 --lower-rays 2 --vertex-weight 1 --augment --zoom 0.5,1.8 --checkpoint-every 100 \
+    --init-onnx ../../models/polygon24.onnx --lr 5e-4 --pedestrian-weight 1.7 --out $D/train10a --seed 2200)
+.venv-train/bin/python models/training/export.py --checkpoint out/train10a/best.pt --out out/train10a --frames out/synth-test/images
+cp out/train10a/polygon24.onnx out/bundle/polygon24.onnx
+.venv/bin/python scripts/compact-graph.py out/bundle/polygon24.onnx models/polygon24.onnx --check out/street-test/images
+.venv/bin/python models/training/quantize.py --calib out/calib-mix --frames 64 --out models/int8 out/bundle/polygon24.onnx
