@@ -12,8 +12,8 @@ cd "$root"
 ./scripts/install-ort.sh >&2
 cargo build --release --locked --bin fisheyedet >&2
 if [ "$#" -eq 0 ]; then
-  # The bundled graphs see a frame at 352x256 (polygon24 at 416x320): small people are found more often
-  # when each frame also runs as two windows across the horizon (docs/tiles.md). Not the
+  # The bundled graphs see a frame at 352x256 (polygon24 at 416x320): small people are found
+  # more often when each frame also runs as two windows across the horizon (docs/tiles.md). Not the
   # ellipse graph's: tiled, it raises 0.125 confident false alarms per frame where there is
   # nothing to detect (untiled 0.058; the graphs are held to 0.1).
   set -- serve --models "$root/models" --tiles "${FISHEYEDET_TILES:-2x1,ellipse=none}"
